@@ -1,0 +1,155 @@
+"""The Method protocol, what a method sees (Episode) and returns (Estimate), and the registry.
+
+A method is scikit-learn shaped: parameters in ``__init__``, ``fit(train)`` then
+``predict(test)``. Methods register under the entry-point group ``insbench.methods``::
+
+    [project.entry-points."insbench.methods"]
+    my-method = "my_package.module:MyMethod"
+
+The harness builds the episodes; a method never receives the truth of the span it is scored
+on: Episode has no truth attribute, and only reference methods (``reference = True``, never
+ranked) receive the ``privileged`` block.
+"""
+
+import inspect
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+
+import numpy as np
+
+from .validation import InputError
+
+ENTRY_POINT_GROUP = "insbench.methods"
+
+
+@dataclass(frozen=True)
+class Privileged:
+    """What a reference method may read that no honest method can: the true state at the
+    first epoch of its episode and the IMU error constants drawn for the run."""
+
+    true_state: object  # NavState at t[0] of the episode
+    imu_errors: object  # ImuErrors
+
+
+@dataclass(frozen=True)
+class Episode:
+    """What a method may see of one span of a run.
+
+    Attributes
+    ----------
+    t : (M,) s
+        Epochs to fit on (training episode) or to estimate at (test episode).
+    ins : NavSolution
+        Free-running INS (mechanized from ``initial_state``) at every position epoch from
+        the start of the run to the end of the span, so windows can reach back before t[0];
+        ``ins_index`` locates the epochs t in it.
+    imu : ImuData
+        Measured IMU samples from the start of the run to the end of the span.
+    initial_state : NavState
+        The run's known initial state, from which the free INS starts.
+    origin_lla : (3,)
+        Origin of all ENU positions.
+    grade : Grade
+        The IMU's datasheet (error magnitudes and densities), as a user would know it.
+    fixes : GnssFixes or None
+        Aiding positions at the epochs t (training) or None (no aiding: scored spans).
+    leaky : bool
+        True where the split lets training epochs interleave with scored ones.
+    privileged : Privileged or None
+        Set only for reference methods.
+    """
+
+    t: np.ndarray
+    ins: object
+    imu: object
+    initial_state: object
+    origin_lla: np.ndarray
+    grade: object
+    fixes: object = None
+    leaky: bool = False
+    privileged: Privileged | None = None
+
+    @property
+    def ins_index(self):
+        """Indices into ``ins`` of the epochs t."""
+        return np.searchsorted(self.ins.t, self.t)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A method's output: ENU positions (M, 3) m at the test epochs, optional covariance
+    (M, 3, 3) m^2, and free-form diagnostics (timings, epochs run, ...)."""
+
+    enu: np.ndarray
+    cov: np.ndarray | None = None
+    info: dict | None = None
+
+
+class Method:
+    """Base class of methods. Subclasses set ``name``, take their parameters as keyword
+    arguments of ``__init__`` (stored under the same names), and override fit and predict."""
+
+    name = "method"
+    reference = False  # a privileged reference row (oracle): reported, never ranked
+
+    def fit(self, train):
+        """Learn from a training episode; returns self."""
+        return self
+
+    def predict(self, test):
+        """Estimate positions at test.t; returns an Estimate."""
+        raise NotImplementedError
+
+    @property
+    def n_params(self):
+        """Number of learned parameters (0 for filters and fixed rules)."""
+        return 0
+
+    def get_config(self):
+        """The constructor parameters, as scikit-learn's get_params."""
+        sig = inspect.signature(type(self).__init__)
+        return {k: getattr(self, k) for k in sig.parameters if k != "self" and hasattr(self, k)}
+
+
+_registered = {}
+
+
+def register_method(name, factory):
+    """Register a method factory under name for this process (entry points need no call)."""
+    _registered[name] = factory
+
+
+def available_methods():
+    """Names of every registered method, sorted."""
+    names = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)} | set(_registered)
+    return sorted(names)
+
+
+def method_class(name):
+    """The factory registered under name."""
+    if name in _registered:
+        return _registered[name]
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            return ep.load()
+    registered = ", ".join(available_methods())
+    raise InputError(f"method = {name!r}: not registered; registered methods are {registered}")
+
+
+def make_method(name, random_state=0, n_threads=1, **params):
+    """Instantiate a registered method; random_state and n_threads go to factories that take
+    them (learned methods), params are the method's own."""
+    factory = method_class(name)
+    accepted = inspect.signature(factory).parameters
+    extra = {}
+    if "random_state" in accepted:
+        extra["random_state"] = random_state
+    if "n_threads" in accepted:
+        extra["n_threads"] = n_threads
+    unknown = set(params) - set(accepted)
+    if unknown:
+        raise InputError(
+            f"method {name!r}: unknown parameter(s) {sorted(unknown)}; "
+            f"it takes {sorted(p for p in accepted if p not in ('random_state', 'n_threads'))}"
+        )
+    return factory(**params, **extra)

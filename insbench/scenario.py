@@ -1,0 +1,146 @@
+"""Scenarios and protocols: from a scenario spec and a seed to the episodes methods see.
+
+Protocol ``paper`` (the seed paper's): one trajectory; free INS from the true initial state;
+positions at ``position_rate_hz`` (1 Hz: 3000 epochs for 3000 s); the first
+``train_fraction`` of the epochs train, the rest are scored (``split = 'temporal'``), or
+every other epoch trains (``split = 'interleaved'``: the leaky reading, flagged). The GNSS
+fixes of the training epochs are every method's aiding and training targets alike; with
+``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .gnss import make_fixes
+from .imu import PAPER_TERMS, TERMS, corrupt, get_grade, ideal_imu
+from .methods import Episode, Privileged
+from .strapdown import mechanize
+from .trajectory import FAMILIES, make_trajectory
+from .validation import InputError, require_choice, require_positive, require_range
+
+PROTOCOLS = ("paper",)
+SPLITS = ("temporal", "interleaved")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What a run simulates; every field has the seed paper's value as its default."""
+
+    protocol: str = "paper"
+    family: str = "paper"
+    grade: str = "paper"
+    duration_s: float = 3000.0
+    imu_rate_hz: float = 100.0
+    position_rate_hz: float = 1.0
+    train_fraction: float = 0.5
+    split: str = "temporal"
+    gnss_sigma_h_m: float = 1.5
+    gnss_sigma_v_m: float = 3.0
+    terms: tuple = field(default=PAPER_TERMS)
+
+    def __post_init__(self):
+        require_choice("protocol", self.protocol, PROTOCOLS)
+        require_choice("family", self.family, tuple(FAMILIES))
+        grade = get_grade(self.grade)
+        require_choice("split", self.split, SPLITS)
+        require_positive("duration_s", self.duration_s)
+        require_positive("imu_rate_hz", self.imu_rate_hz)
+        require_positive("position_rate_hz", self.position_rate_hz)
+        require_range("train_fraction", self.train_fraction, 0.0, 1.0, closed=False)
+        require_range("gnss_sigma_h_m", self.gnss_sigma_h_m, 0.0, 1e3)
+        require_range("gnss_sigma_v_m", self.gnss_sigma_v_m, 0.0, 1e3)
+        object.__setattr__(self, "terms", tuple(self.terms))
+        for term in self.terms:
+            require_choice("terms", term, TERMS)
+        if abs(self.imu_rate_hz - grade.rate_hz) > 1e-9:
+            raise InputError(
+                f"imu_rate_hz = {self.imu_rate_hz}: grade {grade.name!r} is specified at "
+                f"{grade.rate_hz} Hz"
+            )
+        ratio = self.imu_rate_hz / self.position_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise InputError(
+                f"position_rate_hz = {self.position_rate_hz}: must divide imu_rate_hz = "
+                f"{self.imu_rate_hz} into a whole number of samples"
+            )
+        if int(self.duration_s * self.position_rate_hz) < 4:
+            raise InputError(
+                f"duration_s = {self.duration_s}: gives fewer than 4 position epochs at "
+                f"{self.position_rate_hz} Hz"
+            )
+
+    @property
+    def leaky(self):
+        return self.split == "interleaved"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One realised run (scenario x seed). Holds the truth; methods only get ``episodes``."""
+
+    scenario: Scenario
+    seed: int
+    traj: object  # Trajectory at the IMU rate
+    meas: object  # measured ImuData
+    epochs: np.ndarray  # indices into traj of the position epochs
+    train_idx: np.ndarray  # positions in epochs
+    test_idx: np.ndarray
+    fixes: object  # GnssFixes at every epoch (only the training ones are ever handed out)
+    ins: object  # free INS at the epochs
+
+    @property
+    def truth_enu(self):
+        """True ENU positions at the scored epochs (for the scorer only)."""
+        return self.traj.enu[self.epochs[self.test_idx]]
+
+    def episodes(self, reference=False):
+        """(train, test) Episodes; the privileged block only for reference methods."""
+        sc = self.scenario
+        grade = get_grade(sc.grade)
+        t = self.traj.t[self.epochs]
+        t_train_end = t[self.train_idx[-1]]
+        common = dict(
+            initial_state=self.traj.initial_state(),
+            origin_lla=self.traj.origin_lla,
+            grade=grade,
+            leaky=sc.leaky,
+        )
+        n_seen = self.train_idx[-1] + 1
+        train = Episode(
+            t=t[self.train_idx],
+            ins=self.ins.select(slice(0, n_seen)),
+            imu=self.meas if sc.leaky else self.meas.span(-np.inf, t_train_end),
+            fixes=self.fixes.subset(self.train_idx),
+            **common,
+        )
+        privileged = None
+        if reference:
+            k0 = self.epochs[self.test_idx[0]]
+            privileged = Privileged(self.traj.state_at(k0), self.meas.errors)
+        test = Episode(
+            t=t[self.test_idx],
+            ins=self.ins,
+            imu=self.meas,
+            privileged=privileged,
+            **common,
+        )
+        return train, test
+
+
+def build_run(scenario, seed):
+    """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split."""
+    sc = scenario
+    traj = make_trajectory(sc.family, sc.duration_s, sc.imu_rate_hz, seed)
+    meas = corrupt(ideal_imu(traj), sc.grade, seed, terms=sc.terms)
+    step = int(round(sc.imu_rate_hz / sc.position_rate_hz))
+    epochs = np.arange(step, len(traj), step)
+    nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
+    n = len(epochs)
+    if sc.split == "temporal":
+        n_train = int(round(sc.train_fraction * n))
+        train_idx, test_idx = np.arange(n_train), np.arange(n_train, n)
+    else:
+        train_idx, test_idx = np.arange(0, n, 2), np.arange(1, n, 2)
+    fixes = make_fixes(traj.t[epochs], traj.enu[epochs], seed, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
+    return Run(sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, nav.select(epochs))
