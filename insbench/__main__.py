@@ -1,3 +1,5 @@
 from .cli import main
 
-raise SystemExit(main())
+# Guarded: worker processes started with 'spawn' import this module too.
+if __name__ == "__main__":
+    raise SystemExit(main())

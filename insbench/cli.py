@@ -15,6 +15,175 @@ def _cmd_check(args):
     return 0 if all(report["passed"].values()) else 1
 
 
+def _scenario_from_args(args):
+    from .scenario import Scenario
+
+    return Scenario(
+        family=args.family,
+        grade=args.grade,
+        duration_s=args.duration_s,
+        position_rate_hz=args.position_rate_hz,
+        train_fraction=args.train_fraction,
+        split=args.split,
+        gnss_sigma_h_m=args.gnss_sigma_h_m,
+        gnss_sigma_v_m=args.gnss_sigma_v_m,
+    )
+
+
+def _cmd_run(args):
+    from .evaluate import evaluate
+    from .methods import method_class
+    from .scenario import build_run
+
+    names = [m.strip() for m in args.method.split(",") if m.strip()]
+    for name in names:
+        method_class(name)
+    scenario = _scenario_from_args(args)
+    results = evaluate(build_run(scenario, args.seed), names, n_threads=args.threads)
+    if args.json:
+        out = {
+            name: {
+                "status": r.status,
+                "leaky": scenario.leaky,
+                "reference": r.reference,
+                "n_params": r.n_params,
+                **r.metrics,
+                **r.timing,
+                **({"error": r.error} if r.error else {}),
+            }
+            for name, r in results.items()
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        print(_run_table(scenario, args.seed, results))
+    return 0 if all(r.status == "ok" for r in results.values()) else 1
+
+
+def _run_table(scenario, seed, results):
+    head = (
+        f"{scenario.family}/{scenario.grade}, {scenario.duration_s:g} s, split "
+        f"{scenario.split}{' (LEAKY)' if scenario.leaky else ''}, seed {seed}"
+    )
+    cols = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "rmse_3d", "improvement_vs_raw_pct")
+    heads = ("rmse E m", "rmse N m", "rmse U m", "avg3 m", "rmse 3D m", "vs raw %")
+    lines = [head, f"{'method':<18}" + "".join(f"{c:>12}" for c in heads) + f"{'fit s':>9}"]
+    for name, r in results.items():
+        if r.status != "ok":
+            lines.append(f"{name:<18}FAILED: {r.error.strip().splitlines()[-1]}")
+            continue
+        row = "".join(f"{r.metrics[c]:>12.4g}" for c in cols)
+        tag = " (reference)" if r.reference else ""
+        lines.append(f"{name:<18}{row}{r.timing['fit_s']:>9.2f}{tag}")
+    return "\n".join(lines)
+
+
+def _cmd_list(args):
+    from .imu import GRADES
+    from .methods import available_methods, make_method
+    from .trajectory import FAMILIES
+
+    show_all = not (args.methods or args.grades or args.families or args.suites)
+    if args.methods or show_all:
+        print("methods (name, learned parameters at default settings):")
+        for name in available_methods():
+            m = make_method(name)
+            print(f"  {name:<18}{m.n_params:>12,}{'  reference' if m.reference else ''}")
+    if args.grades or show_all:
+        print("grades:")
+        for g in GRADES.values():
+            print(f"  {g.name:<18}{g.source}")
+    if args.families or show_all:
+        print("trajectory families:", ", ".join(FAMILIES))
+    if args.suites or show_all:
+        from .config import available_suites
+
+        print("suites:", ", ".join(available_suites()))
+    return 0
+
+
+def _cmd_suite(args):
+    from .config import load_suite
+    from .leaderboard import format_board
+    from .runner import results_dir, run_suite
+
+    methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
+    if args.seeds is not None and args.seeds < 1:
+        raise InputError(f"--seeds = {args.seeds}: must be a whole number >= 1")
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs = {args.jobs}: must be a whole number >= 1")
+    suite = load_suite(args.name, seeds=args.seeds, methods=methods)
+    out = results_dir(suite, args.out)
+    n_runs = len(suite.expand())
+    print(f"suite {suite.name}: {n_runs} runs ({len(suite.seeds)} seeds) -> {out}", flush=True)
+    outcome = run_suite(
+        suite,
+        out_root=args.out,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        fresh=args.fresh,
+        record=not args.no_record,
+        progress=not args.no_progress,
+    )
+    import pandas as pd
+
+    print(format_board(pd.read_csv(outcome.out_dir / "leaderboard.csv")))
+    print(
+        f"\n{outcome.jobs_run} runs computed, {outcome.jobs_skipped} reused, "
+        f"{len(outcome.failed)} method results failed, {outcome.wall_s:.1f} s"
+    )
+    print(f"leaderboard: {outcome.out_dir / 'leaderboard.csv'}")
+    print(f"report:      {outcome.out_dir / 'report.md'}")
+    for sid, seed, method in outcome.failed:
+        print(
+            f"FAILED: {method} on {sid} seed {seed} (traceback in runs/{sid}/{seed}/{method}.json)"
+        )
+    return 1 if outcome.failed else 0
+
+
+def _results_arg(path):
+    from pathlib import Path
+
+    out = Path(path)
+    if not (out / "leaderboard.csv").is_file():
+        raise InputError(f"RESULTS_DIR = {str(path)!r}: no leaderboard.csv there; give the folder "
+                         "a suite printed (results/<suite>/<id>)")  # fmt: skip
+    return out
+
+
+def _cmd_report(args):
+    from .report import write_report
+
+    print(write_report(_results_arg(args.results_dir)))
+    return 0
+
+
+def _cmd_view(args):
+    from .recording import find_recording, open_viewer
+
+    path = find_recording(_results_arg(args.results_dir), args.scenario, args.seed)
+    print(path)
+    print(f"open it with: rerun {path}")
+    if open_viewer(path):
+        print("viewer started")
+    return 0
+
+
+def _add_scenario_args(p):
+    p.add_argument("--family", default="paper", help="trajectory family (default paper)")
+    p.add_argument("--grade", default="paper", help="IMU grade (default paper = Table 3)")
+    p.add_argument("--duration-s", type=float, default=3000.0, help="seconds (default 3000)")
+    p.add_argument(
+        "--split",
+        default="temporal",
+        help="temporal (first part trains, rest scored) or interleaved (every other epoch "
+        "trains: the paper's possible leaky reading, flagged)",
+    )
+    p.add_argument("--train-fraction", type=float, default=0.5, help="in (0, 1), default 0.5")
+    p.add_argument("--position-rate-hz", type=float, default=1.0, help="epoch rate (default 1)")
+    p.add_argument("--gnss-sigma-h-m", type=float, default=1.5, help="fix noise, horizontal")
+    p.add_argument("--gnss-sigma-v-m", type=float, default=3.0, help="fix noise, vertical")
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="python -m insbench",
@@ -32,6 +201,69 @@ def build_parser():
     )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser(
+        "run",
+        help="one run: methods on one scenario and seed",
+        description="Simulate one run of the paper protocol and score the given methods on "
+        "its scored span. The free INS (raw-ins) of the same run gives improvement_vs_raw_pct.",
+    )
+    p.add_argument("--method", required=True, help="method name, or several separated by commas")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--threads", type=int, default=1, help="threads for learned methods")
+    p.add_argument("--json", action="store_true", help="one JSON object per method on stdout")
+    _add_scenario_args(p)
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser(
+        "suite",
+        help="run a benchmark suite and write the leaderboard and report",
+        description="Run every scenario x seed x method of a suite (suites/NAME.toml in the "
+        "working directory, then the packaged copy, or a path), in parallel, and write "
+        "runs.csv, leaderboard.csv, report.md, figures and one Rerun recording per run under "
+        "OUT/<suite>/<id>/. Finished results are reused, so an interrupted suite resumes. "
+        "Exit 1 if any run failed, 2 on a bad suite file.",
+    )
+    p.add_argument("name", help="suite name (smoke, paper, full) or path to a .toml file")
+    p.add_argument("--seeds", type=int, help="number of seeds (0..N-1), overriding the suite")
+    p.add_argument("--jobs", type=int, help="parallel workers (default: number of cores)")
+    p.add_argument(
+        "--scheduler",
+        help="'local' for a Dask LocalCluster on 127.0.0.1, or a Dask scheduler address "
+        "(tcp://host:8786); default: local processes",
+    )
+    p.add_argument("--out", default="results", help="results root (default ./results)")
+    p.add_argument("--methods", help="comma-separated methods replacing the suite's")
+    p.add_argument("--fresh", action="store_true", help="recompute finished results")
+    p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_suite)
+
+    p = sub.add_parser(
+        "report",
+        help="(re)write report.md and figures of a results folder",
+        description="Write report.md and figures/*.png from a suite's results folder.",
+    )
+    p.add_argument("results_dir", metavar="RESULTS_DIR")
+    p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser(
+        "view",
+        help="locate (and open) a run's Rerun recording",
+        description="Print the path of a run's .rrd and the command that opens it; start the "
+        "viewer when a display exists.",
+    )
+    p.add_argument("results_dir", metavar="RESULTS_DIR")
+    p.add_argument("--scenario", help="scenario id (folder under recordings/)")
+    p.add_argument("--seed", type=int, help="seed")
+    p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("list", help="methods, grades, families and suites")
+    p.add_argument("--methods", action="store_true", help="methods with parameter counts")
+    p.add_argument("--grades", action="store_true")
+    p.add_argument("--families", action="store_true")
+    p.add_argument("--suites", action="store_true")
+    p.set_defaults(func=_cmd_list)
     return parser
 
 

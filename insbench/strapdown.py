@@ -87,6 +87,15 @@ class NavSolution:
         """The NavState at the first epoch."""
         return self.state_at(0)
 
+    def at(self, t):
+        """The epochs at times t, which must be sample times of this solution."""
+        t = np.asarray(t, dtype=float)
+        tol = 1e-6 * np.min(np.diff(self.t)) if len(self.t) > 1 else 1e-9
+        idx = np.clip(np.searchsorted(self.t, t - tol), 0, len(self.t) - 1)
+        if np.any(np.abs(self.t[idx] - t) > tol):
+            raise ValueError("at: requested times are not sample times of this solution")
+        return self.select(idx)
+
     def select(self, index):
         """A NavSolution of the epochs at index (integer array, slice or mask)."""
         return NavSolution(

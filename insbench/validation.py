@@ -53,7 +53,7 @@ def require_array(name, value, shape):
     if bad.any():
         where = np.argwhere(bad)[0]
         raise InputError(
-            f"{name}: value {arr[tuple(where)]!r} at index {tuple(int(i) for i in where)}; "
+            f"{name}: value {float(arr[tuple(where)])!r} at index {tuple(int(i) for i in where)}; "
             "all values must be finite (no NaN or inf)"
         )
     return arr

@@ -1,0 +1,1 @@
+"""Reference methods written against the public Method API only."""

@@ -1,0 +1,275 @@
+"""Suite files: TOML schema, validation and expansion into runs.
+
+A suite::
+
+    [suite]
+    name = "paper"
+    seeds = 10                  # N (seeds 0..N-1) or an explicit list
+    [defaults]                  # any Scenario field, for every scenario
+    duration_s = 3000
+    [[scenario]]                # lists expand as a cartesian product
+    family = "paper"
+    split = ["temporal", "interleaved"]
+    methods = ["raw-ins", "ekf"]
+    [methods.convnet-deep]      # constructor parameters of a method
+    max_epochs = 60
+
+Every error is one ConfigError naming the key, the value and what is allowed.
+"""
+
+import hashlib
+import inspect
+import itertools
+import json
+import sys
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+
+from .methods import available_methods, method_class
+from .scenario import Scenario
+from .validation import InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class ConfigError(InputError):
+    """A suite file or override is invalid."""
+
+
+_SCENARIO_TYPES = {
+    f.name: (str if f.type in ("str", str) else tuple if f.name == "terms" else float)
+    for f in fields(Scenario)
+}
+_SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One unit of work: a scenario and a seed, with the methods to run on it."""
+
+    scenario: Scenario
+    seed: int
+    methods: tuple
+    params: dict  # {method: {param: value}}
+
+    @property
+    def scenario_id(self):
+        return scenario_id(self.scenario)
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    description: str
+    seeds: tuple
+    scenarios: tuple  # of (Scenario, methods tuple)
+    params: dict
+    source: str  # the file it came from
+
+    def expand(self):
+        """RunSpecs, one per scenario x seed."""
+        return [
+            RunSpec(sc, seed, methods, {m: self.params.get(m, {}) for m in methods})
+            for sc, methods in self.scenarios
+            for seed in self.seeds
+        ]
+
+    def grid_hash(self):
+        """Hash of what the runs compute apart from their seeds: the results folder's id."""
+        blob = json.dumps(
+            [[_scenario_dict(sc) for sc, _ in self.scenarios], self.params],
+            sort_keys=True,
+            default=str,
+        )
+        return hashlib.sha256(blob.encode()).hexdigest()[:10]
+
+    def to_dict(self):
+        return {
+            "name": self.name,
+            "description": self.description,
+            "seeds": list(self.seeds),
+            "scenarios": [
+                {**_scenario_dict(sc), "methods": list(methods)} for sc, methods in self.scenarios
+            ],
+            "params": self.params,
+            "source": self.source,
+        }
+
+
+def _scenario_dict(sc):
+    return {f.name: getattr(sc, f.name) for f in fields(Scenario)} | {"terms": list(sc.terms)}
+
+
+def scenario_id(sc):
+    """Readable, unique folder name of a scenario."""
+    digest = hashlib.sha256(json.dumps(_scenario_dict(sc), sort_keys=True).encode()).hexdigest()
+    return f"{sc.protocol}-{sc.family}-{sc.grade}-{sc.split}-{digest[:6]}"
+
+
+def spec_hash(spec, method):
+    """Key of one method's result on one run: a finished result with this key is reused."""
+    blob = json.dumps(
+        [_scenario_dict(spec.scenario), spec.seed, method, spec.params.get(method, {})],
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _fail(key, value, allowed):
+    raise ConfigError(f"{key} = {value!r}: {allowed}")
+
+
+def _check_type(key, value, kind):
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(key, value, "must be a number")
+        return float(value)
+    if kind is tuple:
+        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            _fail(key, value, "must be a list of strings")
+        return tuple(value)
+    if not isinstance(value, kind):
+        _fail(key, value, f"must be a {kind.__name__}")
+    return value
+
+
+def _check_keys(where, table, allowed):
+    if not isinstance(table, dict):
+        _fail(where, table, "must be a table")
+    for key in table:
+        if key not in allowed:
+            _fail(f"{where}.{key}" if where else key, table[key],
+                  f"unknown key; allowed keys are {', '.join(sorted(allowed))}")  # fmt: skip
+
+
+def _scenario_grid(where, table):
+    """Expand one [[scenario]] table (defaults merged) into Scenarios and its methods."""
+    _check_keys(where, table, set(_SCENARIO_TYPES) | {"methods"})
+    if "methods" not in table:
+        _fail(f"{where}.methods", None, "required: a list of method names")
+    methods = table["methods"]
+    if not (isinstance(methods, list) and methods and all(isinstance(m, str) for m in methods)):
+        _fail(f"{where}.methods", methods, "must be a non-empty list of method names")
+    registered = available_methods()
+    for m in methods:
+        if m not in registered:
+            _fail(
+                f"{where}.methods",
+                m,
+                f"not registered; registered methods are {', '.join(registered)}",
+            )
+    axes = {}
+    for key, value in table.items():
+        if key == "methods":
+            continue
+        kind = _SCENARIO_TYPES[key]
+        # a list expands, except for 'terms', which is itself a list (a list of lists expands)
+        expands = isinstance(value, list) and (
+            kind is not tuple or value and isinstance(value[0], list)
+        )
+        values = value if expands else [value]
+        if not values:
+            _fail(f"{where}.{key}", value, "an empty list expands to no scenario")
+        axes[key] = [_check_type(f"{where}.{key}", v, kind) for v in values]
+    out = []
+    for combo in itertools.product(*axes.values()):
+        kwargs = dict(zip(axes, combo, strict=True))
+        try:
+            out.append((Scenario(**kwargs), tuple(methods)))
+        except InputError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    return out
+
+
+def parse_suite(data, source="<dict>"):
+    """Validate a parsed suite table and build the Suite."""
+    _check_keys("", data, {"suite", "defaults", "scenario", "methods"})
+    head = data.get("suite", {})
+    _check_keys("suite", head, set(_SUITE_KEYS))
+    if "name" not in head:
+        _fail("suite.name", None, "required: the suite's name")
+    name = _check_type("suite.name", head["name"], str)
+    seeds = head.get("seeds", 1)
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
+        _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+    if isinstance(seeds, int):
+        if seeds < 1:
+            _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+        seeds = list(range(seeds))
+    if not seeds or not all(
+        isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds
+    ):
+        _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+    defaults = data.get("defaults", {})
+    _check_keys("defaults", defaults, set(_SCENARIO_TYPES) | {"methods"})
+    tables = data.get("scenario")
+    if not isinstance(tables, list) or not tables:
+        _fail("scenario", tables, "required: at least one [[scenario]] table")
+    scenarios = []
+    for i, table in enumerate(tables):
+        if not isinstance(table, dict):
+            _fail(f"scenario[{i}]", table, "must be a table")
+        scenarios += _scenario_grid(f"scenario[{i}]", {**defaults, **table})
+    params = data.get("methods", {})
+    _check_keys("methods", params, set(m for _, ms in scenarios for m in ms))
+    for m, p in params.items():
+        if not isinstance(p, dict):
+            _fail(f"methods.{m}", p, "must be a table of constructor parameters")
+        accepted = set(inspect.signature(method_class(m)).parameters) - {
+            "random_state",
+            "n_threads",
+        }
+        for key in p:
+            if key not in accepted:
+                _fail(f"methods.{m}.{key}", p[key],
+                      f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
+    return Suite(name, head.get("description", ""), tuple(seeds), tuple(scenarios), params, source)
+
+
+def available_suites():
+    """Names of the suites in ./suites and shipped with the package."""
+    names = {p.stem for p in Path("suites").glob("*.toml")}
+    names |= {p.name[:-5] for p in resources.files("insbench").joinpath("suites").iterdir()
+              if p.name.endswith(".toml")}  # fmt: skip
+    return sorted(names)
+
+
+def resolve_suite(name_or_path):
+    """A path, else suites/NAME.toml in the working directory, else the packaged copy."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"suite = {name_or_path!r}: no such file")
+        return path
+    local = Path("suites") / f"{name_or_path}.toml"
+    if local.is_file():
+        return local
+    packaged = resources.files("insbench").joinpath("suites", f"{name_or_path}.toml")
+    if packaged.is_file():
+        return Path(str(packaged))
+    raise ConfigError(
+        f"suite = {name_or_path!r}: not found; available suites are "
+        f"{', '.join(available_suites())}, or give a path to a .toml file"
+    )
+
+
+def load_suite(name_or_path, seeds=None, methods=None):
+    """Read, validate and apply the command-line overrides (--seeds N, --methods a,b)."""
+    path = resolve_suite(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if seeds is not None:
+        data.setdefault("suite", {})["seeds"] = seeds
+    if methods is not None:
+        for table in data.get("scenario", []):
+            if isinstance(table, dict):
+                table["methods"] = list(methods)
+        data["methods"] = {m: p for m, p in data.get("methods", {}).items() if m in methods}
+    return parse_suite(data, str(path))

@@ -1,0 +1,102 @@
+"""Run methods on one realised run and score them: the only place truth meets an estimate."""
+
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .methods import make_method
+from .metrics import score
+from .seeding import rng
+
+
+@dataclass
+class MethodResult:
+    """One method on one run: status, metrics, timings and its estimate at the scored epochs."""
+
+    method: str
+    status: str  # "ok" or "failed"
+    metrics: dict = field(default_factory=dict)
+    timing: dict = field(default_factory=dict)
+    n_params: int = 0
+    reference: bool = False
+    info: dict = field(default_factory=dict)
+    enu: np.ndarray | None = None
+    error: str = ""
+
+
+def model_seed(seed):
+    """Seed for a learned method's initialisation: the run's 'model_init' stream."""
+    return int(rng(seed, "model_init").integers(2**31 - 1))
+
+
+def evaluate(run, methods, n_threads=1, params=None):
+    """Fit and score each named method on run.
+
+    Parameters
+    ----------
+    run : insbench.scenario.Run
+    methods : sequence of str
+        Registered method names.
+    n_threads : int
+        Threads a learned method may use.
+    params : dict, optional
+        Per-method constructor parameters, {name: {param: value}}.
+
+    Returns
+    -------
+    dict
+        {name: MethodResult}; a method that raises is recorded as failed with its traceback.
+    """
+    params = params or {}
+    truth = run.truth_enu
+    raw_enu = run.ins.enu[run.test_idx]
+    raw_rmse = score(raw_enu, truth)["rmse_3d"]
+    results = {}
+    for name in methods:
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            method = make_method(
+                name, random_state=model_seed(run.seed), n_threads=n_threads, **params.get(name, {})
+            )
+            train, test = run.episodes(reference=method.reference)
+            method.fit(train)
+            t1, c1 = time.perf_counter(), time.process_time()
+            est = method.predict(test)
+            t2, c2 = time.perf_counter(), time.process_time()
+            metrics = score(est.enu, truth, raw_rmse)
+            results[name] = MethodResult(
+                name,
+                "ok",
+                metrics,
+                {
+                    "fit_s": t1 - t0,
+                    "fit_cpu_s": c1 - c0,
+                    "predict_s": t2 - t1,
+                    "predict_cpu_s": c2 - c1,
+                },
+                int(method.n_params),
+                bool(method.reference),
+                _jsonable(est.info or {}),
+                np.asarray(est.enu, dtype=float),
+            )
+        except Exception:
+            results[name] = MethodResult(
+                name,
+                "failed",
+                timing={"fit_s": time.perf_counter() - t0},
+                error=traceback.format_exc(),
+            )
+    return results
+
+
+def _jsonable(info):
+    """The scalar entries of a method's info dict (arrays stay out of the metrics files)."""
+    out = {}
+    for k, v in info.items():
+        if isinstance(v, (bool, int, float, str)) or v is None:
+            out[k] = v
+        elif isinstance(v, np.generic):
+            out[k] = v.item()
+    return out

@@ -1,0 +1,183 @@
+"""Aggregate a suite's runs: runs.csv (one row per scenario x seed x method) and
+leaderboard.csv (one row per scenario group x method, ranked inside each honest group).
+
+Statistics over seeds: medians with bootstrap 95 % intervals of the median of rmse_3d,
+paired comparisons with the EKF on the same seeds (win rate, Wilcoxon signed-rank p-value),
+and ``below_floor``: runs a method scored under the noise-only oracle of the same run.
+Leaky (interleaved-split) rows and reference rows are reported but never ranked.
+"""
+
+import json
+
+import numpy as np
+import pandas as pd
+from scipy.stats import wilcoxon
+
+from .atomic import atomic_path
+from .metrics import METRICS
+
+GROUP = ["scenario_id", "protocol", "family", "grade", "split", "leaky", "duration_s"]
+TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
+BOOTSTRAP_RESAMPLES = 2000
+FLOOR_METHOD = "oracle"
+BASELINE_METHOD = "ekf"
+
+
+def collect_runs(out_dir, specs):
+    """One row per (scenario, seed, method) of the specs, from the stored result files."""
+    from .runner import result_path
+
+    rows = []
+    for spec in specs:
+        for method in spec.methods:
+            path = result_path(out_dir, spec, method)
+            try:
+                res = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError):
+                res = {"status": "missing", "metrics": {}, "timing": {}}
+            sc = spec.scenario
+            row = {
+                "scenario_id": spec.scenario_id,
+                "protocol": sc.protocol,
+                "family": sc.family,
+                "grade": sc.grade,
+                "split": sc.split,
+                "leaky": sc.leaky,
+                "duration_s": sc.duration_s,
+                "seed": spec.seed,
+                "method": method,
+                "status": res["status"],
+                "reference": bool(res.get("reference", False)),
+                "n_params": res.get("n_params", 0),
+            }
+            row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
+            row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
+            row["error"] = (res.get("error") or "").strip().splitlines()[-1:] or [""]
+            row["error"] = row["error"][0]
+            rows.append(row)
+    runs = pd.DataFrame(rows)
+    floor = runs[(runs.method == FLOOR_METHOD) & (runs.status == "ok")].set_index(
+        ["scenario_id", "seed"]
+    )["rmse_3d"]
+    key = pd.MultiIndex.from_frame(runs[["scenario_id", "seed"]])
+    floor_of_run = floor.reindex(key).to_numpy()
+    runs["below_floor"] = (
+        (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
+    )
+    return runs
+
+
+def _bootstrap_median_ci(x, gen):
+    if len(x) == 1:
+        return float(x[0]), float(x[0])
+    draws = gen.choice(x, size=(BOOTSTRAP_RESAMPLES, len(x)), replace=True)
+    lo, hi = np.percentile(np.median(draws, axis=1), [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def _paired_vs_baseline(ok, method_rows):
+    """Win rate and Wilcoxon p-value of a method's rmse_3d against the EKF, seed by seed."""
+    base = ok[ok.method == BASELINE_METHOD].set_index("seed")["rmse_3d"]
+    mine = method_rows.set_index("seed")["rmse_3d"]
+    seeds = mine.index.intersection(base.index)
+    if method_rows.method.iloc[0] == BASELINE_METHOD or len(seeds) == 0:
+        return np.nan, np.nan
+    diff = (mine[seeds] - base[seeds]).to_numpy()
+    win = float(np.mean(diff < 0))
+    if len(diff) < 2 or np.all(diff == 0):
+        return win, np.nan if len(diff) < 2 else 1.0
+    return win, float(wilcoxon(diff).pvalue)
+
+
+def leaderboard(runs):
+    """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups."""
+    gen = np.random.default_rng(0)
+    rows = []
+    for group_key, group in runs.groupby(GROUP, sort=True, dropna=False):
+        ok = group[group.status == "ok"]
+        for method, all_rows in group.groupby("method", sort=False):
+            mrows = ok[ok.method == method]
+            row = dict(zip(GROUP, group_key, strict=True))
+            row.update(
+                method=method, n_runs=len(all_rows), n_failed=int((all_rows.status != "ok").sum())
+            )
+            row["reference"] = bool(all_rows.reference.any())
+            r3 = mrows.rmse_3d.to_numpy()
+            if len(r3):
+                lo, hi = _bootstrap_median_ci(r3, gen)
+                win, p = _paired_vs_baseline(ok, mrows)
+            else:
+                lo = hi = win = p = np.nan
+            row.update(
+                rmse_e=mrows.rmse_e.median(),
+                rmse_n=mrows.rmse_n.median(),
+                rmse_u=mrows.rmse_u.median(),
+                rmse_avg3=mrows.rmse_avg3.median(),
+                rmse_3d_mean=mrows.rmse_3d.mean(),
+                rmse_3d_median=mrows.rmse_3d.median(),
+                rmse_3d_std=mrows.rmse_3d.std(ddof=1)
+                if len(r3) > 1
+                else 0.0
+                if len(r3)
+                else np.nan,
+                rmse_3d_ci95_lo=lo,
+                rmse_3d_ci95_hi=hi,
+                final_error_median=mrows.final_error.median(),
+                max_error_median=mrows.max_error.median(),
+                drift_pct_median=mrows.drift_pct.median(),
+                improvement_vs_raw_pct=mrows.improvement_vs_raw_pct.median(),
+                win_rate_vs_ekf=win,
+                p_value_vs_ekf=p,
+                below_floor=int(mrows.below_floor.sum()),
+                train_s_median=mrows.fit_s.median(),
+                predict_s_median=mrows.predict_s.median(),
+                params=int(all_rows.n_params.max()),
+            )
+            rows.append(row)
+    board = pd.DataFrame(rows)
+    rankable = ~board.leaky.astype(bool) & ~board.reference & board.rmse_3d_median.notna()
+    board["rank"] = pd.array([pd.NA] * len(board), dtype="Int64")
+    ranks = board[rankable].groupby("scenario_id").rmse_3d_median.rank(method="first")
+    board.loc[rankable, "rank"] = ranks.astype(int).to_numpy()
+    return board.sort_values(
+        ["scenario_id", "rank", "rmse_3d_median"], na_position="last"
+    ).reset_index(drop=True)
+
+
+def _write_csv(df, path):
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False, float_format="%.6g")
+
+
+def write_tables(out_dir, specs):
+    """Write runs.csv and leaderboard.csv into out_dir; returns (runs, board)."""
+    runs = collect_runs(out_dir, specs)
+    board = leaderboard(runs)
+    _write_csv(runs, out_dir / "runs.csv")
+    _write_csv(board, out_dir / "leaderboard.csv")
+    return runs, board
+
+
+def format_board(board):
+    """A short ranked table per scenario group, for the terminal."""
+    lines = []
+    for _, group in board.groupby("scenario_id", sort=True):
+        first = group.iloc[0]
+        tag = "  LEAKY split: not ranked" if first.leaky else ""
+        lines.append(f"\n{first.family}/{first.grade}/{first.split}, {first.duration_s:g} s{tag}")
+        lines.append(f"  {'rank':>4}  {'method':<18}{'rmse_3d median [95% CI] (m)':>38}"
+                     f"{'vs raw %':>10}{'win vs ekf':>11}  flags")  # fmt: skip
+        for _, r in group.iterrows():
+            flags = []
+            if r.reference:
+                flags.append("reference")
+            if r.below_floor:
+                flags.append(f"BELOW FLOOR x{r.below_floor}")
+            if r.n_failed:
+                flags.append(f"{r.n_failed} failed")
+            rank = "" if pd.isna(r["rank"]) else str(int(r["rank"]))
+            ci = f"{r.rmse_3d_median:.4g} [{r.rmse_3d_ci95_lo:.4g}, {r.rmse_3d_ci95_hi:.4g}]"
+            win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
+            lines.append(f"  {rank:>4}  {r.method:<18}{ci:>38}{r.improvement_vs_raw_pct:>10.1f}"
+                         f"{win:>11}  {', '.join(flags)}")  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,331 @@
+"""Execute a suite: expand into runs, run them in parallel (local processes or Dask), write
+each result atomically, skip finished results on a rerun, aggregate, report.
+
+Results of one suite (DESIGN.md)::
+
+    results/<suite>/<grid hash>/
+      manifest.json
+      runs/<scenario>/<seed>/<method>.json
+      tracks/<scenario>/<seed>.npz       positions per epoch, for the report's figures
+      recordings/<scenario>/<seed>.rrd
+      runs.csv, leaderboard.csv, report.md, figures/*.png
+"""
+
+import json
+import os
+import platform
+import subprocess
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from importlib.metadata import PackageNotFoundError, version
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path, write_json
+from .config import spec_hash
+from .evaluate import evaluate
+from .scenario import build_run
+
+
+@dataclass
+class Outcome:
+    """What a suite invocation did."""
+
+    out_dir: Path
+    jobs_run: int
+    jobs_skipped: int
+    failed: list  # (scenario_id, seed, method)
+    wall_s: float
+
+
+def results_dir(suite, out_root="results"):
+    return Path(out_root) / suite.name / suite.grid_hash()
+
+
+def result_path(out_dir, spec, method):
+    return Path(out_dir) / "runs" / spec.scenario_id / str(spec.seed) / f"{method}.json"
+
+
+def tracks_path(out_dir, spec):
+    return Path(out_dir) / "tracks" / spec.scenario_id / f"{spec.seed}.npz"
+
+
+def recording_path(out_dir, spec):
+    return Path(out_dir) / "recordings" / spec.scenario_id / f"{spec.seed}.rrd"
+
+
+def read_result(out_dir, spec, method):
+    """The stored result of a method on a run if it is finished and has the spec's key."""
+    path = result_path(out_dir, spec, method)
+    try:
+        res = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return res if res.get("key") == spec_hash(spec, method) else None
+
+
+def pending(out_dir, spec, fresh=False):
+    """Methods of a run that still need computing (missing, stale or failed results)."""
+    if fresh:
+        return list(spec.methods)
+    done = {m for m in spec.methods if (r := read_result(out_dir, spec, m)) and r["status"] == "ok"}
+    return [m for m in spec.methods if m not in done]
+
+
+def _result_record(spec, result, leaky):
+    return {
+        "key": spec_hash(spec, result.method),
+        "scenario_id": spec.scenario_id,
+        "scenario": {k: v for k, v in asdict(spec.scenario).items()},
+        "seed": spec.seed,
+        "method": result.method,
+        "params": spec.params.get(result.method, {}),
+        "status": result.status,
+        "reference": result.reference,
+        "leaky": leaky,
+        "n_params": result.n_params,
+        "metrics": result.metrics,
+        "timing": result.timing,
+        "info": result.info,
+        "error": result.error,
+    }
+
+
+def _write_tracks(path, run, results):
+    """Positions per epoch for the report: truth, free INS, fixes, each method's estimate.
+    Estimates already stored for this run are kept."""
+    arrays = {}
+    if path.exists():
+        with np.load(path) as old:
+            arrays = {k: old[k] for k in old.files if k.startswith("enu__")}
+    arrays.update({f"enu__{m}": r.enu for m, r in results.items() if r.status == "ok"})
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(
+            fh,
+            t=run.traj.t[run.epochs],
+            truth_enu=run.traj.enu[run.epochs],
+            ins_enu=run.ins.enu,
+            fixes_enu=run.fixes.enu,
+            train_idx=run.train_idx,
+            test_idx=run.test_idx,
+            **arrays,
+        )
+
+
+def execute(spec, out_dir, methods, n_threads=1, record=True):
+    """Compute the given methods of one run and write their results; returns a summary.
+
+    Never raises: a failure outside a method (simulation, writing) marks every method of the
+    run failed with the traceback, and the suite goes on.
+    """
+    out_dir = Path(out_dir)
+    summary = {"scenario_id": spec.scenario_id, "seed": spec.seed, "methods": {}}
+    try:
+        t0 = time.perf_counter()
+        run = build_run(spec.scenario, spec.seed)
+        t1 = time.perf_counter()
+        results = evaluate(run, methods, n_threads=n_threads, params=spec.params)
+        t2 = time.perf_counter()
+        for m, r in results.items():
+            write_json(result_path(out_dir, spec, m), _result_record(spec, r, spec.scenario.leaky))
+        _write_tracks(tracks_path(out_dir, spec), run, results)
+        t3 = time.perf_counter()
+        if record:
+            from .recording import record_run
+
+            record_run(recording_path(out_dir, spec), run, results, spec)
+        t4 = time.perf_counter()
+        summary.update(sim_s=t1 - t0, methods_s=t2 - t1, write_s=t3 - t2, record_s=t4 - t3)
+        summary["methods"] = {m: {"status": r.status, **r.timing} for m, r in results.items()}
+    except Exception:
+        tb = traceback.format_exc()
+        for m in methods:
+            record = {
+                "key": spec_hash(spec, m), "scenario_id": spec.scenario_id, "seed": spec.seed,
+                "method": m, "status": "failed", "error": tb, "leaky": spec.scenario.leaky,
+                "scenario": asdict(spec.scenario), "params": spec.params.get(m, {}),
+                "reference": False, "n_params": 0, "metrics": {}, "timing": {}, "info": {},
+            }  # fmt: skip
+            write_json(result_path(out_dir, spec, m), record)
+            summary["methods"][m] = {"status": "failed"}
+    return summary
+
+
+def _execute_job(job):
+    return execute(*job)
+
+
+def _local_pool(jobs, n_workers):
+    if n_workers == 1:
+        for job in jobs:
+            yield _execute_job(job)
+        return
+    with ProcessPoolExecutor(n_workers, mp_context=get_context("spawn")) as pool:
+        for fut in as_completed([pool.submit(_execute_job, j) for j in jobs]):
+            yield fut.result()
+
+
+def _dask_pool(jobs, n_workers, scheduler):
+    from dask.distributed import Client, LocalCluster
+    from dask.distributed import as_completed as dask_completed
+
+    if scheduler == "local":
+        cluster = LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
+        client = Client(cluster)
+    else:
+        cluster, client = None, Client(scheduler)
+    try:
+        futures = client.map(_execute_job, jobs, pure=False)
+        for fut in dask_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def threads_per_job(n_workers):
+    """Threads a learned method may use so the workers together fill the cores."""
+    return max(1, (os.cpu_count() or 1) // n_workers)
+
+
+def run_suite(
+    suite, out_root="results", jobs=None, scheduler=None, fresh=False, record=True, progress=True
+):
+    """Run every pending (scenario, seed, method) of a suite, then aggregate and report.
+
+    Parameters
+    ----------
+    suite : insbench.config.Suite
+    out_root : path
+        Results root; the suite writes under out_root/<suite>/<grid hash>/.
+    jobs : int, optional
+        Parallel workers (default: the number of cores).
+    scheduler : str, optional
+        None for local processes, 'local' for a Dask LocalCluster on 127.0.0.1, or the
+        address of a running Dask scheduler ('tcp://host:8786').
+    fresh : bool
+        Recompute finished results too.
+    record : bool
+        Write a Rerun recording per run.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    Outcome
+    """
+    from .leaderboard import write_tables
+    from .report import write_report
+
+    t_start = time.perf_counter()
+    out_dir = results_dir(suite, out_root)
+    n_workers = jobs or os.cpu_count() or 1
+    n_threads = threads_per_job(n_workers)
+    specs = suite.expand()
+    todo = [(s, pending(out_dir, s, fresh)) for s in specs]
+    job_list = [(s, str(out_dir), m, n_threads, record) for s, m in todo if m]
+    summaries, failed = [], []
+    pool = (
+        _dask_pool(job_list, n_workers, scheduler)
+        if scheduler
+        else _local_pool(job_list, n_workers)
+    )
+    bar = _progress(len(job_list), progress)
+    for summary in pool:
+        summaries.append(summary)
+        failed += [
+            (summary["scenario_id"], summary["seed"], m)
+            for m, r in summary["methods"].items()
+            if r["status"] != "ok"
+        ]
+        bar.update(1)
+        bar.set_postfix(failed=len(failed), refresh=False)
+    bar.close()
+    t_runs = time.perf_counter()
+    write_tables(out_dir, specs)
+    outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
+                      time.perf_counter() - t_start)  # fmt: skip
+    write_json(
+        out_dir / "manifest.json",
+        _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, t_runs - t_start),
+    )
+    write_report(out_dir)
+    return outcome
+
+
+def _progress(total, enabled):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", desc="runs", disable=not enabled or total == 0,
+                dynamic_ncols=True)  # fmt: skip
+
+
+def _versions():
+    out = {"python": platform.python_version()}
+    for pkg in ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def _git_commit():
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5)  # fmt: skip
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_wall_s):
+    """Config, versions, machine and where the time went (sums over this invocation's runs)."""
+    phases = {"simulation_s": 0.0, "writing_s": 0.0, "recording_s": 0.0}
+    per_method = {}
+    for s in summaries:
+        phases["simulation_s"] += s.get("sim_s", 0.0)
+        phases["writing_s"] += s.get("write_s", 0.0)
+        phases["recording_s"] += s.get("record_s", 0.0)
+        for m, r in s["methods"].items():
+            acc = per_method.setdefault(m, {"fit_s": 0.0, "predict_s": 0.0, "runs": 0})
+            acc["fit_s"] += r.get("fit_s", 0.0)
+            acc["predict_s"] += r.get("predict_s", 0.0)
+            acc["runs"] += 1
+    return {
+        "suite": suite.to_dict(),
+        "seeds": list(suite.seeds),
+        "versions": _versions(),
+        "git_commit": _git_commit(),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(),
+        },
+        "execution": {
+            "workers": n_workers,
+            "threads_per_job": n_threads,
+            "scheduler": scheduler or "processes",
+            "jobs_run": outcome.jobs_run,
+            "jobs_skipped": outcome.jobs_skipped,
+            "failed": [list(f) for f in outcome.failed],
+        },
+        "timings": {
+            "wall_s": outcome.wall_s,
+            "runs_wall_s": runs_wall_s,
+            **phases,
+            "methods": per_method,
+        },
+    }

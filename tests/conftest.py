@@ -1,0 +1,6 @@
+import os
+
+# Nothing may phone home from the test suite.
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+os.environ.setdefault("RERUN_DISABLE_ANALYTICS", "1")
+os.environ.setdefault("MPLBACKEND", "Agg")

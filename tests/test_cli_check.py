@@ -1,0 +1,28 @@
+import json
+import subprocess
+import sys
+
+
+def test_check_json_reports_every_family_grade_and_throughput():
+    out = subprocess.run(
+        [sys.executable, "-m", "insbench", "check", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(out.stdout)
+    assert set(report["roundtrip_max_error_m"]) == {"land", "air", "paper"}
+    assert all(v < 0.01 for v in report["roundtrip_max_error_m"].values())
+    assert set(report["allan_ratio"]) == {"paper", "consumer", "industrial", "tactical"}
+    for ratios in report["allan_ratio"].values():
+        assert set(ratios) == {"gyro", "accel"}
+        assert all(abs(r - 1.0) < 0.1 for r in ratios.values())
+    assert report["strapdown_samples_per_s"] > 0
+    assert all(report["passed"].values())
+
+
+def test_check_table_for_people():
+    out = subprocess.run(
+        [sys.executable, "-m", "insbench", "check"], capture_output=True, text=True, check=True
+    )
+    assert "round trip land" in out.stdout and "all checks passed" in out.stdout

@@ -1,0 +1,125 @@
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import insbench as ib
+from insbench.evaluate import evaluate
+
+
+@pytest.fixture(scope="module")
+def run():
+    return ib.build_run(ib.Scenario(duration_s=200.0), seed=1)
+
+
+def test_paper_protocol_split_and_rates(run):
+    train, test = run.episodes()
+    assert len(run.epochs) == 200  # 1 Hz epochs at t = 1 .. 200 s
+    np.testing.assert_array_equal(train.t, np.arange(1.0, 101.0))
+    np.testing.assert_array_equal(test.t, np.arange(101.0, 201.0))
+    assert train.imu.t[-1] == pytest.approx(100.0)  # training sees no later IMU data
+    assert len(train.ins) == 100 and len(test.ins) == 200
+    np.testing.assert_array_equal(test.ins.t[test.ins_index], test.t)
+    assert test.fixes is None and len(train.fixes) == 100
+    assert not train.leaky and not test.leaky
+
+
+def test_interleaved_split_is_flagged_leaky():
+    run = ib.build_run(ib.Scenario(duration_s=100.0, split="interleaved"), seed=0)
+    train, test = run.episodes()
+    assert train.leaky and test.leaky
+    np.testing.assert_array_equal(train.t, np.arange(1.0, 101.0, 2))
+    np.testing.assert_array_equal(test.t, np.arange(2.0, 101.0, 2))
+
+
+def test_fixes_are_truth_plus_configured_noise():
+    run = ib.build_run(ib.Scenario(duration_s=2000.0, gnss_sigma_h_m=2.0, gnss_sigma_v_m=5.0), 3)
+    err = run.fixes.enu - run.traj.enu[run.epochs]
+    np.testing.assert_allclose(np.std(err, axis=0), [2.0, 2.0, 5.0], rtol=0.1)
+    ref = ib.build_run(ib.Scenario(duration_s=100.0, gnss_sigma_h_m=0, gnss_sigma_v_m=0), 3)
+    np.testing.assert_array_equal(ref.fixes.enu, ref.traj.enu[ref.epochs])
+
+
+def test_predict_receives_no_truth(run):
+    train, test = run.episodes()
+    names = {f.name for f in dataclasses.fields(ib.Episode)}
+    assert not names & {"truth", "traj", "truth_enu", "reference"}
+    for ep in (train, test):
+        assert not hasattr(ep, "truth") and not hasattr(ep, "traj")
+        assert ep.privileged is None
+    # The only positions of the scored span a method gets are the free INS's.
+    scored_truth = run.truth_enu
+    for value in vars(test).values():
+        if isinstance(value, np.ndarray) and value.shape == scored_truth.shape:
+            assert not np.allclose(value, scored_truth)
+    _, ref_test = run.episodes(reference=True)
+    assert ref_test.privileged.true_state.t == test.t[0]
+
+
+def test_raw_ins_and_oracle(run):
+    res = evaluate(run, ["raw-ins", "oracle"])
+    assert res["raw-ins"].metrics["improvement_vs_raw_pct"] == pytest.approx(0.0)
+    assert res["oracle"].reference and not res["raw-ins"].reference
+    assert res["oracle"].metrics["rmse_3d"] < res["raw-ins"].metrics["rmse_3d"]
+    # The oracle's only error is noise: on noise-free data it is exact.
+    quiet = dataclasses.replace(run.scenario, terms=("scale_factor", "bias"))
+    exact = evaluate(ib.build_run(quiet, 1), ["oracle"])["oracle"]
+    assert exact.metrics["rmse_3d"] < 1e-5
+
+
+def test_oracle_refuses_without_privileged_block(run):
+    _, test = run.episodes()
+    with pytest.raises(ValueError, match="privileged"):
+        ib.make_method("oracle").predict(test)
+
+
+def test_failing_method_is_recorded_not_raised(run):
+    class Broken(ib.Method):
+        name = "broken"
+
+        def predict(self, test):
+            raise RuntimeError("boom")
+
+    ib.register_method("broken", Broken)
+    res = evaluate(run, ["broken", "raw-ins"])
+    assert res["broken"].status == "failed" and "boom" in res["broken"].error
+    assert res["raw-ins"].status == "ok"
+
+
+def test_registry_lists_every_builtin_method():
+    assert {"raw-ins", "oracle", "ekf", "ekf-sf", "ridge", "convnet-shallow", "convnet-medium",
+            "convnet-deep"} <= set(ib.available_methods())  # fmt: skip
+    with pytest.raises(ValueError, match=r"method = 'nope': not registered; registered .*raw-ins"):
+        ib.make_method("nope")
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "insbench", *args], capture_output=True, text=True)
+
+
+def test_cli_run_json():
+    out = _cli("run", "--method", "raw-ins,oracle", "--duration-s", "60", "--json")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert set(res) == {"raw-ins", "oracle"}
+    assert res["oracle"]["reference"] and res["raw-ins"]["rmse_3d"] > res["oracle"]["rmse_3d"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--method", "nope"], "method = 'nope': not registered; registered methods are"),
+        (["--method", "raw-ins", "--split", "random"], "split = 'random': allowed values"),
+        (["--method", "raw-ins", "--train-fraction", "1.5"], "train_fraction = 1.5: must lie in"),
+        (["--method", "raw-ins", "--train-fraction", "0"], "train_fraction = 0.0: must lie in"),
+        (["--method", "raw-ins", "--duration-s", "-3"], "duration_s = -3.0"),
+        (["--method", "raw-ins", "--grade", "navy"], "grade = 'navy'"),
+    ],
+)
+def test_cli_run_bad_input_exits_2_with_one_message(args, message):
+    out = _cli("run", *args)
+    assert out.returncode == 2
+    assert message in out.stderr and out.stderr.count("\n") == 1 and out.stdout == ""
