@@ -1,0 +1,196 @@
+"""The harness end to end: the smoke suite, resume, Dask, failures, bad suite files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import insbench as ib
+from insbench.config import load_suite, parse_suite
+from insbench.metrics import METRICS
+from insbench.runner import result_path, run_suite
+
+BOARD_COLUMNS = (
+    "protocol family grade split leaky method n_runs n_failed rmse_e rmse_n rmse_u rmse_avg3 "
+    "rmse_3d_mean rmse_3d_median rmse_3d_std rmse_3d_ci95_lo rmse_3d_ci95_hi final_error_median "
+    "max_error_median drift_pct_median improvement_vs_raw_pct win_rate_vs_ekf p_value_vs_ekf "
+    "below_floor train_s_median predict_s_median params rank"
+).split()
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "insbench", *args], capture_output=True, text=True, cwd=cwd
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    root = tmp_path_factory.mktemp("results")
+    out = _cli("suite", "smoke", "--out", str(root), "--jobs", "2", "--no-progress")
+    assert out.returncode == 0, out.stdout + out.stderr
+    (run_dir,) = (root / "smoke").iterdir()
+    return run_dir, out.stdout
+
+
+def test_smoke_leaderboard(smoke):
+    run_dir, stdout = smoke
+    suite = load_suite("smoke")
+    methods = set(suite.scenarios[0][1])
+    board = pd.read_csv(run_dir / "leaderboard.csv")
+    assert set(BOARD_COLUMNS) <= set(board.columns)
+    runs = pd.read_csv(run_dir / "runs.csv")
+    assert len(runs) == len(suite.expand()) * len(methods)
+    assert (runs.status == "ok").all()
+    for _, group in board.groupby("scenario_id"):
+        assert set(group.method) == methods
+        honest = group[~group.leaky & ~group.reference]
+        if group.leaky.iloc[0]:
+            assert group["rank"].isna().all()
+            continue
+        assert sorted(honest["rank"].astype(int)) == list(range(1, len(honest) + 1))
+        assert group[group.reference]["rank"].isna().all()
+        metric_cols = [
+            c for c in BOARD_COLUMNS if c not in ("win_rate_vs_ekf", "p_value_vs_ekf", "rank")
+        ]
+        assert not honest[metric_cols].isna().any().any()
+        assert (
+            not honest[honest.method != "ekf"][["win_rate_vs_ekf", "p_value_vs_ekf"]]
+            .isna()
+            .any()
+            .any()
+        )
+        # ranked by median rmse_3d
+        ranked = honest.sort_values("rank")
+        assert ranked.rmse_3d_median.is_monotonic_increasing
+    assert "rmse_3d median" in stdout and "LEAKY" in stdout
+
+
+def test_smoke_manifest(smoke):
+    run_dir, _ = smoke
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["seeds"] == [0, 1]
+    assert manifest["versions"]["numpy"] and manifest["machine"]["cpu_count"] >= 1
+    t = manifest["timings"]
+    assert t["simulation_s"] > 0 and t["methods"]["ekf"]["runs"] == 4
+    assert manifest["execution"]["jobs_run"] == 4
+
+
+def test_resume_recomputes_only_the_missing_result(smoke):
+    run_dir, _ = smoke
+    board_before = (run_dir / "leaderboard.csv").read_text()
+    spec = load_suite("smoke").expand()[1]
+    victim = result_path(run_dir, spec, "ekf")
+    others = sorted(p for p in (run_dir / "runs").rglob("*.json") if p != victim)
+    mtimes = {p: p.stat().st_mtime_ns for p in others}
+    victim.unlink()
+    out = _cli(
+        "suite", "smoke", "--out", str(run_dir.parent.parent), "--jobs", "2", "--no-progress"
+    )
+    assert out.returncode == 0, out.stderr
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["execution"]["jobs_run"] == 1 and manifest["execution"]["jobs_skipped"] == 3
+    assert list(manifest["timings"]["methods"]) == ["ekf"]
+    assert victim.exists()
+    assert {p: p.stat().st_mtime_ns for p in others} == mtimes
+    assert (run_dir / "leaderboard.csv").read_text() == board_before
+
+
+SMALL = {
+    "suite": {"name": "small", "seeds": 2},
+    "defaults": {"duration_s": 120.0},
+    "scenario": [{"family": "paper", "grade": "paper",
+                  "methods": ["raw-ins", "oracle", "ekf", "ridge", "convnet-shallow"]}],
+    "methods": {"convnet-shallow": {"window": 16, "max_epochs": 2}, "ridge": {"window": 16}},
+}  # fmt: skip
+
+
+def test_dask_local_cluster_matches_process_pool(tmp_path):
+    suite = parse_suite(SMALL)
+    a = run_suite(suite, tmp_path / "pool", jobs=2, record=False, progress=False)
+    b = run_suite(suite, tmp_path / "dask", jobs=2, scheduler="local", record=False, progress=False)
+    ra = pd.read_csv(a.out_dir / "runs.csv")
+    rb = pd.read_csv(b.out_dir / "runs.csv")
+    assert (ra.status == "ok").all()
+    pd.testing.assert_frame_equal(
+        ra[["method", "seed", *METRICS]], rb[["method", "seed", *METRICS]]
+    )
+
+
+class Exploding(ib.Method):
+    name = "exploding"
+
+    def fit(self, train):
+        raise RuntimeError("injected failure")
+
+
+def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path):
+    ib.register_method("exploding", Exploding)
+    data = {**SMALL, "scenario": [{"family": "paper", "grade": "paper",
+                                   "methods": ["raw-ins", "exploding", "oracle"]}], "methods": {}}  # fmt: skip
+    outcome = run_suite(parse_suite(data), tmp_path, jobs=1, record=False, progress=False)
+    assert sorted(f[2] for f in outcome.failed) == ["exploding", "exploding"]
+    spec = parse_suite(data).expand()[0]
+    res = json.loads(result_path(outcome.out_dir, spec, "exploding").read_text())
+    assert res["status"] == "failed" and "injected failure" in res["error"]
+    runs = pd.read_csv(outcome.out_dir / "runs.csv")
+    assert (runs[runs.method != "exploding"].status == "ok").all()
+    board = pd.read_csv(outcome.out_dir / "leaderboard.csv")
+    assert board.set_index("method").loc["exploding", "n_failed"] == 2
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
+         "suite.colour = 'red': unknown key; allowed keys are description, name, seeds"),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
+         "scenario[0].methods = 'magic': not registered; registered methods are"),
+        ('[suite]\nname="x"\n[[scenario]]\nduration_s="long"\nmethods=["raw-ins"]\n',
+         "scenario[0].duration_s = 'long': must be a number"),
+        ('[suite]\nname="x"\nseeds=0\n[[scenario]]\nmethods=["raw-ins"]\n',
+         "suite.seeds = 0: must be a whole number >= 1"),
+        ('[suite]\nname="x"\n[[scenario]]\nsplit="random"\nmethods=["raw-ins"]\n',
+         "scenario[0]: split = 'random': allowed values are 'temporal', 'interleaved'"),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nwindows=3\n',
+         "methods.ridge.windows = 3: unknown parameter"),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins"\n', "not valid TOML"),
+    ],
+)  # fmt: skip
+def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = _cli("suite", str(path), "--out", str(tmp_path / "results"))
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert message in out.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_unknown_suite_name_lists_available(tmp_path):
+    out = _cli("suite", "nosuch", cwd=tmp_path)
+    assert out.returncode == 2 and "available suites are full, paper, smoke" in out.stderr
+
+
+def test_list_shows_methods_with_parameter_counts():
+    out = _cli("list", "--methods")
+    assert out.returncode == 0
+    counts = {line.split()[0]: line.split()[1] for line in out.stdout.splitlines()[1:]}
+    assert counts["raw-ins"] == "0"
+    assert int(counts["convnet-deep"].replace(",", "")) > int(
+        counts["convnet-shallow"].replace(",", "")
+    )
+
+
+def test_packaged_suites_are_valid():
+    for name in ("smoke", "paper", "full"):
+        suite = load_suite(name)
+        assert suite.expand()
+    full = load_suite("full")
+    assert {sc.grade for sc, _ in full.scenarios} == {"paper", "industrial", "tactical"}
+    assert {sc.family for sc, _ in full.scenarios} == {"land", "air", "paper"}
+    assert np.all([len(m) == 8 for _, m in full.scenarios])
+    assert Path("suites").resolve() == (Path(ib.__file__).parent / "suites").resolve()
