@@ -130,8 +130,8 @@ class Exploding(ib.Method):
 
 def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path):
     ib.register_method("exploding", Exploding)
-    data = {**SMALL, "scenario": [{"family": "paper", "grade": "paper",
-                                   "methods": ["raw-ins", "exploding", "oracle"]}], "methods": {}}  # fmt: skip
+    methods = ["raw-ins", "exploding", "oracle"]
+    data = {**SMALL, "scenario": [{"family": "paper", "methods": methods}], "methods": {}}
     outcome = run_suite(parse_suite(data), tmp_path, jobs=1, record=False, progress=False)
     assert sorted(f[2] for f in outcome.failed) == ["exploding", "exploding"]
     spec = parse_suite(data).expand()[0]
