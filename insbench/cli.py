@@ -133,6 +133,8 @@ def _cmd_suite(args):
     )
     print(f"leaderboard: {outcome.out_dir / 'leaderboard.csv'}")
     print(f"report:      {outcome.out_dir / 'report.md'}")
+    for sid, seed, tb in outcome.record_errors:
+        print(f"recording failed for {sid} seed {seed}: {tb.strip().splitlines()[-1]}")
     for sid, seed, method in outcome.failed:
         print(
             f"FAILED: {method} on {sid} seed {seed} (traceback in runs/{sid}/{seed}/{method}.json)"

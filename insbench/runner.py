@@ -40,6 +40,7 @@ class Outcome:
     jobs_skipped: int
     failed: list  # (scenario_id, seed, method)
     wall_s: float
+    record_errors: list  # (scenario_id, seed, traceback) of recordings that could not be written
 
 
 def results_dir(suite, out_root="results"):
@@ -116,11 +117,12 @@ def _write_tracks(path, run, results):
         )
 
 
-def execute(spec, out_dir, methods, n_threads=1, record=True):
+def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
     """Compute the given methods of one run and write their results; returns a summary.
 
     Never raises: a failure outside a method (simulation, writing) marks every method of the
-    run failed with the traceback, and the suite goes on.
+    run failed with the traceback, and the suite goes on. A failed recording is reported in
+    the summary and leaves the results standing.
     """
     out_dir = Path(out_dir)
     summary = {"scenario_id": spec.scenario_id, "seed": spec.seed, "methods": {}}
@@ -137,7 +139,10 @@ def execute(spec, out_dir, methods, n_threads=1, record=True):
         if record:
             from .recording import record_run
 
-            record_run(recording_path(out_dir, spec), run, results, spec)
+            try:
+                record_run(recording_path(out_dir, spec), run, results, spec, suite)
+            except Exception:
+                summary["record_error"] = traceback.format_exc()
         t4 = time.perf_counter()
         summary.update(sim_s=t1 - t0, methods_s=t2 - t1, write_s=t3 - t2, record_s=t4 - t3)
         summary["methods"] = {m: {"status": r.status, **r.timing} for m, r in results.items()}
@@ -234,8 +239,8 @@ def run_suite(
     n_threads = threads_per_job(n_workers)
     specs = suite.expand()
     todo = [(s, pending(out_dir, s, fresh)) for s in specs]
-    job_list = [(s, str(out_dir), m, n_threads, record) for s, m in todo if m]
-    summaries, failed = [], []
+    job_list = [(s, str(out_dir), m, n_threads, record, suite.name) for s, m in todo if m]
+    summaries, failed, record_errors = [], [], []
     pool = (
         _dask_pool(job_list, n_workers, scheduler)
         if scheduler
@@ -249,13 +254,15 @@ def run_suite(
             for m, r in summary["methods"].items()
             if r["status"] != "ok"
         ]
+        if "record_error" in summary:
+            record_errors.append([summary["scenario_id"], summary["seed"], summary["record_error"]])
         bar.update(1)
         bar.set_postfix(failed=len(failed), refresh=False)
     bar.close()
     t_runs = time.perf_counter()
     write_tables(out_dir, specs)
     outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
-                      time.perf_counter() - t_start)  # fmt: skip
+                      time.perf_counter() - t_start, record_errors)  # fmt: skip
     write_json(
         out_dir / "manifest.json",
         _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, t_runs - t_start),
@@ -271,7 +278,8 @@ def _progress(total, enabled):
                 dynamic_ncols=True)  # fmt: skip
 
 
-def _versions():
+def package_versions():
+    """Versions of Python and the packages a result depends on."""
     out = {"python": platform.python_version()}
     for pkg in ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy"):
         try:
@@ -307,7 +315,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
     return {
         "suite": suite.to_dict(),
         "seeds": list(suite.seeds),
-        "versions": _versions(),
+        "versions": package_versions(),
         "git_commit": _git_commit(),
         "machine": {
             "platform": platform.platform(),
@@ -321,6 +329,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
             "jobs_run": outcome.jobs_run,
             "jobs_skipped": outcome.jobs_skipped,
             "failed": [list(f) for f in outcome.failed],
+            "recording_errors": outcome.record_errors,
         },
         "timings": {
             "wall_s": outcome.wall_s,

@@ -64,11 +64,24 @@ class Scenario:
                 f"position_rate_hz = {self.position_rate_hz}: must divide imu_rate_hz = "
                 f"{self.imu_rate_hz} into a whole number of samples"
             )
-        if int(self.duration_s * self.position_rate_hz) < 4:
+        n = self.n_epochs
+        n_train = int(round(self.train_fraction * n))
+        if n < 4 or not 1 <= n_train < n:
             raise InputError(
-                f"duration_s = {self.duration_s}: gives fewer than 4 position epochs at "
-                f"{self.position_rate_hz} Hz"
+                f"duration_s = {self.duration_s}: gives {n} position epochs at "
+                f"{self.position_rate_hz} Hz, {n_train} of them training with train_fraction = "
+                f"{self.train_fraction}; at least 4 epochs and one each side of the split needed"
             )
+
+    @property
+    def n_epochs(self):
+        """Position epochs of a run: one per 1/position_rate_hz after the start."""
+        return int(round(self.duration_s * self.imu_rate_hz)) // self.step
+
+    @property
+    def step(self):
+        """IMU samples per position epoch."""
+        return int(round(self.imu_rate_hz / self.position_rate_hz))
 
     @property
     def leaky(self):
@@ -131,10 +144,13 @@ class Run:
 def build_run(scenario, seed):
     """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split."""
     sc = scenario
-    traj = make_trajectory(sc.family, sc.duration_s, sc.imu_rate_hz, seed)
-    meas = corrupt(ideal_imu(traj), sc.grade, seed, terms=sc.terms)
-    step = int(round(sc.imu_rate_hz / sc.position_rate_hz))
-    epochs = np.arange(step, len(traj), step)
+    grade = get_grade(sc.grade)
+    # Table 3's warm-up: the IMU is powered and left still before the vehicle moves.
+    traj = make_trajectory(
+        sc.family, sc.duration_s, sc.imu_rate_hz, seed, stationary_s=grade.warmup_s
+    )
+    meas = corrupt(ideal_imu(traj), grade, seed, terms=sc.terms)
+    epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
     n = len(epochs)
     if sc.split == "temporal":

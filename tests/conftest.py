@@ -4,3 +4,5 @@ import os
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 os.environ.setdefault("RERUN_DISABLE_ANALYTICS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The rerun CLI and viewer ignore RERUN_ANALYTICS; their analytics stay off only under CI.
+os.environ.setdefault("CI", "1")

@@ -82,7 +82,7 @@ def test_smoke_manifest(smoke):
 
 def test_resume_recomputes_only_the_missing_result(smoke):
     run_dir, _ = smoke
-    board_before = (run_dir / "leaderboard.csv").read_text()
+    board_before = _without_timings(pd.read_csv(run_dir / "leaderboard.csv"))
     spec = load_suite("smoke").expand()[1]
     victim = result_path(run_dir, spec, "ekf")
     others = sorted(p for p in (run_dir / "runs").rglob("*.json") if p != victim)
@@ -97,7 +97,12 @@ def test_resume_recomputes_only_the_missing_result(smoke):
     assert list(manifest["timings"]["methods"]) == ["ekf"]
     assert victim.exists()
     assert {p: p.stat().st_mtime_ns for p in others} == mtimes
-    assert (run_dir / "leaderboard.csv").read_text() == board_before
+    after = _without_timings(pd.read_csv(run_dir / "leaderboard.csv"))
+    pd.testing.assert_frame_equal(after, board_before)
+
+
+def _without_timings(board):
+    return board.drop(columns=["train_s_median", "predict_s_median"])
 
 
 SMALL = {

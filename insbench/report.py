@@ -1,0 +1,569 @@
+"""The report of a suite: ``report.md`` and ``figures/*.png`` from its results folder.
+
+Per scenario group (scenario_id) it writes the leaderboard table, the analogues of the seed
+paper's Tables 4 and 5 when ConvNets ran, and these figures:
+
+- Figures 8-10: east, north and up against time for one seed (the lowest with positions on
+  disk), with a zoom on the start of the scored span;
+- Figure 11: the 2-D and 3-D trajectories of that seed, framed on the reference;
+- error growth: the 3-D error over the scored span, median and 10-90 % band over seeds;
+- the distribution of rmse_3d over seeds per method;
+- the Table 5 analogue: training time, parameters and rmse_avg3 per ConvNet depth.
+
+Colours follow the paper (reference red, shallow blue, medium green, deep magenta); every other
+method gets a neutral colour and its own line style. Figures are drawn with matplotlib's
+object API on an Agg canvas, so no display or global backend is involved.
+"""
+
+import json
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from .atomic import atomic_path, write_text
+from .validation import InputError
+
+REFERENCE_COLOR = "red"
+GNSS_COLOR = "#f4a582"
+RAW_INS = "raw-ins"
+CONVNETS = ("convnet-shallow", "convnet-medium", "convnet-deep")
+# (colour, line style) of the methods insbench ships; the three depths keep the paper's colours.
+_STYLES = {
+    "raw-ins": ("black", "-"),
+    "oracle": ("#8c564b", ":"),
+    "ekf": ("#555555", "--"),
+    "ekf-sf": ("#8a8a8a", "-."),
+    "ridge": ("#a6761d", "--"),
+    "convnet-shallow": ("blue", "-"),
+    "convnet-medium": ("green", "-"),
+    "convnet-deep": ("magenta", "-"),
+}
+_NEUTRAL = (("#6b6b47", "-."), ("#7a5c58", ":"), ("#4f5d6b", "--"), ("#9c8f7a", "-"))
+# The seed paper's numbers (one 3000 s run of its Table 3 IMU), shown beside ours.
+PAPER_TABLE4 = {  # RMSE east, north, up, m
+    "convnet-shallow": (23.63, 22.10, 81.50),
+    "convnet-medium": (5.08, 6.93, 66.47),
+    "convnet-deep": (2.39, 6.31, 14.10),
+}
+PAPER_TABLE5 = {"convnet-shallow": 42.41, "convnet-medium": 26.16, "convnet-deep": 7.60}
+ARCHITECTURE = {
+    "convnet-shallow": "2 conv + 2 pool + 1 FC",
+    "convnet-medium": "4 conv + 2 pool + 2 FC",
+    "convnet-deep": "8 conv + 4 pool + 3 FC",
+}
+AXES = ("east", "north", "up")
+_DPI = 110
+_ZOOM_FRACTION = 0.1  # of the scored span, from its start: where the methods part ways
+_MIN_ZOOM_EPOCHS = 20
+
+
+def method_style(name):
+    """(colour, line style) of a method; unknown methods get a stable neutral pair."""
+    if name in _STYLES:
+        return _STYLES[name]
+    return _NEUTRAL[zlib.crc32(name.encode()) % len(_NEUTRAL)]
+
+
+def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu):
+    """{name: (epoch indices, ENU (K, 3))} of the curves drawn per method.
+
+    raw-ins is the free INS itself, so it is drawn from the free-INS positions over the whole
+    run (whether or not it was scored); every other method at the scored epochs it estimated.
+    """
+    out = {RAW_INS: (np.arange(n_epochs), np.asarray(ins_enu, dtype=float))}
+    out.update(
+        (name, (np.asarray(test_idx), np.asarray(enu, dtype=float)))
+        for name, enu in method_enu.items()
+        if name != RAW_INS
+    )
+    return out
+
+
+def at_scored(idx, enu, test_idx):
+    """The rows of positions enu (at epoch indices idx) that fall on the scored epochs."""
+    return enu[np.searchsorted(idx, test_idx)]
+
+
+class _Track:
+    """The positions of one run (tracks/<scenario>/<seed>.npz) and the curves drawn from it."""
+
+    def __init__(self, path):
+        with np.load(path) as z:
+            self.seed = int(path.stem)
+            self.t = z["t"]
+            self.truth = z["truth_enu"]
+            self.train_idx = z["train_idx"]
+            self.test_idx = z["test_idx"]
+            methods = {k[len("enu__") :]: z[k] for k in z.files if k.startswith("enu__")}
+            self.estimates = drawn_estimates(len(self.t), self.test_idx, z["ins_enu"], methods)
+
+    @property
+    def temporal(self):
+        """True when every scored epoch follows every training epoch."""
+        return self.train_idx.max() < self.test_idx.min()
+
+    def scored_error(self, name):
+        """3-D error norm (M,) of a method at the scored epochs, or None if it has no estimate."""
+        if name not in self.estimates:
+            return None
+        est = at_scored(*self.estimates[name], self.test_idx)
+        return np.linalg.norm(est - self.truth[self.test_idx], axis=1)
+
+    def rmse_3d(self, name):
+        return float(np.sqrt(np.mean(self.scored_error(name) ** 2)))
+
+
+def _order(names):
+    """Methods in drawing order: shipped methods in palette order, then the rest by name."""
+    known = [m for m in _STYLES if m in names]
+    return known + sorted(set(names) - set(known))
+
+
+def _line(ax, x, y, name, label=None):
+    color, style = method_style(name)
+    ax.plot(x, y, color=color, linestyle=style, linewidth=1.2, label=label or name)
+
+
+def _reference_line(ax, x, y):
+    ax.plot(x, y, color=REFERENCE_COLOR, linewidth=2.0, label="reference")
+
+
+def _mark_split(ax, track):
+    """Shade the scored span; returns a note for the title where the split has no span."""
+    if not track.temporal:
+        return " (interleaved split: every other epoch scored)"
+    t = track.t[track.test_idx]
+    ax.axvspan(t[0], t[-1], color="0.92", zorder=0, label="scored span")
+    return ""
+
+
+def _new_figure(width, height):
+    return Figure(figsize=(width, height), dpi=_DPI, layout="constrained")
+
+
+def _save(fig, path):
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
+
+
+def _zoom_window(track):
+    """(t_start, t_end) of the zoom: a tenth of the scored span from its start, with a little
+    of the training span before it, where the estimates part from the reference."""
+    scored = track.t[track.test_idx]
+    span = max(_ZOOM_FRACTION * (scored[-1] - scored[0]), _MIN_ZOOM_EPOCHS * np.diff(track.t)[0])
+    return max(scored[0] - 0.25 * span, track.t[0]), min(scored[0] + span, track.t[-1])
+
+
+def component_figure(track, axis):
+    """Figures 8-10: one ENU component against time, the whole run and a zoom.
+
+    Parameters
+    ----------
+    track : _Track
+    axis : int
+        0 east, 1 north, 2 up.
+    """
+    fig = _new_figure(11, 7.5)
+    full, zoom = fig.subplots(2, 1)
+    name = AXES[axis]
+    t0, t1 = _zoom_window(track)
+    for ax in (full, zoom):
+        note = _mark_split(ax, track)
+        _reference_line(ax, track.t, track.truth[:, axis])
+        for m in _order(track.estimates):
+            idx, enu = track.estimates[m]
+            _line(ax, track.t[idx], enu[:, axis], m)
+        ax.set_xlabel("time since start (s)")
+        ax.set_ylabel(f"{name} (m)")
+        ax.grid(alpha=0.3)
+    ref = track.truth[(track.t >= t0) & (track.t <= t1), axis]
+    pad = max(0.5 * float(np.ptp(ref)), 20.0)
+    zoom.set_xlim(t0, t1)
+    zoom.set_ylim(ref.min() - pad, ref.max() + pad)
+    full.set_title(f"(a) {name} position, seed {track.seed}{note}")
+    zoom.set_title(f"(b) zoom: {t0:.0f}-{t1:.0f} s (curves off the scale leave the frame)")
+    full.legend(loc="best", fontsize="small", ncol=2)
+    return fig
+
+
+def _framed(enu, lo, hi):
+    """Positions with the points outside the box [lo, hi] blanked, so lines stop at the frame."""
+    out = np.array(enu, dtype=float)
+    out[np.any((out < lo) | (out > hi), axis=1)] = np.nan
+    return out
+
+
+def trajectory_figure(track):
+    """Figure 11: (a) the 2-D (east, north) and (b) the 3-D trajectories, framed on the truth."""
+    fig = _new_figure(13, 6)
+    ax2 = fig.add_subplot(1, 2, 1)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    lo, hi = track.truth.min(axis=0), track.truth.max(axis=0)
+    margin = np.maximum(0.25 * (hi - lo), 50.0)  # per axis: heights span far less than E, N
+    lo, hi = lo - margin, hi + margin
+    curves = [("reference", track.truth, REFERENCE_COLOR, "-", 2.0)]
+    for m in _order(track.estimates):
+        label = f"{m} (scored RMSE 3-D {_fmt_m(track.rmse_3d(m))} m)"
+        curves.append((label, _framed(track.estimates[m][1], lo, hi), *method_style(m), 1.2))
+    for ax, dims in ((ax2, 2), (ax3, 3)):
+        for label, enu, color, style, width in curves:
+            ax.plot(*enu[:, :dims].T, color=color, linestyle=style, linewidth=width, label=label)
+        for k, name in enumerate(AXES[:dims]):
+            getattr(ax, f"set_{'xyz'[k]}lim")(lo[k], hi[k])
+            getattr(ax, f"set_{'xyz'[k]}label")(f"{name} (m)")
+    ax2.set_aspect("equal", adjustable="box")
+    ax2.grid(alpha=0.3)
+    ax2.set_title(f"(a) 2-D trajectory, seed {track.seed}")
+    ax3.set_title("(b) 3-D trajectory")
+    ax3.set_box_aspect(None, zoom=0.85)  # leaves room for the axis labels
+    fig.legend(
+        *ax2.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize="small"
+    )
+    return fig
+
+
+def error_growth_figure(tracks):
+    """3-D position error over the scored span: median and 10-90 % band over seeds, log scale."""
+    fig = _new_figure(11, 6)
+    ax = fig.subplots()
+    ref = tracks[0]
+    t = ref.t[ref.test_idx]
+    names = _order({m for tr in tracks for m in tr.estimates})
+    for m in names:
+        errs = np.array([e for tr in tracks if (e := tr.scored_error(m)) is not None])
+        lo, med, hi = np.percentile(errs, [10, 50, 90], axis=0)
+        color, _ = method_style(m)
+        _line(ax, t, med, m, label=f"{m} (median of {_seeds(len(errs))})")
+        ax.fill_between(t, lo, hi, color=color, alpha=0.15, linewidth=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("time since start of the run (s)")
+    ax.set_ylabel("3-D position error (m)")
+    ax.set_title("error growth over the scored span (band: 10-90 % of seeds)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def rmse_distribution_figure(runs, leaky):
+    """rmse_3d over seeds per method: box plot with the seeds as points, log scale."""
+    ok = runs[runs.status == "ok"]
+    medians = ok.groupby("method").rmse_3d.median().sort_values(ascending=False)
+    names = list(medians.index)
+    fig = _new_figure(10, 1.2 + 0.55 * len(names))
+    ax = fig.subplots()
+    data = [ok[ok.method == m].rmse_3d.to_numpy() for m in names]
+    ax.boxplot(
+        data, orientation="horizontal", widths=0.6, showfliers=False, medianprops={"color": "black"}
+    )
+    gen = np.random.default_rng(0)  # fixed jitter: the same results draw the same figure
+    for i, (m, x) in enumerate(zip(names, data, strict=True), start=1):
+        color, _ = method_style(m)
+        ax.scatter(x, i + gen.uniform(-0.18, 0.18, len(x)), s=14, color=color, alpha=0.8, zorder=3)
+    reference = set(ok[ok.reference.astype(bool)].method)
+    ax.set_yticks(
+        range(1, len(names) + 1),
+        [
+            f"{m}{' (reference)' if m in reference else ''}, n={len(x)}"
+            for m, x in zip(names, data, strict=True)
+        ],
+    )
+    ax.set_xscale("log")
+    ax.set_xlabel("rmse_3d over the scored span (m)")
+    ax.set_title("rmse_3d per seed" + (" - LEAKY split, not ranked" if leaky else ""))
+    ax.grid(alpha=0.3, axis="x", which="both")
+    return fig
+
+
+def depth_figure(board):
+    """Table 5 analogue: training time, parameters and rmse_avg3 per ConvNet depth."""
+    rows = board.set_index("method")
+    depths = [m for m in CONVNETS if m in rows.index]
+    fig = _new_figure(12, 4.2)
+    axes = fig.subplots(1, 3)
+    colors = [method_style(m)[0] for m in depths]
+    labels = [m.removeprefix("convnet-") for m in depths]
+    panels = (  # parameters and errors span decades, training times do not
+        ("train_s_median", "training time, median (s)", "linear"),
+        ("params", "learned parameters", "log"),
+        ("rmse_avg3", "rmse_avg3, median (m)", "log"),
+    )
+    for ax, (col, ylabel, scale) in zip(axes, panels, strict=True):
+        ax.bar(labels, rows.loc[depths, col].to_numpy(dtype=float), color=colors)
+        ax.set_xlabel("ConvNet depth")
+        ax.set_ylabel(ylabel)
+        ax.set_yscale(scale)
+        ax.grid(alpha=0.3, axis="y", which="both")
+    rmse_ax = axes[2]
+    rmse_ax.plot(labels, [PAPER_TABLE5[m] for m in depths], "kD", label="paper, Table 5")
+    for m in ("raw-ins", "ekf"):
+        if m in rows.index and np.isfinite(rows.loc[m, "rmse_avg3"]):
+            color, style = method_style(m)
+            rmse_ax.axhline(rows.loc[m, "rmse_avg3"], color=color, linestyle=style, label=m)
+    rmse_ax.legend(fontsize="small")
+    fig.suptitle("ConvNet depth: cost and accuracy (Table 5 analogue)")
+    return fig
+
+
+def _seeds(n):
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
+def _fmt_m(x):
+    """A length in metres for a table: thousands separators when large, 3 digits when small."""
+    if x is None or not np.isfinite(x):
+        return "-"
+    return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+
+def _fmt(x, spec):
+    return "-" if x is None or pd.isna(x) else format(x, spec)
+
+
+def _md_table(header, rows):
+    """A markdown table; a '|' inside a cell (an error message, say) is escaped."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _flags(r):
+    flags = []
+    if r.reference:
+        flags.append("reference (not ranked)")
+    if r.leaky:
+        flags.append("leaky (not ranked)")
+    if r.below_floor > 0:
+        flags.append(f"**below floor in {int(r.below_floor)} runs**")
+    if r.n_failed:
+        flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed")
+    return ", ".join(flags)
+
+
+def leaderboard_table(group):
+    """The markdown leaderboard of one scenario group (rows as in leaderboard.csv)."""
+    header = [
+        "rank",
+        "method",
+        "rmse_3d median [95 % CI] (m)",
+        "rmse_avg3 (m)",
+        "E / N / U (m)",
+        "vs raw-ins %",
+        "win vs ekf",
+        "p vs ekf",
+        "params",
+        "train s",
+        "flags",
+    ]
+    rows = []
+    for r in group.itertuples():
+        ci = (
+            f"{_fmt_m(r.rmse_3d_median)} [{_fmt_m(r.rmse_3d_ci95_lo)}, {_fmt_m(r.rmse_3d_ci95_hi)}]"
+        )
+        rows.append(
+            [
+                _fmt(r.rank, ".0f"),
+                f"`{r.method}`",
+                ci,
+                _fmt_m(r.rmse_avg3),
+                " / ".join(_fmt_m(v) for v in (r.rmse_e, r.rmse_n, r.rmse_u)),
+                _fmt(r.improvement_vs_raw_pct, ".1f"),
+                _fmt(r.win_rate_vs_ekf, ".2f"),
+                _fmt(r.p_value_vs_ekf, ".3g"),
+                f"{int(r.params):,}",
+                _fmt(r.train_s_median, ".2f"),
+                _flags(r),
+            ]
+        )
+    return _md_table(header, rows)
+
+
+def paper_tables(group):
+    """Tables 4 and 5 of the paper beside ours, for the ConvNet depths present in the group."""
+    rows = group.set_index("method")
+    depths = [m for m in CONVNETS if m in rows.index]
+    t4 = [
+        [
+            f"`{m}`",
+            *(
+                f"{_fmt_m(rows.loc[m, f'rmse_{a}'])} ({p:g})"
+                for a, p in zip("enu", PAPER_TABLE4[m], strict=True)
+            ),
+        ]
+        for m in depths
+    ]
+    t5 = [
+        [
+            f"`{m}`",
+            ARCHITECTURE[m],
+            f"{int(rows.loc[m, 'params']):,}",
+            _fmt(rows.loc[m, "train_s_median"], ".2f"),
+            _fmt_m(rows.loc[m, "rmse_avg3"]),
+            f"{PAPER_TABLE5[m]:g}",
+        ]
+        for m in depths
+    ]
+    return (
+        "Table 4 analogue: median RMSE over seeds, paper's value in brackets.\n\n"
+        + _md_table(["method", "east (m)", "north (m)", "up (m)"], t4)
+        + "\n\nTable 5 analogue (training time: median over seeds, wall clock).\n\n"
+        + _md_table(
+            [
+                "method",
+                "architecture",
+                "parameters",
+                "training s",
+                "rmse_avg3 (m)",
+                "paper rmse_avg3 (m)",
+            ],
+            t5,
+        )
+    )
+
+
+def _load_tracks(out_dir, sid):
+    paths = sorted((out_dir / "tracks" / sid).glob("*.npz"), key=lambda p: int(p.stem))
+    return [_Track(p) for p in paths]
+
+
+def _figures(out_dir, sid, group, runs, leaky):
+    """Draw and save the figures of one scenario group; yields (caption, relative path) or, for
+    what cannot be drawn, (note, None)."""
+
+    def save(stem, fig):
+        rel = Path("figures") / f"{sid}__{stem}.png"
+        _save(fig, out_dir / rel)
+        return rel.as_posix()
+
+    tracks = _load_tracks(out_dir, sid)
+    if tracks:
+        shown = tracks[0]
+        for axis, (num, name) in enumerate(zip((8, 9, 10), AXES, strict=True)):
+            yield (
+                f"Figure {num} analogue: {name} against time, seed {shown.seed}",
+                save(f"fig{num:02d}_{name}", component_figure(shown, axis)),
+            )
+        yield (
+            f"Figure 11 analogue: trajectories, seed {shown.seed}",
+            save("fig11_trajectory", trajectory_figure(shown)),
+        )
+        yield (
+            f"Error growth over {_seeds(len(tracks))}",
+            save("error_growth", error_growth_figure(tracks)),
+        )
+    else:
+        yield f"No positions under `tracks/{sid}/`: trajectory figures skipped.", None
+    mine = None if runs is None else runs[(runs.scenario_id == sid) & (runs.status == "ok")]
+    if mine is not None and len(mine):
+        yield "rmse_3d per seed", save("rmse_distribution", rmse_distribution_figure(mine, leaky))
+    if any(m in set(group.method) for m in CONVNETS):
+        yield "Table 5 analogue", save("table5_depth", depth_figure(group))
+
+
+def _scenario_section(out_dir, sid, group, runs):
+    """Markdown of one scenario group; writes its figures."""
+    first = group.iloc[0]
+    leaky = bool(first.leaky)
+    head = f"## {first.family} / {first.grade} / {first.split}, {first.duration_s:g} s"
+    parts = [head + (" - LEAKY split, not ranked" if leaky else ""), f"Scenario `{sid}`."]
+    parts += ["### Leaderboard", leaderboard_table(group)]
+    if any(m in set(group.method) for m in CONVNETS):
+        parts += ["### The paper's tables", paper_tables(group)]
+    parts.append("### Figures")
+    for caption, rel in _figures(out_dir, sid, group, runs, leaky):
+        parts.append(caption if rel is None else f"![{caption}]({rel})\n\n*{caption}.*")
+    recs = sorted((out_dir / "recordings" / sid).glob("*.rrd"), key=lambda p: int(p.stem))
+    if recs:
+        parts.append(
+            "### Recordings\n\nOpen one with `rerun FILE` (or "
+            "`python -m insbench view RESULTS_DIR --scenario S --seed N`):"
+        )
+        parts.append(
+            "\n".join(f"- seed {p.stem}: `{p.relative_to(out_dir).as_posix()}`" for p in recs)
+        )
+    return "\n\n".join(parts)
+
+
+def _header(out_dir, manifest):
+    if manifest is None:
+        return (
+            f"# insbench report: `{out_dir}`\n\nNo manifest.json in this folder: suite "
+            "configuration, versions and timings are unknown."
+        )
+    suite, ex, tm = manifest["suite"], manifest["execution"], manifest["timings"]
+    versions = ", ".join(f"{k} {v}" for k, v in manifest["versions"].items() if v)
+    lines = [
+        f"# insbench report: suite `{suite['name']}`",
+        suite.get("description") or "",
+        f"- results: `{out_dir}`; suite file: `{suite.get('source', '')}`",
+        f"- seeds: {', '.join(map(str, manifest['seeds']))}",
+        f"- git commit: `{manifest.get('git_commit') or 'unknown'}`",
+        f"- versions: {versions}",
+        f"- machine: {manifest['machine']['platform']}, {manifest['machine']['cpu_count']} cores; "
+        f"{ex['workers']} workers x {ex['threads_per_job']} threads ({ex['scheduler']})",
+        f"- this invocation: {ex['jobs_run']} runs computed, {ex['jobs_skipped']} reused, "
+        f"{len(ex['failed'])} method results failed, {tm['wall_s']:.1f} s wall",
+    ]
+    return "\n".join(line for line in lines if line)
+
+
+_READING = """\
+How to read the tables: errors are estimate minus truth over the scored epochs, in metres.
+`rmse_avg3` is the paper's "RMSE average over 3D" (mean of the east, north and up RMSEs);
+`rmse_3d` is the RMSE of the 3-D error norm; medians and bootstrap 95 % intervals are over
+seeds. Rank is by median `rmse_3d` among honest rows only: reference rows (privileged, e.g. the
+noise-only `oracle`) and leaky rows (interleaved split) are shown but never ranked. "Below
+floor" counts runs where a method beat the oracle of the same run, which a method without
+aiding over the scored span cannot do honestly. `win vs ekf` is the share of seeds on which a
+method's `rmse_3d` is below the EKF's; `p vs ekf` is the Wilcoxon signed-rank p-value."""
+
+
+def _failures(runs):
+    bad = runs[runs.status != "ok"]
+    if bad.empty:
+        return ""
+    rows = [
+        [r.scenario_id, r.seed, f"`{r.method}`", r.status, "" if pd.isna(r.error) else r.error]
+        for r in bad.itertuples()
+    ]
+    return "## Failed runs\n\nTracebacks are in `runs/<scenario>/<seed>/<method>.json`.\n\n" + (
+        _md_table(["scenario", "seed", "method", "status", "last line of the error"], rows)
+    )
+
+
+def write_report(out_dir):
+    """Write ``report.md`` and ``figures/*.png`` of a suite's results folder.
+
+    Parameters
+    ----------
+    out_dir : path
+        Results folder with ``leaderboard.csv`` (required), ``runs.csv``, ``manifest.json`` and
+        ``tracks/`` (each optional: what is missing is skipped and said so in the report).
+
+    Returns
+    -------
+    pathlib.Path
+        The report.md written.
+    """
+    out_dir = Path(out_dir)
+    board_path = out_dir / "leaderboard.csv"
+    if not board_path.is_file():
+        raise InputError(f"RESULTS_DIR = {str(out_dir)!r}: no leaderboard.csv there")
+    board = pd.read_csv(board_path)
+    runs_path = out_dir / "runs.csv"
+    runs = pd.read_csv(runs_path) if runs_path.is_file() else None
+    manifest_path = out_dir / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+    parts = [_header(out_dir, manifest), _READING]
+    if runs is None:
+        parts.append("No runs.csv in this folder: per-seed distributions skipped.")
+    for sid, group in board.groupby("scenario_id", sort=True):
+        parts.append(_scenario_section(out_dir, sid, group, runs))
+    if runs is not None:
+        parts.append(_failures(runs))
+    report = out_dir / "report.md"
+    write_text(report, "\n\n".join(p for p in parts if p) + "\n")
+    return report
