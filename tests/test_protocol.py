@@ -70,6 +70,16 @@ def test_raw_ins_and_oracle(run):
     assert exact.metrics["rmse_3d"] < 1e-5
 
 
+def test_last_fix_holds_the_latest_training_fix(run):
+    res = evaluate(run, ["last-fix"])["last-fix"]
+    last = run.fixes.enu[run.train_idx[-1]]
+    np.testing.assert_array_equal(res.enu, np.tile(last, (len(run.test_idx), 1)))
+    interleaved = ib.build_run(ib.Scenario(duration_s=20.0, split="interleaved"), 0)
+    est = evaluate(interleaved, ["last-fix"])["last-fix"].enu
+    # test epoch 2k+2 s holds the fix of 2k+1 s
+    np.testing.assert_array_equal(est, interleaved.fixes.enu[interleaved.train_idx])
+
+
 def test_oracle_refuses_without_privileged_block(run):
     _, test = run.episodes()
     with pytest.raises(ValueError, match="privileged"):
@@ -90,7 +100,7 @@ def test_failing_method_is_recorded_not_raised(run):
 
 
 def test_registry_lists_every_builtin_method():
-    assert {"raw-ins", "oracle", "ekf", "ekf-sf", "ridge", "convnet-shallow", "convnet-medium",
+    assert {"raw-ins", "oracle", "last-fix", "ekf", "ekf-sf", "ridge", "convnet-shallow", "convnet-medium",
             "convnet-deep"} <= set(ib.available_methods())  # fmt: skip
     with pytest.raises(ValueError, match=r"method = 'nope': not registered; registered .*raw-ins"):
         ib.make_method("nope")

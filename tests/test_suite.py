@@ -197,5 +197,5 @@ def test_packaged_suites_are_valid():
     full = load_suite("full")
     assert {sc.grade for sc, _ in full.scenarios} == {"paper", "industrial", "tactical"}
     assert {sc.family for sc, _ in full.scenarios} == {"land", "air", "paper"}
-    assert np.all([len(m) == 8 for _, m in full.scenarios])
+    assert np.all([len(m) == 9 for _, m in full.scenarios])
     assert Path("suites").resolve() == (Path(ib.__file__).parent / "suites").resolve()
