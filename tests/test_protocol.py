@@ -100,8 +100,8 @@ def test_failing_method_is_recorded_not_raised(run):
 
 
 def test_registry_lists_every_builtin_method():
-    assert {"raw-ins", "oracle", "last-fix", "ekf", "ekf-sf", "ridge", "convnet-shallow", "convnet-medium",
-            "convnet-deep"} <= set(ib.available_methods())  # fmt: skip
+    builtin = "raw-ins oracle last-fix ekf ekf-sf ridge convnet-shallow convnet-medium convnet-deep"
+    assert set(builtin.split()) <= set(ib.available_methods())
     with pytest.raises(ValueError, match=r"method = 'nope': not registered; registered .*raw-ins"):
         ib.make_method("nope")
 

@@ -1,0 +1,388 @@
+"""The seed paper's three ConvNet depths (its Table 2) as 1-D convolutions over time, and
+their trainer.
+
+Table 2 gives 3x3 kernels and 2x2 pools, the layout of an image. The network's input is a
+window of INS positions: W epochs by 3 ENU axes. A 2x2 pool halves the 3-wide axis
+dimension at the first pool, and the deep net's four pools would need it to be at least 16
+wide; a 3x3 kernel would mix East, North and Up as if they were neighbouring pixels, when
+their order is arbitrary. So the axes are the input channels (every filter sees all three,
+as every filter of an image net sees all colour channels) and kernel 3 and pool 2 run over
+time: the same filter counts, widths, depths and receptive-field growth as Table 2, on the
+one dimension that has neighbours. Table 2's softmax output is for classification; the
+paper outputs positions, so the output layer is linear (3 units) and the loss is the MSE of
+the standardised positions. docs/methods.md lists every other reading of the paper.
+
+The layers run channels-last, (batch, time, channels): a convolution is then one matrix
+product of the K time-shifted copies of its input with a (K C_in, C_out) weight, which on
+this 2-core CPU trains the deep net about 20 % faster than ``nn.Conv1d`` (oneDNN) does.
+It is the same operation with the same parameter count and default initialisation.
+"""
+
+import copy
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from .features import FEATURES, WindowMethod, require_count
+from .validation import InputError, require_choice, require_positive, require_range
+
+KERNEL = 3  # Table 2's "3x3", over time
+POOL = 2  # Table 2's "2x2", over time
+N_AXES = 3  # East, North, Up: the input channels and the outputs
+INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """One column of Table 2: convolution filters grouped by the max-pool that closes each
+    group, then the widths of the hidden fully connected layers."""
+
+    conv_blocks: tuple
+    fc: tuple
+
+    @property
+    def min_window(self):
+        """Shortest window, epochs, that leaves one time step after every pool."""
+        return POOL ** len(self.conv_blocks)
+
+
+ARCHITECTURES = {
+    "shallow": Architecture(conv_blocks=((32,), (64,)), fc=(128,)),
+    "medium": Architecture(conv_blocks=((32, 64), (128, 256)), fc=(512, 256)),
+    "deep": Architecture(
+        conv_blocks=((32, 64), (128, 256), (512, 512), (1024, 1024)), fc=(1024, 512, 256)
+    ),
+}
+
+
+class TimeConv(nn.Linear):
+    """1-D convolution over time, kernel KERNEL, stride 1, zero "same" padding, on
+    channels-last input (batch, time, c_in) -> (batch, time, c_out).
+
+    The weight (c_out, KERNEL * c_in) holds kernel tap j in columns j c_in ... (j+1) c_in - 1;
+    nn.Linear's default initialisation draws it with fan-in KERNEL * c_in, as nn.Conv1d does.
+    """
+
+    def __init__(self, c_in, c_out):
+        super().__init__(KERNEL * c_in, c_out)
+
+    def forward(self, x):
+        length, half = x.shape[1], KERNEL // 2
+        padded = nn.functional.pad(x, (0, 0, half, half))
+        taps = torch.cat([padded[:, j : j + length] for j in range(KERNEL)], dim=2)
+        return super().forward(taps)
+
+
+class TimePool(nn.Module):
+    """Max over non-overlapping runs of POOL time steps, channels-last; a trailing odd step
+    is dropped, as MaxPool1d's floor mode does."""
+
+    def forward(self, x):
+        batch, length, channels = x.shape
+        steps = length // POOL
+        return x[:, : steps * POOL].reshape(batch, steps, POOL, channels).amax(dim=2)
+
+
+def build_network(depth, window):
+    """The Table 2 network of a depth for windows of W epochs.
+
+    Parameters
+    ----------
+    depth : {"shallow", "medium", "deep"}
+    window : int
+        Window length W, epochs; at least ``2 ** (number of pools)`` (4, 4, 16).
+
+    Returns
+    -------
+    torch.nn.Sequential
+        Maps (batch, W, 3) standardised ENU windows (oldest epoch first) to (batch, 3)
+        standardised positions. Convolutions use same padding, so only the pools shorten
+        the time axis (by floor division).
+    """
+    arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
+    n_pools = len(arch.conv_blocks)
+    window = require_count(
+        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools"
+    )
+    layers, channels, length = [], N_AXES, window
+    for block in arch.conv_blocks:
+        for filters in block:
+            layers += [TimeConv(channels, filters), nn.ReLU()]
+            channels = filters
+        layers.append(TimePool())
+        length //= POOL
+    layers.append(nn.Flatten())
+    width = channels * length
+    for units in arch.fc:
+        layers += [nn.Linear(width, units), nn.ReLU()]
+        width = units
+    layers.append(nn.Linear(width, N_AXES))
+    return nn.Sequential(*layers)
+
+
+def count_parameters(depth, window):
+    """Learned parameters of ``build_network(depth, window)``, counted without allocating
+    them (the network is built on the meta device)."""
+    with torch.device("meta"):
+        net = build_network(depth, window)
+    return sum(p.numel() for p in net.parameters())
+
+
+@contextmanager
+def torch_threads(n_threads):
+    """Run the block with n_threads intra-op threads, then restore the previous count (the
+    setting is process-wide and a worker may run other methods afterwards)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(n_threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def to_tensor(x):
+    """Windows (M, W, 3) or targets (M, 3) -> contiguous float32 tensor of the same shape
+    (windows are already channels-last)."""
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+
+
+def _mean_loss(net, x, y):
+    """Mean squared error of net on (x, y) in inference batches."""
+    total = 0.0
+    with torch.inference_mode():
+        for start in range(0, len(x), INFERENCE_BATCH):
+            sl = slice(start, start + INFERENCE_BATCH)
+            total += nn.functional.mse_loss(net(x[sl]), y[sl], reduction="sum").item()
+    return total / (len(x) * N_AXES)
+
+
+def make_optimiser(net, learning_rate):
+    """Adam on net's parameters. The fused CPU kernel updates each tensor in one pass; the
+    default multi-tensor one spends a quarter of the deep net's step in separate sqrt and
+    div passes over its 11 M parameters."""
+    return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
+
+
+def train_epoch(net, optimiser, x, y, order, batch_size):
+    """One pass of minibatch steps over tensors x (M, W, 3), y (M, 3) in the given order
+    (M,) of sample indices; returns the mean training loss of the pass and leaves net in
+    eval mode."""
+    net.train()
+    total = 0.0
+    for batch in torch.from_numpy(np.asarray(order)).split(batch_size):
+        optimiser.zero_grad(set_to_none=True)
+        loss = nn.functional.mse_loss(net(x[batch]), y[batch])
+        loss.backward()
+        optimiser.step()
+        total += loss.item() * len(batch)
+    net.eval()
+    return total / len(order)
+
+
+def train_network(
+    net,
+    x,
+    y,
+    *,
+    max_epochs,
+    patience,
+    batch_size=64,
+    learning_rate=1e-3,
+    val_fraction=0.2,
+    seed=0,
+):
+    """Fit net to standardised windows and targets with Adam and early stopping.
+
+    The last ``val_fraction`` of the samples (the latest epochs: the data are in time order)
+    is held out for validation; the rest is shuffled every epoch. Training stops after
+    ``patience`` epochs without a new best validation loss, or at ``max_epochs``, and the
+    weights of the best epoch are restored.
+
+    Parameters
+    ----------
+    net : torch.nn.Module
+        float32 network mapping (batch, W, 3) to (batch, 3); trained in place.
+    x : (M, W, 3) array
+        Standardised windows, in time order.
+    y : (M, 3) array
+        Standardised targets.
+    max_epochs, patience : int
+        Passes over the training part at most; passes without improvement before stopping.
+    batch_size : int
+        Windows per Adam step.
+    learning_rate : float
+        Adam step size.
+    val_fraction : float
+        Share of the samples, taken from the end, used for validation (at least one).
+    seed : int
+        Seed of the shuffling.
+
+    Returns
+    -------
+    dict
+        ``train_wall_s`` and ``train_cpu_s`` (wall and process CPU time of the loop, s),
+        ``epochs_run``, ``best_epoch`` (1-based), ``initial_val_loss`` (before the first
+        step), ``best_val_loss`` (MSE of standardised targets), ``val_loss`` and ``train_loss`` (per
+        epoch; the training loss is the mean over the pass's steps),
+        ``n_train`` and ``n_val`` (windows).
+    """
+    n = len(x)
+    n_val = max(1, int(round(val_fraction * n)))
+    if n - n_val < 1:
+        raise InputError(
+            f"training episode: {n} window(s) with a fix; need at least 2 to hold out a "
+            f"validation tail of val_fraction = {val_fraction}"
+        )
+    x, y = to_tensor(x), to_tensor(y)
+    x_fit, y_fit, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
+    shuffle = np.random.default_rng(seed)
+    optimiser = make_optimiser(net, learning_rate)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    best = initial = _mean_loss(net, x_val, y_val)
+    best_state, best_epoch, history, train_loss = copy.deepcopy(net.state_dict()), 0, [], []
+    for epoch in range(1, max_epochs + 1):
+        order = shuffle.permutation(len(x_fit))
+        train_loss.append(train_epoch(net, optimiser, x_fit, y_fit, order, batch_size))
+        history.append(_mean_loss(net, x_val, y_val))
+        if history[-1] < best:
+            best, best_epoch = history[-1], epoch
+            best_state = copy.deepcopy(net.state_dict())
+        elif epoch - best_epoch >= patience:
+            break
+    net.load_state_dict(best_state)
+    return {
+        "train_wall_s": time.perf_counter() - wall0,
+        "train_cpu_s": time.process_time() - cpu0,
+        "epochs_run": len(history),
+        "best_epoch": best_epoch,
+        "initial_val_loss": initial,
+        "best_val_loss": best,
+        "val_loss": history,
+        "train_loss": train_loss,
+        "n_train": len(x_fit),
+        "n_val": n_val,
+    }
+
+
+def predict_network(net, x):
+    """Outputs (M, 3) float64 of net for standardised windows x (M, W, 3), and the
+    inference time per window, ms (wall, batches of INFERENCE_BATCH)."""
+    x = to_tensor(x)
+    net.eval()
+    start = time.perf_counter()
+    with torch.inference_mode():
+        out = torch.cat([net(chunk) for chunk in x.split(INFERENCE_BATCH)])
+    ms = 1e3 * (time.perf_counter() - start) / max(len(x), 1)
+    return out.numpy().astype(np.float64), ms
+
+
+class ConvNet(WindowMethod):
+    """A Table 2 ConvNet on windows of free-INS positions; subclasses fix the depth.
+
+    Parameters
+    ----------
+    window : int
+        Epochs per input window, ending at the corrected epoch (64).
+    features : {"absolute", "relative"}
+        The paper's mapping (INS positions -> positions) or the translation-invariant one
+        (window minus its last sample -> correction); see insbench.features.
+    max_epochs : int
+        Training passes at most (60).
+    patience : int
+        Passes without a better validation loss before stopping (10).
+    batch_size : int
+        Windows per Adam step (64).
+    learning_rate : float
+        Adam step size (1e-3).
+    val_fraction : float
+        Latest share of the training windows held out for early stopping (0.2).
+    random_state : int
+        Seed of the weight initialisation and the shuffling.
+    n_threads : int
+        torch intra-op threads for fit and predict.
+    """
+
+    depth = None
+
+    def __init__(
+        self,
+        window=64,
+        features="absolute",
+        max_epochs=60,
+        patience=10,
+        batch_size=64,
+        learning_rate=1e-3,
+        val_fraction=0.2,
+        random_state=0,
+        n_threads=1,
+    ):
+        self.window = window
+        self.features = features
+        self.max_epochs = max_epochs
+        self.patience = patience
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.val_fraction = val_fraction
+        self.random_state = random_state
+        self.n_threads = n_threads
+        # Checked here, not at fit, so a bad suite entry fails before any run starts.
+        self._n_params = count_parameters(self.depth, window)
+        require_choice("features", features, FEATURES)
+        for key in ("max_epochs", "patience", "batch_size", "n_threads"):
+            require_count(key, getattr(self, key))
+        require_count("random_state", random_state, 0)
+        require_positive("learning_rate", learning_rate)
+        require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
+
+    @property
+    def n_params(self):
+        return self._n_params
+
+    def _fit_scaled(self, x, y):
+        with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
+            # fork_rng keeps the seeding local: other torch users in the process are unaffected.
+            torch.manual_seed(self.random_state)
+            self.net_ = build_network(self.depth, self.window)
+            record = train_network(
+                self.net_,
+                x,
+                y,
+                max_epochs=self.max_epochs,
+                patience=self.patience,
+                batch_size=self.batch_size,
+                learning_rate=self.learning_rate,
+                val_fraction=self.val_fraction,
+                seed=self.random_state,
+            )
+        return {**record, "n_params": self.n_params}
+
+    def _predict_scaled(self, x):
+        with torch_threads(self.n_threads):
+            out, ms = predict_network(self.net_, x)
+        return out, {"infer_ms_per_window": ms}
+
+
+class ConvNetShallow(ConvNet):
+    """Table 2 "superficial": conv 32, pool, conv 64, pool, FC 128, linear output 3."""
+
+    name = "convnet-shallow"
+    depth = "shallow"
+
+
+class ConvNetMedium(ConvNet):
+    """Table 2 "medium depth": conv 32, 64, pool, 128, 256, pool, FC 512, 256, output 3."""
+
+    name = "convnet-medium"
+    depth = "medium"
+
+
+class ConvNetDeep(ConvNet):
+    """Table 2 "deep": conv 32, 64, pool, 128, 256, pool, 512, 512, pool, 1024, 1024, pool,
+    FC 1024, 512, 256, linear output 3."""
+
+    name = "convnet-deep"
+    depth = "deep"
