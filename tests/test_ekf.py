@@ -206,7 +206,7 @@ def test_interleaved_split_with_noise_free_reference_positions():
 
 def test_unavailable_fixes_are_not_used():
     """An outage in the availability mask: no updates there, and the sigma grows through it."""
-    run = ib.build_run(ib.Scenario(duration_s=200.0, train_fraction=0.999), 0)
+    run = ib.build_run(ib.Scenario(duration_s=200.0, train_fraction=0.99), 0)
     train, _ = run.episodes()
     mask = np.ones(len(train.t), dtype=bool)
     mask[100:130] = False
