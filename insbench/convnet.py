@@ -242,8 +242,11 @@ def train_network(
     shuffle = np.random.default_rng(seed)
     optimiser = make_optimiser(net, learning_rate)
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    best = initial = _mean_loss(net, x_val, y_val)
-    best_state, best_epoch, history, train_loss = copy.deepcopy(net.state_dict()), 0, [], []
+    initial = _mean_loss(net, x_val, y_val)
+    # The untrained weights are no candidate: the best *trained* epoch is restored, so a run
+    # never scores a random initialisation (validation worse than at the start shows in
+    # best_val_loss > initial_val_loss instead).
+    best, best_state, best_epoch, history, train_loss = np.inf, None, 0, [], []
     for epoch in range(1, max_epochs + 1):
         order = shuffle.permutation(len(x_fit))
         train_loss.append(train_epoch(net, optimiser, x_fit, y_fit, order, batch_size))

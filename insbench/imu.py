@@ -17,7 +17,7 @@ from scipy.signal import lfilter
 
 from .seeding import rng
 from .strapdown import inverse_kernel
-from .validation import InputError, require_array, require_choice, require_positive
+from .validation import InputError, read_only, require_array, require_choice, require_positive
 
 G0 = 9.80665  # standard gravity, m/s^2: the "g" of datasheet micro-g
 DEG = np.pi / 180.0
@@ -59,10 +59,11 @@ class ImuData:
 
     def __post_init__(self):
         object.__setattr__(self, "rate_hz", require_positive("rate_hz", self.rate_hz))
-        t = require_array("ImuData.t", self.t, (None,))
+        t = read_only(require_array("ImuData.t", self.t, (None,)))
         object.__setattr__(self, "t", t)
-        object.__setattr__(self, "gyro", require_array("ImuData.gyro", self.gyro, (len(t), 3)))
-        object.__setattr__(self, "accel", require_array("ImuData.accel", self.accel, (len(t), 3)))
+        for name in ("gyro", "accel"):
+            arr = require_array(f"ImuData.{name}", getattr(self, name), (len(t), 3))
+            object.__setattr__(self, name, read_only(arr))
 
     def __len__(self):
         return len(self.t)
@@ -90,7 +91,10 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class Grade:
-    """A sensor grade: both triads, the output rate and the warm-up time."""
+    """A sensor grade: both triads, the datasheet output rate and the warm-up time.
+
+    The densities are rate-independent, so data at any other IMU rate are simulated too
+    (white-noise sigma = density * sqrt(rate))."""
 
     name: str
     gyro: SensorSpec
@@ -222,6 +226,21 @@ def get_grade(grade):
     return GRADES[require_choice("grade", grade, tuple(GRADES))]
 
 
+def check_terms(grade, terms):
+    """The error terms as a tuple, if each is known and the grade gives it a magnitude."""
+    terms = tuple(terms)
+    for term in terms:
+        require_choice("terms", term, TERMS)
+    for term in set(terms) & set(EXTRA_TERMS):
+        field_name = {"rate_random_walk": "random_walk"}.get(term, term)
+        if getattr(grade.gyro, field_name) == 0.0 and getattr(grade.accel, field_name) == 0.0:
+            raise InputError(
+                f"terms = {term!r}: grade {grade.name!r} defines no {term}; its source: "
+                f"{grade.source}"
+            )
+    return terms
+
+
 def ideal_imu(traj):
     """Error-free IMU of a trajectory: the exact discrete inverse of ``mechanize``.
 
@@ -288,17 +307,7 @@ def corrupt(imu, grade="paper", seed=0, terms=PAPER_TERMS):
         Measured samples; ``.errors`` holds the drawn constants.
     """
     g = get_grade(grade)
-    terms = tuple(terms)
-    for term in terms:
-        require_choice("terms", term, TERMS)
-    for term in set(terms) & set(EXTRA_TERMS):
-        field_name = {"rate_random_walk": "random_walk"}.get(term, term)
-        if getattr(g.gyro, field_name) == 0.0 and getattr(g.accel, field_name) == 0.0:
-            raise InputError(f"terms: grade {g.name!r} defines no {term!r}; its source: {g.source}")
-    if abs(imu.rate_hz - g.rate_hz) > 1e-9 * g.rate_hz:
-        raise InputError(
-            f"imu.rate_hz = {imu.rate_hz}: grade {g.name!r} is specified at {g.rate_hz} Hz"
-        )
+    terms = check_terms(g, terms)
     consts = rng(seed, "imu_errors")
     # Draw every constant whatever the terms, so turning a term on leaves the others unchanged.
     gyro_sf, accel_sf = _signed(consts, g.gyro.scale_factor), _signed(consts, g.accel.scale_factor)

@@ -17,7 +17,7 @@ from importlib.metadata import entry_points
 
 import numpy as np
 
-from .validation import InputError
+from .validation import InputError, read_only
 
 ENTRY_POINT_GROUP = "insbench.methods"
 
@@ -68,6 +68,10 @@ class Episode:
     fixes: object = None
     leaky: bool = False
     privileged: Privileged | None = None
+
+    def __post_init__(self):
+        for name in ("t", "origin_lla"):
+            object.__setattr__(self, name, read_only(np.asarray(getattr(self, name), dtype=float)))
 
     @property
     def ins_index(self):

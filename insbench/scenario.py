@@ -8,12 +8,12 @@ fixes of the training epochs are every method's aiding and training targets alik
 ``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .gnss import make_fixes
-from .imu import PAPER_TERMS, TERMS, corrupt, get_grade, ideal_imu
+from .imu import PAPER_TERMS, check_terms, corrupt, get_grade, ideal_imu
 from .methods import Episode, Privileged
 from .strapdown import mechanize
 from .trajectory import FAMILIES, make_trajectory
@@ -50,14 +50,7 @@ class Scenario:
         require_range("train_fraction", self.train_fraction, 0.0, 1.0, closed=False)
         require_range("gnss_sigma_h_m", self.gnss_sigma_h_m, 0.0, 1e3)
         require_range("gnss_sigma_v_m", self.gnss_sigma_v_m, 0.0, 1e3)
-        object.__setattr__(self, "terms", tuple(self.terms))
-        for term in self.terms:
-            require_choice("terms", term, TERMS)
-        if abs(self.imu_rate_hz - grade.rate_hz) > 1e-9:
-            raise InputError(
-                f"imu_rate_hz = {self.imu_rate_hz}: grade {grade.name!r} is specified at "
-                f"{grade.rate_hz} Hz"
-            )
+        object.__setattr__(self, "terms", check_terms(grade, self.terms))
         ratio = self.imu_rate_hz / self.position_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise InputError(
@@ -65,13 +58,22 @@ class Scenario:
                 f"{self.imu_rate_hz} into a whole number of samples"
             )
         n = self.n_epochs
-        n_train = int(round(self.train_fraction * n))
+        n_train = len(self.split_indices()[0])
         if n < 4 or not 1 <= n_train < n:
             raise InputError(
                 f"duration_s = {self.duration_s}: gives {n} position epochs at "
                 f"{self.position_rate_hz} Hz, {n_train} of them training with train_fraction = "
                 f"{self.train_fraction}; at least 4 epochs and one each side of the split needed"
             )
+
+    def split_indices(self):
+        """(train, scored) positions in the epoch list: the first round(train_fraction * K)
+        epochs and the rest (temporal), or the even and the odd epochs (interleaved)."""
+        n = self.n_epochs
+        if self.split == "temporal":
+            n_train = int(round(self.train_fraction * n))
+            return np.arange(n_train), np.arange(n_train, n)
+        return np.arange(0, n, 2), np.arange(1, n, 2)
 
     @property
     def n_epochs(self):
@@ -113,6 +115,8 @@ class Run:
         grade = get_grade(sc.grade)
         t = self.traj.t[self.epochs]
         t_train_end = t[self.train_idx[-1]]
+        # The drawn error constants stay with the harness (and the privileged block).
+        imu = replace(self.meas, errors=None)
         common = dict(
             initial_state=self.traj.initial_state(),
             origin_lla=self.traj.origin_lla,
@@ -123,7 +127,7 @@ class Run:
         train = Episode(
             t=t[self.train_idx],
             ins=self.ins.select(slice(0, n_seen)),
-            imu=self.meas if sc.leaky else self.meas.span(-np.inf, t_train_end),
+            imu=imu if sc.leaky else imu.span(-np.inf, t_train_end),
             fixes=self.fixes.subset(self.train_idx),
             **common,
         )
@@ -134,7 +138,7 @@ class Run:
         test = Episode(
             t=t[self.test_idx],
             ins=self.ins,
-            imu=self.meas,
+            imu=imu,
             privileged=privileged,
             **common,
         )
@@ -152,11 +156,6 @@ def build_run(scenario, seed):
     meas = corrupt(ideal_imu(traj), grade, seed, terms=sc.terms)
     epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
-    n = len(epochs)
-    if sc.split == "temporal":
-        n_train = int(round(sc.train_fraction * n))
-        train_idx, test_idx = np.arange(n_train), np.arange(n_train, n)
-    else:
-        train_idx, test_idx = np.arange(0, n, 2), np.arange(1, n, 2)
+    train_idx, test_idx = sc.split_indices()
     fixes = make_fixes(traj.t[epochs], traj.enu[epochs], seed, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
     return Run(sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, nav.select(epochs))

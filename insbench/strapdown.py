@@ -33,6 +33,7 @@ from .rotation import (
     quat_rotate,
     rotvec_from_quat,
 )
+from .validation import read_only
 
 
 @dataclass(frozen=True)
@@ -66,13 +67,17 @@ class NavSolution:
     quat_nb: np.ndarray
     origin_lla: np.ndarray
 
+    def __post_init__(self):
+        for name in ("t", "lla", "vel_enu", "quat_nb", "origin_lla"):
+            object.__setattr__(self, name, read_only(np.asarray(getattr(self, name), dtype=float)))
+
     @cached_property
     def enu(self):
-        return lla_to_enu(self.lla, self.origin_lla)
+        return read_only(lla_to_enu(self.lla, self.origin_lla))
 
     @cached_property
     def euler(self):
-        return euler_from_quat_array(self.quat_nb)
+        return read_only(euler_from_quat_array(self.quat_nb))
 
     def __len__(self):
         return len(self.t)

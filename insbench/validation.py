@@ -57,3 +57,10 @@ def require_array(name, value, shape):
             "all values must be finite (no NaN or inf)"
         )
     return arr
+
+
+def read_only(arr):
+    """A read-only view of arr: data handed to methods cannot be changed under the next one."""
+    view = np.asarray(arr).view()
+    view.flags.writeable = False
+    return view

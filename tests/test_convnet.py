@@ -126,7 +126,8 @@ def test_trainer_restores_the_best_epoch_and_stops_early():
     record = train_network(net, x, y, max_epochs=50, patience=3, seed=0)
     history = record["val_loss"]
     assert record["epochs_run"] < 50
-    assert record["best_val_loss"] == min([record["initial_val_loss"], *history])
+    # the best trained epoch, even where no epoch beats the untrained weights
+    assert record["best_val_loss"] == min(history) and record["best_epoch"] >= 1
     assert record["epochs_run"] - record["best_epoch"] == 3
     # the weights in the net are those of the best epoch
     xv = torch.from_numpy(x[-record["n_val"] :].astype(np.float32))

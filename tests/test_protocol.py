@@ -50,6 +50,11 @@ def test_predict_receives_no_truth(run):
     for ep in (train, test):
         assert not hasattr(ep, "truth") and not hasattr(ep, "traj")
         assert ep.privileged is None
+        # The drawn sensor errors are truth too: compensating with them would be a leak.
+        assert ep.imu.errors is None
+        # Inputs are read-only, so one method cannot change the next method's data.
+        for arr in (ep.ins.enu, ep.ins.lla, ep.imu.gyro, ep.t):
+            assert not arr.flags.writeable
     # The only positions of the scored span a method gets are the free INS's.
     scored_truth = run.truth_enu
     for value in vars(test).values():
