@@ -22,6 +22,7 @@ def _scenario_from_args(args):
         family=args.family,
         grade=args.grade,
         duration_s=args.duration_s,
+        imu_rate_hz=args.imu_rate_hz,
         position_rate_hz=args.position_rate_hz,
         train_fraction=args.train_fraction,
         split=args.split,
@@ -35,6 +36,8 @@ def _cmd_run(args):
     from .methods import method_class
     from .scenario import build_run
 
+    if args.threads < 1:
+        raise InputError(f"--threads = {args.threads}: must be a whole number >= 1")
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     for name in names:
         method_class(name)
@@ -111,6 +114,11 @@ def _cmd_suite(args):
         raise InputError(f"--seeds = {args.seeds}: must be a whole number >= 1")
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs = {args.jobs}: must be a whole number >= 1")
+    if args.scheduler is not None and args.scheduler != "local" and "://" not in args.scheduler:
+        raise InputError(
+            f"--scheduler = {args.scheduler!r}: allowed are 'local' or a Dask scheduler address "
+            "such as tcp://host:8786"
+        )
     suite = load_suite(args.name, seeds=args.seeds, methods=methods)
     out = results_dir(suite, args.out)
     n_runs = len(suite.expand())
@@ -181,6 +189,7 @@ def _add_scenario_args(p):
         "trains: the paper's possible leaky reading, flagged)",
     )
     p.add_argument("--train-fraction", type=float, default=0.5, help="in (0, 1), default 0.5")
+    p.add_argument("--imu-rate-hz", type=float, default=100.0, help="IMU rate (default 100)")
     p.add_argument("--position-rate-hz", type=float, default=1.0, help="epoch rate (default 1)")
     p.add_argument("--gnss-sigma-h-m", type=float, default=1.5, help="fix noise, horizontal")
     p.add_argument("--gnss-sigma-v-m", type=float, default=3.0, help="fix noise, vertical")

@@ -26,7 +26,8 @@ from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from .methods import available_methods, method_class
+from . import __version__
+from .methods import available_methods, make_method, method_class
 from .scenario import Scenario
 from .validation import InputError
 
@@ -45,6 +46,8 @@ _SCENARIO_TYPES = {
     for f in fields(Scenario)
 }
 _SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str}
+# Constructor parameters the runner sets per run (seed stream, worker threads), not the suite.
+RUNNER_PARAMS = {"random_state", "n_threads"}
 
 
 @dataclass(frozen=True)
@@ -67,7 +70,7 @@ class Suite:
     description: str
     seeds: tuple
     scenarios: tuple  # of (Scenario, methods tuple)
-    params: dict
+    params: dict  # {method: its effective constructor parameters}
     source: str  # the file it came from
 
     def expand(self):
@@ -79,12 +82,11 @@ class Suite:
         ]
 
     def grid_hash(self):
-        """Hash of what the runs compute apart from their seeds: the results folder's id."""
-        blob = json.dumps(
-            [[_scenario_dict(sc) for sc, _ in self.scenarios], self.params],
-            sort_keys=True,
-            default=str,
-        )
+        """Hash of what the runs compute apart from their seeds (scenarios, their methods and
+        configs, the package version): the results folder's id, so a rerun with more seeds
+        reuses the finished ones and a changed grid gets a folder of its own."""
+        grid = [[_scenario_dict(sc), sorted(ms)] for sc, ms in self.scenarios]
+        blob = json.dumps([grid, self.params, __version__], sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:10]
 
     def to_dict(self):
@@ -112,11 +114,8 @@ def scenario_id(sc):
 
 def spec_hash(spec, method):
     """Key of one method's result on one run: a finished result with this key is reused."""
-    blob = json.dumps(
-        [_scenario_dict(spec.scenario), spec.seed, method, spec.params.get(method, {})],
-        sort_keys=True,
-        default=str,
-    )
+    key = [_scenario_dict(spec.scenario), spec.seed, method, spec.params.get(method, {})]
+    blob = json.dumps([*key, __version__], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -163,6 +162,8 @@ def _scenario_grid(where, table):
                 m,
                 f"not registered; registered methods are {', '.join(registered)}",
             )
+    if len(set(methods)) != len(methods):
+        _fail(f"{where}.methods", methods, "lists a method twice")
     axes = {}
     for key, value in table.items():
         if key == "methods":
@@ -220,15 +221,23 @@ def parse_suite(data, source="<dict>"):
     for m, p in params.items():
         if not isinstance(p, dict):
             _fail(f"methods.{m}", p, "must be a table of constructor parameters")
-        accepted = set(inspect.signature(method_class(m)).parameters) - {
-            "random_state",
-            "n_threads",
-        }
+        accepted = set(inspect.signature(method_class(m)).parameters) - RUNNER_PARAMS
         for key in p:
             if key not in accepted:
                 _fail(f"methods.{m}.{key}", p[key],
                       f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
-    return Suite(name, head.get("description", ""), tuple(seeds), tuple(scenarios), params, source)
+    configs = {m: effective_config(m, params.get(m, {})) for _, ms in scenarios for m in ms}
+    return Suite(name, head.get("description", ""), tuple(seeds), tuple(scenarios), configs, source)
+
+
+def effective_config(method, overrides):
+    """Every constructor parameter of a method with the overrides applied: instantiating it
+    validates the values before any run starts, and the full config keys its results."""
+    try:
+        instance = make_method(method, **overrides)
+    except InputError as exc:
+        raise ConfigError(f"methods.{method}: {exc}") from None
+    return {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
 
 
 def available_suites():

@@ -3,11 +3,13 @@ leaderboard.csv (one row per scenario group x method, ranked inside each honest 
 
 Statistics over seeds: medians with bootstrap 95 % intervals of the median of rmse_3d,
 paired comparisons with the EKF on the same seeds (win rate, Wilcoxon signed-rank p-value),
-and ``below_floor``: runs a method scored under the noise-only oracle of the same run.
+``below_floor``, the runs a method scored under the noise-only oracle of the same run, and
+``below_floor_p``, the one-sided paired test over seeds that flags a method below the floor.
 Leaky (interleaved-split) rows and reference rows are reported but never ranked.
 """
 
 import json
+import zlib
 
 import numpy as np
 import pandas as pd
@@ -18,6 +20,11 @@ from .metrics import METRICS
 
 GROUP = ["scenario_id", "protocol", "family", "grade", "split", "leaky", "duration_s"]
 TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
+# Trainer records of learned methods (Estimate.info): the paper's Table 5 "CPU utilization",
+# measured.
+INFO = ("train_wall_s", "train_cpu_s", "epochs_run", "best_epoch", "best_val_loss",
+        "infer_ms_per_window")  # fmt: skip
+FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
 BOOTSTRAP_RESAMPLES = 2000
 FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
@@ -52,6 +59,7 @@ def collect_runs(out_dir, specs):
             }
             row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
             row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
+            row.update({k: res.get("info", {}).get(k, np.nan) for k in INFO})
             row["error"] = (res.get("error") or "").strip().splitlines()[-1:] or [""]
             row["error"] = row["error"][0]
             rows.append(row)
@@ -65,6 +73,22 @@ def collect_runs(out_dir, specs):
         (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
     )
     return runs
+
+
+def _below_floor_p(ok, method_rows):
+    """One-sided Wilcoxon signed-rank p-value of 'rmse_3d below the oracle's', seed by seed.
+
+    A single run under the oracle proves nothing: the oracle's error is one realisation of a
+    noise-driven random walk, and an honest method whose extra error is small lands on
+    either side of it. Systematically under it, over seeds, is the signal.
+    """
+    floor = ok[ok.method == FLOOR_METHOD].set_index("seed")["rmse_3d"]
+    mine = method_rows.set_index("seed")["rmse_3d"]
+    seeds = mine.index.intersection(floor.index)
+    diff = (mine[seeds] - floor[seeds]).to_numpy()
+    if method_rows.method.iloc[0] == FLOOR_METHOD or len(diff) < 2 or np.all(diff == 0):
+        return np.nan
+    return float(wilcoxon(diff, alternative="less").pvalue)
 
 
 def _bootstrap_median_ci(x, gen):
@@ -91,7 +115,6 @@ def _paired_vs_baseline(ok, method_rows):
 
 def leaderboard(runs):
     """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups."""
-    gen = np.random.default_rng(0)
     rows = []
     for group_key, group in runs.groupby(GROUP, sort=True, dropna=False):
         ok = group[group.status == "ok"]
@@ -104,10 +127,13 @@ def leaderboard(runs):
             row["reference"] = bool(all_rows.reference.any())
             r3 = mrows.rmse_3d.to_numpy()
             if len(r3):
+                # One generator per row, so a row's interval does not depend on the others.
+                gen = np.random.default_rng(zlib.crc32(f"{group_key[0]}/{method}".encode()))
                 lo, hi = _bootstrap_median_ci(r3, gen)
                 win, p = _paired_vs_baseline(ok, mrows)
+                p_floor = _below_floor_p(ok, mrows)
             else:
-                lo = hi = win = p = np.nan
+                lo = hi = win = p = p_floor = np.nan
             row.update(
                 rmse_e=mrows.rmse_e.median(),
                 rmse_n=mrows.rmse_n.median(),
@@ -129,13 +155,22 @@ def leaderboard(runs):
                 win_rate_vs_ekf=win,
                 p_value_vs_ekf=p,
                 below_floor=int(mrows.below_floor.sum()),
+                below_floor_p=p_floor,
                 train_s_median=mrows.fit_s.median(),
+                train_cpu_s_median=mrows.train_cpu_s.median(),
+                epochs_run_median=mrows.epochs_run.median(),
                 predict_s_median=mrows.predict_s.median(),
                 params=int(all_rows.n_params.max()),
             )
             rows.append(row)
     board = pd.DataFrame(rows)
-    rankable = ~board.leaky.astype(bool) & ~board.reference & board.rmse_3d_median.notna()
+    # A method with failed runs is not ranked: its median would be over the seeds it survived.
+    rankable = (
+        ~board.leaky.astype(bool)
+        & ~board.reference
+        & (board.n_failed == 0)
+        & board.rmse_3d_median.notna()
+    )
     board["rank"] = pd.array([pd.NA] * len(board), dtype="Int64")
     ranks = board[rankable].groupby("scenario_id").rmse_3d_median.rank(method="first")
     board.loc[rankable, "rank"] = ranks.astype(int).to_numpy()
@@ -171,13 +206,18 @@ def format_board(board):
             flags = []
             if r.reference:
                 flags.append("reference")
-            if r.below_floor:
-                flags.append(f"BELOW FLOOR x{r.below_floor}")
+            if below_floor_flag(r):
+                flags.append(f"BELOW FLOOR (p = {r.below_floor_p:.2g})")
             if r.n_failed:
-                flags.append(f"{r.n_failed} failed")
+                flags.append(f"{r.n_failed} failed, not ranked")
             rank = "" if pd.isna(r["rank"]) else str(int(r["rank"]))
             ci = f"{r.rmse_3d_median:.4g} [{r.rmse_3d_ci95_lo:.4g}, {r.rmse_3d_ci95_hi:.4g}]"
             win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
             lines.append(f"  {rank:>4}  {r.method:<18}{ci:>38}{r.improvement_vs_raw_pct:>10.1f}"
                          f"{win:>11}  {', '.join(flags)}")  # fmt: skip
     return "\n".join(lines)
+
+
+def below_floor_flag(row):
+    """True when a leaderboard row is under the oracle over seeds (paired test, FLOOR_ALPHA)."""
+    return bool(pd.notna(row.below_floor_p) and row.below_floor_p < FLOOR_ALPHA)

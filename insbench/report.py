@@ -24,6 +24,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from .atomic import atomic_path, write_text
+from .leaderboard import below_floor_flag
+from .metrics import score
 from .validation import InputError
 
 REFERENCE_COLOR = "red"
@@ -113,7 +115,8 @@ class _Track:
         return np.linalg.norm(est - self.truth[self.test_idx], axis=1)
 
     def rmse_3d(self, name):
-        return float(np.sqrt(np.mean(self.scored_error(name) ** 2)))
+        est = at_scored(*self.estimates[name], self.test_idx)
+        return score(est, self.truth[self.test_idx])["rmse_3d"]
 
 
 def _order(names):
@@ -336,10 +339,13 @@ def _flags(r):
         flags.append("reference (not ranked)")
     if r.leaky:
         flags.append("leaky (not ranked)")
-    if r.below_floor > 0:
-        flags.append(f"**below floor in {int(r.below_floor)} runs**")
+    if below_floor_flag(r):
+        flags.append(
+            f"**below floor**: under the oracle in {int(r.below_floor)} of {int(r.n_runs)} runs "
+            f"(p = {r.below_floor_p:.2g})"
+        )
     if r.n_failed:
-        flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed")
+        flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
     return ", ".join(flags)
 
 
@@ -401,6 +407,8 @@ def paper_tables(group):
             ARCHITECTURE[m],
             f"{int(rows.loc[m, 'params']):,}",
             _fmt(rows.loc[m, "train_s_median"], ".2f"),
+            _fmt(rows.loc[m, "train_cpu_s_median"], ".1f"),
+            _fmt(rows.loc[m, "epochs_run_median"], ".0f"),
             _fmt_m(rows.loc[m, "rmse_avg3"]),
             f"{PAPER_TABLE5[m]:g}",
         ]
@@ -409,13 +417,16 @@ def paper_tables(group):
     return (
         "Table 4 analogue: median RMSE over seeds, paper's value in brackets.\n\n"
         + _md_table(["method", "east (m)", "north (m)", "up (m)"], t4)
-        + "\n\nTable 5 analogue (training time: median over seeds, wall clock).\n\n"
+        + "\n\nTable 5 analogue: the paper's CPU utilization, measured (medians over seeds; "
+        "fit wall time, trainer CPU time over all threads, epochs until early stopping).\n\n"
         + _md_table(
             [
                 "method",
                 "architecture",
                 "parameters",
-                "training s",
+                "fit wall s",
+                "train CPU s",
+                "epochs",
                 "rmse_avg3 (m)",
                 "paper rmse_avg3 (m)",
             ],
@@ -515,10 +526,12 @@ How to read the tables: errors are estimate minus truth over the scored epochs, 
 `rmse_avg3` is the paper's "RMSE average over 3D" (mean of the east, north and up RMSEs);
 `rmse_3d` is the RMSE of the 3-D error norm; medians and bootstrap 95 % intervals are over
 seeds. Rank is by median `rmse_3d` among honest rows only: reference rows (privileged, e.g. the
-noise-only `oracle`) and leaky rows (interleaved split) are shown but never ranked. "Below
-floor" counts runs where a method beat the oracle of the same run, which a method without
-aiding over the scored span cannot do honestly. `win vs ekf` is the share of seeds on which a
-method's `rmse_3d` is below the EKF's; `p vs ekf` is the Wilcoxon signed-rank p-value."""
+noise-only `oracle`) and leaky rows (interleaved split) are shown but never ranked, nor are
+methods with failed runs. "Below floor" flags a method whose `rmse_3d` is under the oracle's
+over the seeds (one-sided paired Wilcoxon test, p < 0.05): a method without aiding or a
+motion prior over the scored span cannot do that honestly; one run under it can be chance.
+`win vs ekf` is the share of seeds on which a method's `rmse_3d` is below the EKF's; `p vs ekf`
+is the Wilcoxon signed-rank p-value."""
 
 
 def _failures(runs):

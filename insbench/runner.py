@@ -27,7 +27,7 @@ import numpy as np
 
 from .atomic import atomic_path, write_json
 from .config import spec_hash
-from .evaluate import evaluate
+from .evaluate import MethodResult, evaluate
 from .scenario import build_run
 
 
@@ -77,17 +77,17 @@ def pending(out_dir, spec, fresh=False):
     return [m for m in spec.methods if m not in done]
 
 
-def _result_record(spec, result, leaky):
+def _result_record(spec, result):
     return {
         "key": spec_hash(spec, result.method),
         "scenario_id": spec.scenario_id,
-        "scenario": {k: v for k, v in asdict(spec.scenario).items()},
+        "scenario": asdict(spec.scenario),
         "seed": spec.seed,
         "method": result.method,
         "params": spec.params.get(result.method, {}),
         "status": result.status,
         "reference": result.reference,
-        "leaky": leaky,
+        "leaky": spec.scenario.leaky,
         "n_params": result.n_params,
         "metrics": result.metrics,
         "timing": result.timing,
@@ -97,13 +97,8 @@ def _result_record(spec, result, leaky):
 
 
 def _write_tracks(path, run, results):
-    """Positions per epoch for the report: truth, free INS, fixes, each method's estimate.
-    Estimates already stored for this run are kept."""
-    arrays = {}
-    if path.exists():
-        with np.load(path) as old:
-            arrays = {k: old[k] for k in old.files if k.startswith("enu__")}
-    arrays.update({f"enu__{m}": r.enu for m, r in results.items() if r.status == "ok"})
+    """Positions per epoch for the report: truth, free INS, fixes, each method's estimate."""
+    arrays = {f"enu__{m}": r.enu for m, r in results.items() if r.status == "ok"}
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
             fh,
@@ -115,6 +110,24 @@ def _write_tracks(path, run, results):
             test_idx=run.test_idx,
             **arrays,
         )
+
+
+def _stored_results(out_dir, spec, names):
+    """Finished results of the named methods on a run, with their estimates from the tracks,
+    so a partly recomputed run is written and recorded whole."""
+    path = tracks_path(out_dir, spec)
+    if not path.exists():
+        return {}
+    out = {}
+    with np.load(path) as tracks:
+        for m in names:
+            res = read_result(out_dir, spec, m)
+            if res and res["status"] == "ok" and f"enu__{m}" in tracks.files:
+                out[m] = MethodResult(
+                    m, "ok", res["metrics"], res["timing"], res["n_params"], res["reference"],
+                    res["info"], tracks[f"enu__{m}"],
+                )  # fmt: skip
+    return out
 
 
 def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
@@ -133,14 +146,16 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
         results = evaluate(run, methods, n_threads=n_threads, params=spec.params)
         t2 = time.perf_counter()
         for m, r in results.items():
-            write_json(result_path(out_dir, spec, m), _result_record(spec, r, spec.scenario.leaky))
-        _write_tracks(tracks_path(out_dir, spec), run, results)
+            write_json(result_path(out_dir, spec, m), _result_record(spec, r))
+        kept = _stored_results(out_dir, spec, [m for m in spec.methods if m not in results])
+        whole = {m: r for m in spec.methods if (r := results.get(m) or kept.get(m))}
+        _write_tracks(tracks_path(out_dir, spec), run, whole)
         t3 = time.perf_counter()
         if record:
             from .recording import record_run
 
             try:
-                record_run(recording_path(out_dir, spec), run, results, spec, suite)
+                record_run(recording_path(out_dir, spec), run, whole, spec, suite)
             except Exception:
                 summary["record_error"] = traceback.format_exc()
         t4 = time.perf_counter()
@@ -149,13 +164,10 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
     except Exception:
         tb = traceback.format_exc()
         for m in methods:
-            record = {
-                "key": spec_hash(spec, m), "scenario_id": spec.scenario_id, "seed": spec.seed,
-                "method": m, "status": "failed", "error": tb, "leaky": spec.scenario.leaky,
-                "scenario": asdict(spec.scenario), "params": spec.params.get(m, {}),
-                "reference": False, "n_params": 0, "metrics": {}, "timing": {}, "info": {},
-            }  # fmt: skip
-            write_json(result_path(out_dir, spec, m), record)
+            write_json(
+                result_path(out_dir, spec, m),
+                _result_record(spec, MethodResult(m, "failed", error=tb)),
+            )
             summary["methods"][m] = {"status": "failed"}
     return summary
 

@@ -125,7 +125,7 @@ def _plan(fam, t, stationary_s, gen):
     duration = t[-1]
     speed_now = gen.uniform(*fam.speed_mps) if fam.starts_moving else 0.0
     speed, yaw_rate, gamma = _Channel(t, speed_now), _Channel(t, 0.0), _Channel(t, 0.0)
-    gamma_now, z = 0.0, 0.0
+    z = 0.0  # planned height above the start, m
     names = list(fam.weights)
     p = np.array([fam.weights[n] for n in names], dtype=float)
     p /= p.sum()
@@ -160,17 +160,23 @@ def _plan(fam, t, stationary_s, gen):
             wait = gen.uniform(5.0, 30.0)
             ramp2, speed_now = change_speed(now + ramp + wait, gen.uniform(*fam.speed_mps))
             span = ramp + wait + ramp2
-        else:  # climb: a new flight-path angle, turned back toward the start altitude
-            target = np.deg2rad(gen.uniform(0.0, fam.climb_deg)) * gen.choice([-1.0, 1.0])
-            if abs(z) > fam.altitude_band_m:
-                target = -np.sign(z) * abs(target)
-            d_gamma = target - gamma_now
-            span = max(1.875 * abs(d_gamma) * speed_now / fam.max_normal_accel_mps2, 2.0)
-            gamma.step(now, span, d_gamma)
-            gamma_now = target
-            hold = gen.uniform(*fam.straight_s)
-            span += hold
-        z += speed_now * np.sin(gamma_now) * span
+        else:  # climb or descend, then level off: altitude changes only here
+            target = np.deg2rad(gen.uniform(0.5, fam.climb_deg)) * gen.choice([-1.0, 1.0])
+            if target * z > 0 and abs(z) > 0.5 * fam.altitude_band_m:
+                target = -target  # head back toward the start altitude
+            ramp = max(1.875 * abs(target) * speed_now / fam.max_normal_accel_mps2, 2.0)
+            # Each ramp's smooth step covers half its span at the target angle, so the
+            # climb gains speed sin(target) (ramp + hold); the hold is cut to stay in band.
+            rate_z = speed_now * np.sin(abs(target))
+            room = fam.altitude_band_m - np.sign(target) * z
+            hold = min(gen.uniform(*fam.straight_s), room / rate_z - ramp)
+            if hold < 0.0:
+                span = gen.uniform(*fam.straight_s)  # no room for this climb: fly level
+            else:
+                gamma.step(now, ramp, target)
+                gamma.step(now + ramp + hold, ramp, -target)
+                z += np.sign(target) * rate_z * (ramp + hold)
+                span = 2.0 * ramp + hold
         now += span
     return speed.values, yaw_rate.values, gamma.values
 

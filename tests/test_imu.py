@@ -111,7 +111,9 @@ def test_bad_inputs_name_argument_value_and_allowed(still):
         ib.corrupt(still, "navy")
     with pytest.raises(ValueError, match=r"terms = 'drift'"):
         ib.corrupt(still, "paper", terms=("drift",))
-    with pytest.raises(ValueError, match=r"terms = 'misalignment': grade 'paper' defines no misalignment"):
+    with pytest.raises(
+        ValueError, match=r"terms = 'misalignment': grade 'paper' defines no misalignment"
+    ):
         ib.corrupt(still, "paper", terms=("misalignment",))
     gyro = still.gyro.copy()
     gyro[10, 1] = np.nan

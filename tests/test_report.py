@@ -46,14 +46,14 @@ class Broken(ib.Method):
 
 @pytest.fixture(scope="module")
 def out_dir(tmp_path_factory):
-    """Results of raw-ins, oracle, three stand-in depths and a failing method: 2 seeds, both
+    """Results of raw-ins, oracle, three stand-in depths and a failing method: 5 seeds, both
     splits, written by the runner (which ends with write_report)."""
     stand_ins = {m: partial(NearestFix, size=n) for m, n in DEPTH_PARAMS.items()}
     with pytest.MonkeyPatch.context() as mp:
         for name, factory in {**stand_ins, "broken": Broken}.items():
             mp.setitem(ib.methods._registered, name, factory)
         suite = parse_suite({
-            "suite": {"name": "rep", "seeds": 2},
+            "suite": {"name": "rep", "seeds": 5},
             "defaults": {"duration_s": 60.0},
             "scenario": [{"family": "paper", "grade": "paper",
                           "split": ["temporal", "interleaved"],
@@ -98,14 +98,18 @@ def test_report_tables_flag_reference_leaky_below_floor_and_failures(out_dir):
         oracle_row = next(line for line in text.splitlines() if line.startswith("| - | `oracle`"))
         assert "reference (not ranked)" in oracle_row
         assert ("LEAKY split" in text.splitlines()[0]) == leaky
-        for r in group[group.below_floor > 0].itertuples():
-            row = next(line for line in text.splitlines() if f"`{r.method}`" in line)
-            assert f"below floor in {r.below_floor} runs" in row
+        for r in group.itertuples():
+            row = next(line for line in text.splitlines() if f"`{r.method}` |" in line)
+            flagged = pd.notna(r.below_floor_p) and r.below_floor_p < 0.05
+            assert ("**below floor**" in row) == flagged
+            if flagged:
+                assert f"under the oracle in {r.below_floor} of {r.n_runs} runs" in row
         assert "Table 4 analogue" in text and "Table 5 analogue" in text
         assert "| `convnet-deep` | 8 conv + 4 pool + 3 FC | 100,000 |" in text
         assert "recordings/" in text
     interleaved = board[board.leaky & (board.method == "convnet-deep")]
-    assert int(interleaved.below_floor.iloc[0]) > 0, "the stand-in should beat the floor there"
+    assert int(interleaved.below_floor.iloc[0]) == 5, "the stand-in should beat the floor there"
+    assert interleaved.below_floor_p.iloc[0] < 0.05
     assert "## Failed runs" in md and "`broken`" in md.split("## Failed runs")[1]
 
 

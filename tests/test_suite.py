@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import rerun as rr
 
 import insbench as ib
 from insbench.config import load_suite, parse_suite
@@ -97,6 +98,12 @@ def test_resume_recomputes_only_the_missing_result(smoke):
     assert list(manifest["timings"]["methods"]) == ["ekf"]
     assert victim.exists()
     assert {p: p.stat().st_mtime_ns for p in others} == mtimes
+    # The run's recording and tracks are rewritten whole, not with the recomputed method only.
+    with np.load(run_dir / "tracks" / spec.scenario_id / f"{spec.seed}.npz") as tracks:
+        assert {f"enu__{m}" for m in spec.methods} <= set(tracks.files)
+    rrd = run_dir / "recordings" / spec.scenario_id / f"{spec.seed}.rrd"
+    entities = {c.entity_path for c in rr.chunk.RrdReader(rrd).store().stream()}
+    assert {f"/world/methods/{m}" for m in spec.methods} <= entities
     after = _without_timings(pd.read_csv(run_dir / "leaderboard.csv"))
     pd.testing.assert_frame_equal(after, board_before)
 
@@ -164,6 +171,14 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path):
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nwindows=3\n',
          "methods.ridge.windows = 3: unknown parameter"),
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins"\n', "not valid TOML"),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nalpha=-1\n',
+         "methods.ridge: "),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["convnet-deep"]\n[methods.convnet-deep]\n'
+         'window=8\n', "window = 8"),
+        ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "raw-ins"]\n',
+         "scenario[0].methods = ['raw-ins', 'raw-ins']: lists a method twice"),
+        ('[suite]\nname="x"\n[[scenario]]\ngrade="paper"\nterms=["bias", "misalignment"]\n'
+         'methods=["raw-ins"]\n', "terms = 'misalignment': grade 'paper' defines no"),
     ],
 )  # fmt: skip
 def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
@@ -173,6 +188,12 @@ def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
     assert out.returncode == 2, out.stdout + out.stderr
     assert message in out.stderr
     assert not (tmp_path / "results").exists()
+
+
+def test_bad_scheduler_exits_2(tmp_path):
+    out = _cli("suite", "smoke", "--scheduler", "bogus", "--out", str(tmp_path / "r"))
+    assert out.returncode == 2 and "--scheduler = 'bogus'" in out.stderr
+    assert not (tmp_path / "r").exists()
 
 
 def test_unknown_suite_name_lists_available(tmp_path):

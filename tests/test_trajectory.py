@@ -38,7 +38,18 @@ def test_motion_is_smooth_and_within_family_limits(traj):
     if traj.family in ("land", "paper"):
         # Warm-up standstill of Table 3 (5 s).
         assert np.max(speed[:500]) == 0.0
-    assert np.ptp(traj.enu[:, 2]) > 10.0  # altitude changes
+    height = traj.lla[:, 2] - traj.lla[0, 2]
+    assert np.ptp(height) > 10.0  # altitude changes
+    band = ib.FAMILIES[traj.family].altitude_band_m
+    assert np.max(np.abs(height)) <= band + 1.0  # ... and climbs turn back in time
+
+
+@pytest.mark.parametrize("family", sorted(ib.FAMILIES))
+def test_height_stays_in_the_family_band_over_seeds(family):
+    band = ib.FAMILIES[family].altitude_band_m
+    for seed in range(8):
+        traj = ib.make_trajectory(family, 3000.0, 10.0, seed)
+        assert np.max(np.abs(traj.lla[:, 2] - traj.lla[0, 2])) <= band + 1.0
 
 
 def test_turns_in_both_directions(traj):
