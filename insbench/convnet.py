@@ -27,12 +27,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from .features import FEATURES, WindowMethod, require_count
-from .validation import InputError, require_choice, require_positive, require_range
+from .features import FEATURES, N_AXES, WindowMethod
+from .validation import InputError, require_choice, require_count, require_positive, require_range
 
 KERNEL = 3  # Table 2's "3x3", over time
 POOL = 2  # Table 2's "2x2", over time
-N_AXES = 3  # East, North, Up: the input channels and the outputs
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
 
 

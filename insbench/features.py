@@ -25,15 +25,7 @@ from .methods import Estimate, Method
 from .validation import InputError, require_choice
 
 FEATURES = ("absolute", "relative")
-
-
-def require_count(name, value, minimum=1, reason=None):
-    """Return value as int if it is a whole number >= minimum; otherwise an InputError naming
-    the minimum and, if given, the reason for it."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        why = f" ({reason})" if reason else ""
-        raise InputError(f"{name} = {value!r}: must be a whole number >= {minimum}{why}")
-    return int(value)
+N_AXES = 3  # East, North, Up: the channels of a window and the outputs
 
 
 def window_indices(ins_index, window):

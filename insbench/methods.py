@@ -119,7 +119,9 @@ _registered = {}
 
 
 def register_method(name, factory):
-    """Register a method factory under name for this process (entry points need no call)."""
+    """Register a method factory under name for this process only (notebooks, tests with
+    ``jobs=1``). Worker processes and Dask workers do not see it: for parallel suites,
+    register the method through the ``insbench.methods`` entry point of an installed package."""
     _registered[name] = factory
 
 

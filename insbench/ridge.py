@@ -9,10 +9,8 @@ import time
 
 from sklearn.linear_model import Ridge
 
-from .features import FEATURES, WindowMethod, require_count
-from .validation import require_choice, require_positive
-
-N_AXES = 3  # East, North, Up
+from .features import FEATURES, N_AXES, WindowMethod
+from .validation import require_choice, require_count, require_positive
 
 
 class RidgeWindow(WindowMethod):

@@ -64,3 +64,12 @@ def read_only(arr):
     view = np.asarray(arr).view()
     view.flags.writeable = False
     return view
+
+
+def require_count(name, value, minimum=1, reason=None):
+    """Return value as int if it is a whole number >= minimum; otherwise an InputError naming
+    the minimum and, if given, the reason for it."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        why = f" ({reason})" if reason else ""
+        raise InputError(f"{name} = {value!r}: must be a whole number >= {minimum}{why}")
+    return int(value)
