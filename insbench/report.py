@@ -36,6 +36,7 @@ CONVNETS = ("convnet-shallow", "convnet-medium", "convnet-deep")
 _STYLES = {
     "raw-ins": ("black", "-"),
     "oracle": ("#8c564b", ":"),
+    "last-fix": ("#17becf", "-."),
     "ekf": ("#555555", "--"),
     "ekf-sf": ("#8a8a8a", "-."),
     "ridge": ("#a6761d", "--"),
