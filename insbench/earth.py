@@ -81,6 +81,14 @@ def transport_rate_enu(lat, h, v_e, v_n):
     return -v_n / (r_m + h), v_e / (r_n + h), v_e * np.tan(lat) / (r_n + h)
 
 
+@njit(cache=True)
+def metres_per_radian(lat, h):
+    """Inverse of the seed paper's D matrix, eq. (4): metres per radian of latitude
+    (R_M + h) and of longitude ((R_N + h) cos L) at latitude lat rad and height h m."""
+    r_m, r_n = radii(lat)
+    return r_m + h, (r_n + h) * np.cos(lat)
+
+
 def lla_to_ecef(lla):
     """Geodetic (lat rad, lon rad, h m), shape (N, 3), to earth-centred earth-fixed, m."""
     lla = np.asarray(lla, dtype=float)

@@ -23,7 +23,13 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from .earth import earth_rate_enu, lla_to_enu, normal_gravity, radii, transport_rate_enu
+from .earth import (
+    earth_rate_enu,
+    lla_to_enu,
+    metres_per_radian,
+    normal_gravity,
+    transport_rate_enu,
+)
 from .rotation import (
     euler_from_quat_array,
     quat_conj,
@@ -152,9 +158,9 @@ def _position_step(lat, lon, h, v0, v1, dt):
     """Eqs. (1), (4): lla after dt at the mean of velocities v0 and v1 (ENU, m/s)."""
     h1 = h + 0.5 * dt * (v0[2] + v1[2])
     h_mid = 0.5 * (h + h1)
-    r_m, r_n = radii(lat)
-    lat1 = lat + 0.5 * dt * (v0[1] + v1[1]) / (r_m + h_mid)
-    lon1 = lon + 0.5 * dt * (v0[0] + v1[0]) / ((r_n + h_mid) * np.cos(lat))
+    m_lat, m_lon = metres_per_radian(lat, h_mid)
+    lat1 = lat + 0.5 * dt * (v0[1] + v1[1]) / m_lat
+    lon1 = lon + 0.5 * dt * (v0[0] + v1[0]) / m_lon
     return lat1, lon1, h1
 
 

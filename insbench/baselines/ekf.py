@@ -22,7 +22,13 @@ from filterpy.kalman import KalmanFilter
 from numba import njit
 
 import insbench as ib
-from insbench.earth import earth_rate_enu, normal_gravity, radii, transport_rate_enu
+from insbench.earth import (
+    earth_rate_enu,
+    metres_per_radian,
+    normal_gravity,
+    radii,
+    transport_rate_enu,
+)
 from insbench.rotation import quat_from_rotvec, quat_mul, quat_normalize, quat_rotate
 from insbench.validation import require_positive, require_range
 
@@ -223,11 +229,8 @@ def local_enu_offset(lla, lla_ref):
     lla, lla_ref = np.asarray(lla, dtype=float), np.asarray(lla_ref, dtype=float)
     d = lla - lla_ref
     d_lon = np.angle(np.exp(1j * d[..., 1]))  # across the antimeridian
-    r_m, r_n = radii(lla[..., 0])
-    h = lla[..., 2]
-    return np.stack(
-        [(r_n + h) * np.cos(lla[..., 0]) * d_lon, (r_m + h) * d[..., 0], d[..., 2]], axis=-1
-    )
+    m_lat, m_lon = metres_per_radian(lla[..., 0], lla[..., 2])
+    return np.stack([m_lon * d_lon, m_lat * d[..., 0], d[..., 2]], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -458,8 +461,8 @@ class Ekf(ib.Method):
         The attitude error is a rotation of the navigation frame, C_hat = exp([psi x]) C, so
         the correction is the quaternion of -psi applied on the left.
         """
-        r_m, r_n = radii(lla[0])
-        d_lla = np.array([dx[1] / (r_m + lla[2]), dx[0] / ((r_n + lla[2]) * np.cos(lla[0])), dx[2]])
+        m_lat, m_lon = metres_per_radian(lla[0], lla[2])
+        d_lla = np.array([dx[1] / m_lat, dx[0] / m_lon, dx[2]])
         q = quat_mul(quat_from_rotvec(-dx[6], -dx[7], -dx[8]), tuple(quat))
         sensor = sensor.copy()
         sensor[0] -= dx[ACC_BIAS]
