@@ -53,14 +53,19 @@ def evaluate(run, methods, n_threads=1, params=None):
     truth = run.truth_enu
     raw_enu = run.ins.enu[run.test_idx]
     raw_rmse = score(raw_enu, truth)["rmse_3d"]
+    seed = model_seed(run.seed)
+    episodes = {}  # read-only, so one pair serves every method of its kind
     results = {}
     for name in methods:
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             method = make_method(
-                name, random_state=model_seed(run.seed), n_threads=n_threads, **params.get(name, {})
+                name, random_state=seed, n_threads=n_threads, **params.get(name, {})
             )
-            train, test = run.episodes(reference=method.reference)
+            kind = bool(method.reference)
+            if kind not in episodes:
+                episodes[kind] = run.episodes(reference=kind)
+            train, test = episodes[kind]
             method.fit(train)
             t1, c1 = time.perf_counter(), time.process_time()
             est = method.predict(test)

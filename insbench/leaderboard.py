@@ -60,8 +60,7 @@ def collect_runs(out_dir, specs):
             row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
             row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
             row.update({k: res.get("info", {}).get(k, np.nan) for k in INFO})
-            row["error"] = (res.get("error") or "").strip().splitlines()[-1:] or [""]
-            row["error"] = row["error"][0]
+            row["error"] = ((res.get("error") or "").strip().splitlines() or [""])[-1]
             rows.append(row)
     runs = pd.DataFrame(rows)
     floor = runs[(runs.method == FLOOR_METHOD) & (runs.status == "ok")].set_index(
