@@ -19,7 +19,7 @@ import time
 import numpy as np
 import torch
 
-from insbench.convnet import (
+from insbench.learned.convnet import (
     ARCHITECTURES,
     build_network,
     make_optimiser,

@@ -7,49 +7,38 @@ Public API::
     imu = ib.ideal_imu(traj)
     meas = ib.corrupt(imu, grade="paper", seed=0)
     nav = ib.mechanize(meas, traj.initial_state())
+
+The navigation kernels (rotations, the earth model, the strapdown) are public in
+``insbench.nav``; docs/architecture.md maps the subpackages.
 """
 
-from .earth import enu_to_lla, lla_to_enu, normal_gravity, radii
-from .gnss import GnssFixes, make_fixes
-from .imu import (
-    GRADES,
-    Grade,
-    ImuData,
-    ImuErrors,
-    SensorSpec,
-    allan_deviation,
-    compensate,
-    corrupt,
-    get_grade,
-    ideal_imu,
-)
-from .methods import (
-    Episode,
-    Estimate,
-    Method,
-    Privileged,
-    available_methods,
-    make_method,
-    register_method,
-)
-from .metrics import score
-from .scenario import Run, Scenario, build_run
-from .strapdown import NavSolution, NavState, mechanize
-from .trajectory import DEFAULT_ORIGIN_LLA, FAMILIES, Trajectory, make_trajectory, stationary
-from .validation import InputError
-
 __version__ = "0.1.0"
+
+from .nav.earth import enu_to_lla, lla_to_enu, normal_gravity, radii
+from .nav.strapdown import NavSolution, NavState, mechanize
+from .protocol.api import Episode, Estimate, Method, NotFittedError, Privileged, check_fitted
+from .protocol.metrics import score
+from .protocol.registry import available_methods, make_method, register_method
+from .protocol.scenario import Run, Scenario, build_run
+from .sim.allan import allan_deviation
+from .sim.gnss import GnssFixes, make_fixes
+from .sim.grades import GRADES, Grade, SensorSpec, get_grade
+from .sim.imu import ImuData, ImuErrors, compensate, corrupt, ideal_imu
+from .sim.trajectory import DEFAULT_ORIGIN_LLA, FAMILIES, Trajectory, make_trajectory, stationary
+from .validation import InputError
 
 __all__ = [
     "Episode",
     "Estimate",
     "GnssFixes",
     "Method",
+    "NotFittedError",
     "Privileged",
     "Run",
     "Scenario",
     "available_methods",
     "build_run",
+    "check_fitted",
     "make_fixes",
     "make_method",
     "register_method",

@@ -3,8 +3,24 @@
 import argparse
 import json
 import sys
+from dataclasses import fields
 
+from .protocol.scenario import Scenario
 from .validation import InputError
+
+# Scenario fields offered as options of `run`; their defaults and types come from Scenario.
+_SCENARIO_HELP = {
+    "family": "trajectory family",
+    "grade": "IMU grade (paper = Table 3)",
+    "duration_s": "seconds",
+    "split": "temporal (first part trains, rest scored) or interleaved (every other epoch "
+    "trains: the paper's possible leaky reading, flagged)",
+    "train_fraction": "share of the epochs that trains, in (0, 1)",
+    "imu_rate_hz": "IMU rate",
+    "position_rate_hz": "epoch rate",
+    "gnss_sigma_h_m": "fix noise, horizontal, m",
+    "gnss_sigma_v_m": "fix noise, vertical, m",
+}
 
 
 def _cmd_check(args):
@@ -16,25 +32,13 @@ def _cmd_check(args):
 
 
 def _scenario_from_args(args):
-    from .scenario import Scenario
-
-    return Scenario(
-        family=args.family,
-        grade=args.grade,
-        duration_s=args.duration_s,
-        imu_rate_hz=args.imu_rate_hz,
-        position_rate_hz=args.position_rate_hz,
-        train_fraction=args.train_fraction,
-        split=args.split,
-        gnss_sigma_h_m=args.gnss_sigma_h_m,
-        gnss_sigma_v_m=args.gnss_sigma_v_m,
-    )
+    return Scenario(**{name: getattr(args, name) for name in _SCENARIO_HELP})
 
 
 def _cmd_run(args):
-    from .evaluate import evaluate
-    from .methods import method_class
-    from .scenario import build_run
+    from .protocol.evaluate import evaluate
+    from .protocol.registry import method_class
+    from .protocol.scenario import build_run
 
     if args.threads < 1:
         raise InputError(f"--threads = {args.threads}: must be a whole number >= 1")
@@ -81,9 +85,9 @@ def _run_table(scenario, seed, results):
 
 
 def _cmd_list(args):
-    from .imu import GRADES
-    from .methods import available_methods, make_method
-    from .trajectory import FAMILIES
+    from .protocol.registry import available_methods, make_method
+    from .sim.grades import GRADES
+    from .sim.trajectory import FAMILIES
 
     show_all = not (args.methods or args.grades or args.families or args.suites)
     if args.methods or show_all:
@@ -98,16 +102,16 @@ def _cmd_list(args):
     if args.families or show_all:
         print("trajectory families:", ", ".join(FAMILIES))
     if args.suites or show_all:
-        from .config import available_suites
+        from .harness.config import available_suites
 
         print("suites:", ", ".join(available_suites()))
     return 0
 
 
 def _cmd_suite(args):
-    from .config import load_suite
-    from .leaderboard import format_board
-    from .runner import results_dir, run_suite
+    from .harness.config import load_suite
+    from .harness.runner import results_dir, run_suite
+    from .outputs.leaderboard import format_board
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
     if args.seeds is not None and args.seeds < 1:
@@ -161,14 +165,14 @@ def _results_arg(path):
 
 
 def _cmd_report(args):
-    from .report import write_report
+    from .outputs.report import write_report
 
     print(write_report(_results_arg(args.results_dir)))
     return 0
 
 
 def _cmd_view(args):
-    from .recording import find_recording, open_viewer
+    from .outputs.recording import find_recording, open_viewer
 
     path = find_recording(_results_arg(args.results_dir), args.scenario, args.seed)
     print(path)
@@ -179,20 +183,15 @@ def _cmd_view(args):
 
 
 def _add_scenario_args(p):
-    p.add_argument("--family", default="paper", help="trajectory family (default paper)")
-    p.add_argument("--grade", default="paper", help="IMU grade (default paper = Table 3)")
-    p.add_argument("--duration-s", type=float, default=3000.0, help="seconds (default 3000)")
-    p.add_argument(
-        "--split",
-        default="temporal",
-        help="temporal (first part trains, rest scored) or interleaved (every other epoch "
-        "trains: the paper's possible leaky reading, flagged)",
-    )
-    p.add_argument("--train-fraction", type=float, default=0.5, help="in (0, 1), default 0.5")
-    p.add_argument("--imu-rate-hz", type=float, default=100.0, help="IMU rate (default 100)")
-    p.add_argument("--position-rate-hz", type=float, default=1.0, help="epoch rate (default 1)")
-    p.add_argument("--gnss-sigma-h-m", type=float, default=1.5, help="fix noise, horizontal")
-    p.add_argument("--gnss-sigma-v-m", type=float, default=3.0, help="fix noise, vertical")
+    for f in fields(Scenario):
+        if f.name in _SCENARIO_HELP:
+            default = f"{f.default:g}" if isinstance(f.default, float) else f.default
+            p.add_argument(
+                f"--{f.name.replace('_', '-')}",
+                type=type(f.default),
+                default=f.default,
+                help=f"{_SCENARIO_HELP[f.name]} (default {default})",
+            )
 
 
 def build_parser():

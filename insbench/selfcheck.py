@@ -4,11 +4,13 @@ import time
 
 import numpy as np
 
-from .earth import earth_rate_enu, normal_gravity
-from .imu import GRADES, allan_deviation, corrupt, ideal_imu
-from .rotation import rotate_array
-from .strapdown import mechanize
-from .trajectory import DEFAULT_ORIGIN_LLA, FAMILIES, make_trajectory, stationary
+from .nav.earth import earth_rate_enu, normal_gravity
+from .nav.rotation import rotate_array
+from .nav.strapdown import mechanize
+from .sim.allan import allan_deviation
+from .sim.grades import GRADES
+from .sim.imu import corrupt, ideal_imu
+from .sim.trajectory import DEFAULT_ORIGIN_LLA, FAMILIES, make_trajectory, stationary
 
 ROUNDTRIP_TOL_M = 0.01
 SIGN_TOL = 1e-9  # m/s^2 and rad/s

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import insbench as ib
-from insbench.convnet import (
+from insbench.learned.convnet import (
     ConvNetDeep,
     ConvNetMedium,
     ConvNetShallow,
@@ -16,7 +16,7 @@ from insbench.convnet import (
     build_network,
     train_network,
 )
-from insbench.features import Normaliser, make_windows, training_set, window_indices
+from insbench.learned.features import Normaliser, make_windows, training_set, window_indices
 
 DEPTHS = ("shallow", "medium", "deep")
 CLASSES = {"shallow": ConvNetShallow, "medium": ConvNetMedium, "deep": ConvNetDeep}

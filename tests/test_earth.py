@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import insbench as ib
-from insbench import earth
+from insbench.nav import earth
 
 
 def test_somigliana_equator_and_pole():

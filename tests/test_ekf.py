@@ -4,9 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
-
-import insbench as ib
 from insbench.baselines.ekf import (
     ACC_BIAS,
     ACC_SF,
@@ -20,7 +17,10 @@ from insbench.baselines.ekf import (
     error_transition,
     local_enu_offset,
 )
-from insbench.rotation import quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
+from scipy.stats import chi2
+
+import insbench as ib
+from insbench.nav import quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
 
 PAPER = ib.GRADES["paper"]
 
@@ -224,7 +224,7 @@ def test_registered_and_guards_its_inputs():
     assert isinstance(sf, EkfScaleFactor) and sf.n_states == 21 and sf.n_params == 0
     run = ib.build_run(ib.Scenario(duration_s=20.0), 0)
     train, test = run.episodes()
-    with pytest.raises(RuntimeError, match="fit"):
+    with pytest.raises(ib.NotFittedError, match="before fit"):
         Ekf().predict(test)
     with pytest.raises(ib.InputError, match="IMU sample times"):
         Ekf().fit(train).run_filter(test.imu, test.initial_state, test.grade, test.t + 0.005)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import insbench as ib
-from insbench.imu import DEG, G0, HOUR
+from insbench.sim.grades import DEG, G0, HOUR, TERMS
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def test_eq_5_6_deterministic_part_and_compensate(still):
 
 def test_extra_terms_are_opt_in_and_leave_base_draws_unchanged(still):
     base = ib.corrupt(still, "industrial", seed=5)
-    more = ib.corrupt(still, "industrial", seed=5, terms=ib.imu.TERMS)
+    more = ib.corrupt(still, "industrial", seed=5, terms=TERMS)
     np.testing.assert_array_equal(base.errors.gyro_bias, more.errors.gyro_bias)
     np.testing.assert_array_equal(base.errors.accel_scale_factor, more.errors.accel_scale_factor)
     assert not np.allclose(base.gyro, more.gyro)

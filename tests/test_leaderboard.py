@@ -2,8 +2,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from insbench.leaderboard import leaderboard
-from insbench.metrics import METRICS
+from insbench.outputs.leaderboard import leaderboard
+from insbench.protocol.metrics import METRICS
 
 
 def _runs(values, failed=()):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import insbench as ib
-from insbench.evaluate import evaluate
+from insbench.protocol.evaluate import evaluate
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +102,14 @@ def test_failing_method_is_recorded_not_raised(run):
     res = evaluate(run, ["broken", "raw-ins"])
     assert res["broken"].status == "failed" and "boom" in res["broken"].error
     assert res["raw-ins"].status == "ok"
+
+
+@pytest.mark.parametrize("name", ["last-fix", "ekf", "ekf-sf", "ridge", "convnet-shallow"])
+def test_predict_before_fit_raises_the_one_not_fitted_error(run, name):
+    _, test = run.episodes()
+    with pytest.raises(ib.NotFittedError, match=f"{name}: predict called before fit"):
+        ib.make_method(name).predict(test)
+    assert issubclass(ib.NotFittedError, ib.InputError)
 
 
 def test_registry_lists_every_builtin_method():

@@ -12,10 +12,11 @@ import pytest
 import rerun as rr
 
 import insbench as ib
-from insbench import recording
-from insbench.config import parse_suite
-from insbench.evaluate import evaluate
-from insbench.runner import recording_path, run_suite, tracks_path
+from insbench.harness.config import parse_suite
+from insbench.harness.runner import run_suite
+from insbench.outputs import recording
+from insbench.protocol.evaluate import evaluate
+from insbench.store.layout import recording_path, tracks_path
 
 DURATION_S = 60.0
 SEEDS = 2
@@ -43,7 +44,7 @@ class Broken(ib.Method):
 
 def _register(monkeypatch, **factories):
     for name, factory in factories.items():
-        monkeypatch.setitem(ib.methods._registered, name, factory)
+        monkeypatch.setitem(ib.protocol.registry._registered, name, factory)
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,10 @@ import pandas as pd
 import pytest
 
 import insbench as ib
-from insbench import report
-from insbench.config import parse_suite
-from insbench.runner import run_suite
+from insbench.harness.config import parse_suite
+from insbench.harness.runner import run_suite
+from insbench.outputs import report
+from insbench.outputs import style as palette
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DEPTH_PARAMS = {"convnet-shallow": 1_000, "convnet-medium": 10_000, "convnet-deep": 100_000}
@@ -51,7 +52,7 @@ def out_dir(tmp_path_factory):
     stand_ins = {m: partial(NearestFix, size=n) for m, n in DEPTH_PARAMS.items()}
     with pytest.MonkeyPatch.context() as mp:
         for name, factory in {**stand_ins, "broken": Broken}.items():
-            mp.setitem(ib.methods._registered, name, factory)
+            mp.setitem(ib.protocol.registry._registered, name, factory)
         suite = parse_suite({
             "suite": {"name": "rep", "seeds": 5},
             "defaults": {"duration_s": 60.0},
@@ -162,14 +163,14 @@ def test_error_growth_is_log_scaled_over_the_scored_span(out_dir):
 
 def test_raw_ins_is_drawn_from_the_free_ins_over_the_whole_run():
     ins = np.arange(12.0).reshape(4, 3)
-    out = report.drawn_estimates(4, np.array([2, 3]), ins, {"ekf": np.ones((2, 3))})
+    out = palette.drawn_estimates(4, np.array([2, 3]), ins, {"ekf": np.ones((2, 3))})
     np.testing.assert_array_equal(out["raw-ins"][0], np.arange(4))
     np.testing.assert_array_equal(out["raw-ins"][1], ins)
     np.testing.assert_array_equal(out["ekf"][0], [2, 3])
-    np.testing.assert_array_equal(report.at_scored(*out["raw-ins"], np.array([2, 3])), ins[2:])
+    np.testing.assert_array_equal(palette.at_scored(*out["raw-ins"], np.array([2, 3])), ins[2:])
 
 
 def test_unknown_methods_get_a_stable_neutral_style():
-    style = report.method_style("my-method")
-    assert style == report.method_style("my-method")
+    style = palette.method_style("my-method")
+    assert style == palette.method_style("my-method")
     assert style[0] not in ("red", "blue", "green", "magenta")

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import insbench as ib
-from insbench.earth import normal_gravity
+from insbench.nav import normal_gravity
 
 LATITUDES_DEG = (0.0, 30.42, 60.0, -45.0)
 HEADINGS_DEG = (0.0, 37.0, 90.0, 200.0, -120.0)

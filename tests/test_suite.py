@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +12,10 @@ import pytest
 import rerun as rr
 
 import insbench as ib
-from insbench.config import load_suite, parse_suite
-from insbench.metrics import METRICS
-from insbench.runner import result_path, run_suite
+from insbench.harness.config import load_suite, parse_suite
+from insbench.harness.runner import run_suite
+from insbench.protocol.metrics import METRICS
+from insbench.store.layout import result_path
 
 BOARD_COLUMNS = (
     "protocol family grade split leaky method n_runs n_failed rmse_e rmse_n rmse_u rmse_avg3 "
@@ -219,4 +221,6 @@ def test_packaged_suites_are_valid():
     assert {sc.grade for sc, _ in full.scenarios} == {"paper", "industrial", "tactical"}
     assert {sc.family for sc, _ in full.scenarios} == {"land", "air", "paper"}
     assert np.all([len(m) == 9 for _, m in full.scenarios])
-    assert Path("suites").resolve() == (Path(ib.__file__).parent / "suites").resolve()
+    # The repository's suites/ is the package insbench.suites (setuptools package-dir).
+    packaged = Path(str(resources.files("insbench.suites"))).resolve()
+    assert packaged == (Path(__file__).resolve().parent.parent / "suites")

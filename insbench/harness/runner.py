@@ -1,34 +1,28 @@
 """Execute a suite: expand into runs, run them in parallel (local processes or Dask), write
 each result atomically, skip finished results on a rerun, aggregate, report.
 
-Results of one suite (DESIGN.md)::
-
-    results/<suite>/<grid hash>/
-      manifest.json
-      runs/<scenario>/<seed>/<method>.json
-      tracks/<scenario>/<seed>.npz       positions per epoch, for the report's figures
-      recordings/<scenario>/<seed>.rrd
-      runs.csv, leaderboard.csv, report.md, figures/*.png
+The results folder it writes is laid out in insbench.store.layout.
 """
 
-import json
 import os
-import platform
-import subprocess
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
-from importlib.metadata import PackageNotFoundError, version
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path, write_json
-from .config import spec_hash
-from .evaluate import MethodResult, evaluate
-from .scenario import build_run
+from ..outputs.leaderboard import write_tables
+from ..outputs.recording import record_run
+from ..outputs.report import write_report
+from ..protocol.evaluate import MethodResult, evaluate
+from ..protocol.scenario import build_run
+from ..store import layout
+from ..store.atomic import atomic_path, write_json
+from ..store.layout import read_result, recording_path, result_key, result_path, tracks_path
+from ..store.provenance import git_commit, machine, package_versions, time_split
 
 
 @dataclass
@@ -44,29 +38,8 @@ class Outcome:
 
 
 def results_dir(suite, out_root="results"):
-    return Path(out_root) / suite.name / suite.grid_hash()
-
-
-def result_path(out_dir, spec, method):
-    return Path(out_dir) / "runs" / spec.scenario_id / str(spec.seed) / f"{method}.json"
-
-
-def tracks_path(out_dir, spec):
-    return Path(out_dir) / "tracks" / spec.scenario_id / f"{spec.seed}.npz"
-
-
-def recording_path(out_dir, spec):
-    return Path(out_dir) / "recordings" / spec.scenario_id / f"{spec.seed}.rrd"
-
-
-def read_result(out_dir, spec, method):
-    """The stored result of a method on a run if it is finished and has the spec's key."""
-    path = result_path(out_dir, spec, method)
-    try:
-        res = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    return res if res.get("key") == spec_hash(spec, method) else None
+    """The results folder of a suite: out_root/<suite name>/<grid hash>."""
+    return layout.results_dir(suite.name, suite.grid_hash(), out_root)
 
 
 def pending(out_dir, spec, fresh=False):
@@ -79,7 +52,7 @@ def pending(out_dir, spec, fresh=False):
 
 def _result_record(spec, result):
     return {
-        "key": spec_hash(spec, result.method),
+        "key": result_key(spec, result.method),
         "scenario_id": spec.scenario_id,
         "scenario": asdict(spec.scenario),
         "seed": spec.seed,
@@ -102,8 +75,8 @@ def _write_tracks(path, run, results):
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
             fh,
-            t=run.traj.t[run.epochs],
-            truth_enu=run.traj.enu[run.epochs],
+            t=run.epoch_t,
+            truth_enu=run.epoch_truth_enu,
             ins_enu=run.ins.enu,
             fixes_enu=run.fixes.enu,
             train_idx=run.train_idx,
@@ -152,8 +125,6 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
         _write_tracks(tracks_path(out_dir, spec), run, whole)
         t3 = time.perf_counter()
         if record:
-            from .recording import record_run
-
             try:
                 record_run(recording_path(out_dir, spec), run, whole, spec, suite)
             except Exception:
@@ -223,7 +194,7 @@ def run_suite(
 
     Parameters
     ----------
-    suite : insbench.config.Suite
+    suite : insbench.harness.config.Suite
     out_root : path
         Results root; the suite writes under out_root/<suite>/<grid hash>/.
     jobs : int, optional
@@ -242,9 +213,6 @@ def run_suite(
     -------
     Outcome
     """
-    from .leaderboard import write_tables
-    from .report import write_report
-
     t_start = time.perf_counter()
     out_dir = results_dir(suite, out_root)
     n_workers = jobs or os.cpu_count() or 1
@@ -290,50 +258,14 @@ def _progress(total, enabled):
                 dynamic_ncols=True)  # fmt: skip
 
 
-def package_versions():
-    """Versions of Python and the packages a result depends on."""
-    out = {"python": platform.python_version()}
-    for pkg in ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = None
-    return out
-
-
-def _git_commit():
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)  # fmt: skip
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_wall_s):
     """Config, versions, machine and where the time went (sums over this invocation's runs)."""
-    phases = {"simulation_s": 0.0, "writing_s": 0.0, "recording_s": 0.0}
-    per_method = {}
-    for s in summaries:
-        phases["simulation_s"] += s.get("sim_s", 0.0)
-        phases["writing_s"] += s.get("write_s", 0.0)
-        phases["recording_s"] += s.get("record_s", 0.0)
-        for m, r in s["methods"].items():
-            acc = per_method.setdefault(m, {"fit_s": 0.0, "predict_s": 0.0, "runs": 0})
-            acc["fit_s"] += r.get("fit_s", 0.0)
-            acc["predict_s"] += r.get("predict_s", 0.0)
-            acc["runs"] += 1
     return {
         "suite": suite.to_dict(),
         "seeds": list(suite.seeds),
         "versions": package_versions(),
-        "git_commit": _git_commit(),
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-        },
+        "git_commit": git_commit(),
+        "machine": machine(),
         "execution": {
             "workers": n_workers,
             "threads_per_job": n_threads,
@@ -346,7 +278,6 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
         "timings": {
             "wall_s": outcome.wall_s,
             "runs_wall_s": runs_wall_s,
-            **phases,
-            "methods": per_method,
+            **time_split(summaries),
         },
     }

@@ -12,7 +12,7 @@ omega_ib^b and mean specific force f^b):
 - position, eqs. (1) and (4), trapezoidal in velocity:
   ``lla[k+1] = lla[k] + dt D(lat[k], h[k+1/2]) (v[k] + v[k+1]) / 2``.
 
-``ideal_imu`` (insbench.imu) solves these same equations for omega_ib^b and f^b given two true
+``ideal_imu`` (insbench.sim.imu) solves these same equations for omega_ib^b and f^b given two true
 states, so an error-free IMU mechanizes back onto the truth to rounding; the reference
 trajectories integrate their positions with ``integrate_position`` for the same reason.
 """
@@ -23,6 +23,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from ..validation import read_only
 from .earth import (
     earth_rate_enu,
     lla_to_enu,
@@ -39,7 +40,6 @@ from .rotation import (
     quat_rotate,
     rotvec_from_quat,
 )
-from .validation import read_only
 
 
 @dataclass(frozen=True)

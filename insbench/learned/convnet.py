@@ -21,41 +21,16 @@ It is the same operation with the same parameter count and default initialisatio
 import copy
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
+from ..validation import InputError, require_choice, require_count, require_positive, require_range
+from .architectures import ARCHITECTURES, KERNEL, POOL
 from .features import FEATURES, N_AXES, WindowMethod
-from .validation import InputError, require_choice, require_count, require_positive, require_range
 
-KERNEL = 3  # Table 2's "3x3", over time
-POOL = 2  # Table 2's "2x2", over time
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
-
-
-@dataclass(frozen=True)
-class Architecture:
-    """One column of Table 2: convolution filters grouped by the max-pool that closes each
-    group, then the widths of the hidden fully connected layers."""
-
-    conv_blocks: tuple
-    fc: tuple
-
-    @property
-    def min_window(self):
-        """Shortest window, epochs, that leaves one time step after every pool."""
-        return POOL ** len(self.conv_blocks)
-
-
-ARCHITECTURES = {
-    "shallow": Architecture(conv_blocks=((32,), (64,)), fc=(128,)),
-    "medium": Architecture(conv_blocks=((32, 64), (128, 256)), fc=(512, 256)),
-    "deep": Architecture(
-        conv_blocks=((32, 64), (128, 256), (512, 512), (1024, 1024)), fc=(1024, 512, 256)
-    ),
-}
 
 
 class TimeConv(nn.Linear):
@@ -291,7 +266,7 @@ class ConvNet(WindowMethod):
         Epochs per input window, ending at the corrected epoch (64).
     features : {"absolute", "relative"}
         The paper's mapping (INS positions -> positions) or the translation-invariant one
-        (window minus its last sample -> correction); see insbench.features.
+        (window minus its last sample -> correction); see insbench.learned.features.
     max_epochs : int
         Training passes at most (60).
     patience : int

@@ -24,6 +24,7 @@ class LastFix(ib.Method):
         return self
 
     def predict(self, test):
+        ib.check_fitted(self, "fix_t_")
         # The latest fix at or before each test epoch (the first fix before the first one).
         idx = np.clip(np.searchsorted(self.fix_t_, test.t, side="right") - 1, 0, None)
         return ib.Estimate(enu=self.fix_enu_[idx])

@@ -4,8 +4,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..validation import require_range
 from .seeding import rng
-from .validation import require_range
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .methods import make_method
+from ..sim.seeding import rng
 from .metrics import score
-from .seeding import rng
+from .registry import make_method
 
 
 @dataclass
@@ -36,7 +36,7 @@ def evaluate(run, methods, n_threads=1, params=None):
 
     Parameters
     ----------
-    run : insbench.scenario.Run
+    run : insbench.protocol.scenario.Run
     methods : sequence of str
         Registered method names.
     n_threads : int

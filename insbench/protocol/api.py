@@ -1,25 +1,32 @@
-"""The Method protocol, what a method sees (Episode) and returns (Estimate), and the registry.
+"""The Method protocol: what a method sees (Episode) and returns (Estimate).
 
 A method is scikit-learn shaped: parameters in ``__init__``, ``fit(train)`` then
-``predict(test)``. Methods register under the entry-point group ``insbench.methods``::
-
-    [project.entry-points."insbench.methods"]
-    my-method = "my_package.module:MyMethod"
-
-The harness builds the episodes; a method never receives the truth of the span it is scored
-on: Episode has no truth attribute, and only reference methods (``reference = True``, never
-ranked) receive the ``privileged`` block.
+``predict(test)``; insbench.protocol.registry finds methods by name. The harness builds
+the episodes; a method never receives the truth of the span it is scored on: Episode has no
+truth attribute, and only reference methods (``reference = True``, never ranked) receive the
+``privileged`` block.
 """
 
 import inspect
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 
 import numpy as np
 
-from .validation import InputError, read_only
+from ..nav.strapdown import NavSolution, NavState
+from ..sim.gnss import GnssFixes
+from ..sim.grades import Grade
+from ..sim.imu import ImuData, ImuErrors
+from ..validation import InputError, read_only
 
-ENTRY_POINT_GROUP = "insbench.methods"
+
+class NotFittedError(InputError):
+    """A method was asked to predict before it was fitted."""
+
+
+def check_fitted(method, attribute):
+    """Raise NotFittedError unless ``method`` has the attribute its fit sets."""
+    if not hasattr(method, attribute):
+        raise NotFittedError(f"{method.name}: predict called before fit")
 
 
 @dataclass(frozen=True)
@@ -27,8 +34,8 @@ class Privileged:
     """What a reference method may read that no honest method can: the true state at the
     first epoch of its episode and the IMU error constants drawn for the run."""
 
-    true_state: object  # NavState at t[0] of the episode
-    imu_errors: object  # ImuErrors
+    true_state: NavState  # at t[0] of the episode
+    imu_errors: ImuErrors
 
 
 @dataclass(frozen=True)
@@ -60,12 +67,12 @@ class Episode:
     """
 
     t: np.ndarray
-    ins: object
-    imu: object
-    initial_state: object
+    ins: NavSolution
+    imu: ImuData
+    initial_state: NavState
     origin_lla: np.ndarray
-    grade: object
-    fixes: object = None
+    grade: Grade
+    fixes: GnssFixes | None = None
     leaky: bool = False
     privileged: Privileged | None = None
 
@@ -113,49 +120,3 @@ class Method:
         """The constructor parameters, as scikit-learn's get_params."""
         sig = inspect.signature(type(self).__init__)
         return {k: getattr(self, k) for k in sig.parameters if k != "self" and hasattr(self, k)}
-
-
-_registered = {}
-
-
-def register_method(name, factory):
-    """Register a method factory under name for this process only (notebooks, tests with
-    ``jobs=1``). Worker processes and Dask workers do not see it: for parallel suites,
-    register the method through the ``insbench.methods`` entry point of an installed package."""
-    _registered[name] = factory
-
-
-def available_methods():
-    """Names of every registered method, sorted."""
-    names = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)} | set(_registered)
-    return sorted(names)
-
-
-def method_class(name):
-    """The factory registered under name."""
-    if name in _registered:
-        return _registered[name]
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name == name:
-            return ep.load()
-    registered = ", ".join(available_methods())
-    raise InputError(f"method = {name!r}: not registered; registered methods are {registered}")
-
-
-def make_method(name, random_state=0, n_threads=1, **params):
-    """Instantiate a registered method; random_state and n_threads go to factories that take
-    them (learned methods), params are the method's own."""
-    factory = method_class(name)
-    accepted = inspect.signature(factory).parameters
-    extra = {}
-    if "random_state" in accepted:
-        extra["random_state"] = random_state
-    if "n_threads" in accepted:
-        extra["n_threads"] = n_threads
-    unknown = set(params) - set(accepted)
-    if unknown:
-        raise InputError(
-            f"method {name!r}: unknown parameter(s) {sorted(unknown)}; "
-            f"it takes {sorted(p for p in accepted if p not in ('random_state', 'n_threads'))}"
-        )
-    return factory(**params, **extra)

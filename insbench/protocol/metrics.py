@@ -7,7 +7,7 @@ Its "accuracy %" is not defined anywhere in the paper and is not computed here.
 
 import numpy as np
 
-from .validation import InputError
+from ..validation import InputError
 
 METRICS = (
     "rmse_e",

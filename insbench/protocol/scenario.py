@@ -8,16 +8,17 @@ fixes of the training epochs are every method's aiding and training targets alik
 ``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from .gnss import make_fixes
-from .imu import PAPER_TERMS, check_terms, corrupt, get_grade, ideal_imu
-from .methods import Episode, Privileged
-from .strapdown import mechanize
-from .trajectory import FAMILIES, make_trajectory
-from .validation import InputError, require_choice, require_positive, require_range
+from ..nav.strapdown import NavSolution, mechanize
+from ..sim.gnss import GnssFixes, make_fixes
+from ..sim.grades import PAPER_TERMS, check_terms, get_grade
+from ..sim.imu import ImuData, corrupt, ideal_imu
+from ..sim.trajectory import FAMILIES, Trajectory, make_trajectory
+from ..validation import InputError, require_choice, require_positive, require_range
+from .api import Episode, Privileged
 
 PROTOCOLS = ("paper",)
 SPLITS = ("temporal", "interleaved")
@@ -89,6 +90,10 @@ class Scenario:
     def leaky(self):
         return self.split == "interleaved"
 
+    def to_dict(self):
+        """The fields as JSON-ready values (``terms`` as a list)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)} | {"terms": list(self.terms)}
+
 
 @dataclass(frozen=True)
 class Run:
@@ -96,24 +101,34 @@ class Run:
 
     scenario: Scenario
     seed: int
-    traj: object  # Trajectory at the IMU rate
-    meas: object  # measured ImuData
+    traj: Trajectory  # at the IMU rate
+    meas: ImuData  # measured
     epochs: np.ndarray  # indices into traj of the position epochs
     train_idx: np.ndarray  # positions in epochs
     test_idx: np.ndarray
-    fixes: object  # GnssFixes at every epoch (only the training ones are ever handed out)
-    ins: object  # free INS at the epochs
+    fixes: GnssFixes  # at every epoch (only the training ones are ever handed out)
+    ins: NavSolution  # free INS at the epochs
+
+    @property
+    def epoch_t(self):
+        """Times of the position epochs (K,), s."""
+        return self.traj.t[self.epochs]
+
+    @property
+    def epoch_truth_enu(self):
+        """True ENU positions at the position epochs (K, 3), m."""
+        return self.traj.enu[self.epochs]
 
     @property
     def truth_enu(self):
         """True ENU positions at the scored epochs (for the scorer only)."""
-        return self.traj.enu[self.epochs[self.test_idx]]
+        return self.epoch_truth_enu[self.test_idx]
 
     def episodes(self, reference=False):
         """(train, test) Episodes; the privileged block only for reference methods."""
         sc = self.scenario
         grade = get_grade(sc.grade)
-        t = self.traj.t[self.epochs]
+        t = self.epoch_t
         t_train_end = t[self.train_idx[-1]]
         # The drawn error constants stay with the harness (and the privileged block).
         imu = replace(self.meas, errors=None)

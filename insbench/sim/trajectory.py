@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .earth import GAMMA_E
-from .rotation import quat_from_euler_array
+from ..nav.earth import GAMMA_E
+from ..nav.rotation import quat_from_euler_array
+from ..nav.strapdown import NavSolution, integrate_position
+from ..validation import InputError, require_choice, require_positive, require_range
 from .seeding import rng
-from .strapdown import NavSolution, integrate_position
-from .validation import InputError, require_choice, require_positive, require_range
 
 # 30.42 N, 9.60 W, 100 m: Agadir, the seed paper's laboratory.
 DEFAULT_ORIGIN_LLA = np.array([np.deg2rad(30.42), np.deg2rad(-9.60), 100.0])

@@ -8,15 +8,15 @@ paired comparisons with the EKF on the same seeds (win rate, Wilcoxon signed-ran
 Leaky (interleaved-split) rows and reference rows are reported but never ranked.
 """
 
-import json
 import zlib
 
 import numpy as np
 import pandas as pd
 from scipy.stats import wilcoxon
 
-from .atomic import atomic_path
-from .metrics import METRICS
+from ..protocol.metrics import METRICS
+from ..store.atomic import atomic_path
+from ..store.layout import load_result
 
 GROUP = ["scenario_id", "protocol", "family", "grade", "split", "leaky", "duration_s"]
 TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
@@ -32,16 +32,14 @@ BASELINE_METHOD = "ekf"
 
 def collect_runs(out_dir, specs):
     """One row per (scenario, seed, method) of the specs, from the stored result files."""
-    from .runner import result_path
-
     rows = []
     for spec in specs:
         for method in spec.methods:
-            path = result_path(out_dir, spec, method)
-            try:
-                res = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError):
-                res = {"status": "missing", "metrics": {}, "timing": {}}
+            res = load_result(out_dir, spec, method) or {
+                "status": "missing",
+                "metrics": {},
+                "timing": {},
+            }
             sc = spec.scenario
             row = {
                 "scenario_id": spec.scenario_id,

@@ -17,19 +17,18 @@ A suite::
 Every error is one ConfigError naming the key, the value and what is allowed.
 """
 
-import hashlib
 import inspect
 import itertools
-import json
 import sys
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from . import __version__
-from .methods import available_methods, make_method, method_class
-from .scenario import Scenario
-from .validation import InputError
+from .. import __version__
+from ..protocol.registry import available_methods, make_method, method_class
+from ..protocol.scenario import Scenario
+from ..store.layout import digest, scenario_id
+from ..validation import InputError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -85,9 +84,8 @@ class Suite:
         """Hash of what the runs compute apart from their seeds (scenarios, their methods and
         configs, the package version): the results folder's id, so a rerun with more seeds
         reuses the finished ones and a changed grid gets a folder of its own."""
-        grid = [[_scenario_dict(sc), sorted(ms)] for sc, ms in self.scenarios]
-        blob = json.dumps([grid, self.params, __version__], sort_keys=True, default=str)
-        return hashlib.sha256(blob.encode()).hexdigest()[:10]
+        grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
+        return digest([grid, self.params, __version__], 10)
 
     def to_dict(self):
         return {
@@ -95,28 +93,11 @@ class Suite:
             "description": self.description,
             "seeds": list(self.seeds),
             "scenarios": [
-                {**_scenario_dict(sc), "methods": list(methods)} for sc, methods in self.scenarios
+                {**sc.to_dict(), "methods": list(methods)} for sc, methods in self.scenarios
             ],
             "params": self.params,
             "source": self.source,
         }
-
-
-def _scenario_dict(sc):
-    return {f.name: getattr(sc, f.name) for f in fields(Scenario)} | {"terms": list(sc.terms)}
-
-
-def scenario_id(sc):
-    """Readable, unique folder name of a scenario."""
-    digest = hashlib.sha256(json.dumps(_scenario_dict(sc), sort_keys=True).encode()).hexdigest()
-    return f"{sc.protocol}-{sc.family}-{sc.grade}-{sc.split}-{digest[:6]}"
-
-
-def spec_hash(spec, method):
-    """Key of one method's result on one run: a finished result with this key is reused."""
-    key = [_scenario_dict(spec.scenario), spec.seed, method, spec.params.get(method, {})]
-    blob = json.dumps([*key, __version__], sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def _fail(key, value, allowed):
@@ -243,7 +224,7 @@ def effective_config(method, overrides):
 def available_suites():
     """Names of the suites in ./suites and shipped with the package."""
     names = {p.stem for p in Path("suites").glob("*.toml")}
-    names |= {p.name[:-5] for p in resources.files("insbench").joinpath("suites").iterdir()
+    names |= {p.name[:-5] for p in resources.files("insbench.suites").iterdir()
               if p.name.endswith(".toml")}  # fmt: skip
     return sorted(names)
 
@@ -258,7 +239,7 @@ def resolve_suite(name_or_path):
     local = Path("suites") / f"{name_or_path}.toml"
     if local.is_file():
         return local
-    packaged = resources.files("insbench").joinpath("suites", f"{name_or_path}.toml")
+    packaged = resources.files("insbench.suites").joinpath(f"{name_or_path}.toml")
     if packaged.is_file():
         return Path(str(packaged))
     raise ConfigError(

@@ -36,11 +36,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from matplotlib.colors import to_rgba
 
-from .atomic import atomic_path
-from .imu import ideal_imu
-from .report import GNSS_COLOR, REFERENCE_COLOR, at_scored, drawn_estimates, method_style
-from .runner import package_versions
-from .validation import InputError
+from ..sim.imu import ideal_imu
+from ..store.atomic import atomic_path
+from ..store.provenance import package_versions
+from ..validation import InputError
+from .style import GNSS_COLOR, REFERENCE_COLOR, at_scored, drawn_estimates, method_style
 
 APPLICATION_ID = "insbench"
 TIMELINE = "time"
@@ -98,7 +98,7 @@ class _Columns:
 def _block_mean(t, x, factor):
     """Decimate samples by averaging complete blocks of ``factor``.
 
-    An IMU sample is the mean over its interval (insbench.imu.ImuData), so the block mean is
+    An IMU sample is the mean over its interval (insbench.sim.imu.ImuData), so the block mean is
     exactly what an IMU at the lower rate would report; picking every n-th sample would alias.
     """
     n = len(t) // factor * factor
@@ -124,8 +124,8 @@ def _send_imu(cols, run):
 
 
 def _send_positions(cols, run, results):
-    t = run.traj.t[run.epochs]
-    truth = run.traj.enu[run.epochs]
+    t = run.epoch_t
+    truth = run.epoch_truth_enu
     cols.static("world", rr.ViewCoordinates.columns(xyz=[rr.ViewCoordinates.RIGHT_HAND_Z_UP]))
     cols.path("world/reference", t, truth, _rgba(REFERENCE_COLOR), 2.5)
     cols.points("world/reference/epochs", t, truth, _rgba(REFERENCE_COLOR), 2.0)
@@ -146,7 +146,7 @@ def _send_positions(cols, run, results):
 
 
 def _send_split(cols, run):
-    t = run.traj.t[run.epochs]
+    t = run.epoch_t
     scored = np.zeros(len(t))
     scored[run.test_idx] = 1.0
     # A step series needs only the epochs where the phase changes, and the last one.
@@ -159,7 +159,7 @@ def _send_split(cols, run):
     cols.points(
         "world/boundary",
         t[k0 : k0 + 1],
-        run.traj.enu[run.epochs[k0 : k0 + 1]],
+        run.epoch_truth_enu[k0 : k0 + 1],
         _rgba("black"),
         6.0,
         labels=["scored span starts"],
@@ -192,7 +192,7 @@ def _send_properties(rec, run, results, spec, suite):
             gnss_sigma_h_m=float(sc.gnss_sigma_h_m),
             gnss_sigma_v_m=float(sc.gnss_sigma_v_m),
             terms=list(sc.terms),
-            t_first_scored_s=float(run.traj.t[run.epochs[run.test_idx[0]]]),
+            t_first_scored_s=float(run.epoch_t[run.test_idx[0]]),
         ),
     )
     names = list(results)
@@ -210,10 +210,10 @@ def _send_properties(rec, run, results, spec, suite):
 
 
 def _blueprint(run):
-    truth = run.traj.enu[run.epochs]
+    truth = run.epoch_truth_enu
     centre = 0.5 * (truth.min(axis=0) + truth.max(axis=0))
     extent = max(float(np.ptp(truth, axis=0).max()), 100.0)
-    t = run.traj.t[run.epochs]
+    t = run.epoch_t
     t0 = float(t[run.test_idx[0]])
     up_to_cursor = rrb.VisibleTimeRange(
         TIMELINE,
@@ -265,12 +265,12 @@ def record_run(path, run, results, spec, suite=""):
     path : pathlib.Path
         The ``.rrd`` to write (``recordings/<scenario_id>/<seed>.rrd``). Written to a
         temporary name and renamed on success, so a failure leaves no partial file.
-    run : insbench.scenario.Run
+    run : insbench.protocol.scenario.Run
         The realised run (truth, measured IMU, free INS, fixes, split).
     results : dict
-        {method name: insbench.evaluate.MethodResult}; failed methods are listed in the
+        {method name: insbench.protocol.evaluate.MethodResult}; failed methods are listed in the
         recording's properties but have no entities.
-    spec : insbench.config.RunSpec
+    spec : insbench.harness.config.RunSpec
         The run's spec (scenario id, seed, scenario).
     suite : str
         Name of the suite the run belongs to (a recording property).

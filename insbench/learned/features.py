@@ -21,8 +21,8 @@ normalised targets.
 
 import numpy as np
 
-from .methods import Estimate, Method
-from .validation import InputError, require_choice
+from ..protocol.api import Estimate, Method, check_fitted
+from ..validation import InputError, require_choice
 
 FEATURES = ("absolute", "relative")
 N_AXES = 3  # East, North, Up: the channels of a window and the outputs
@@ -165,8 +165,7 @@ class WindowMethod(Method):
 
     def predict(self, test):
         """ENU positions (M, 3) m at test.t from the INS windows ending there."""
-        if not hasattr(self, "normaliser_"):
-            raise InputError(f"{self.name}: predict called before fit")
+        check_fitted(self, "normaliser_")
         windows, base = make_windows(test, self.window, self.features)
         scaled, info = self._predict_scaled(self.normaliser_.inputs(windows))
         enu = base + self.normaliser_.inverse_targets(scaled)

@@ -16,35 +16,21 @@ object API on an Agg canvas, so no display or global backend is involved.
 """
 
 import json
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from .atomic import atomic_path, write_text
+from ..learned.architectures import ARCHITECTURES
+from ..protocol.metrics import score
+from ..store.atomic import atomic_path, write_text
+from ..validation import InputError
 from .leaderboard import below_floor_flag
-from .metrics import score
-from .validation import InputError
+from .style import REFERENCE_COLOR, at_scored, drawing_order, drawn_estimates, method_style
 
-REFERENCE_COLOR = "red"
-GNSS_COLOR = "#f4a582"
-RAW_INS = "raw-ins"
-CONVNETS = ("convnet-shallow", "convnet-medium", "convnet-deep")
-# (colour, line style) of the methods insbench ships; the three depths keep the paper's colours.
-_STYLES = {
-    "raw-ins": ("black", "-"),
-    "oracle": ("#8c564b", ":"),
-    "last-fix": ("#17becf", "-."),
-    "ekf": ("#555555", "--"),
-    "ekf-sf": ("#8a8a8a", "-."),
-    "ridge": ("#a6761d", "--"),
-    "convnet-shallow": ("blue", "-"),
-    "convnet-medium": ("green", "-"),
-    "convnet-deep": ("magenta", "-"),
-}
-_NEUTRAL = (("#6b6b47", "-."), ("#7a5c58", ":"), ("#4f5d6b", "--"), ("#9c8f7a", "-"))
+CONVNETS = tuple(f"convnet-{depth}" for depth in ARCHITECTURES)
+
 # The seed paper's numbers (one 3000 s run of its Table 3 IMU), shown beside ours.
 PAPER_TABLE4 = {  # RMSE east, north, up, m
     "convnet-shallow": (23.63, 22.10, 81.50),
@@ -52,42 +38,10 @@ PAPER_TABLE4 = {  # RMSE east, north, up, m
     "convnet-deep": (2.39, 6.31, 14.10),
 }
 PAPER_TABLE5 = {"convnet-shallow": 42.41, "convnet-medium": 26.16, "convnet-deep": 7.60}
-ARCHITECTURE = {
-    "convnet-shallow": "2 conv + 2 pool + 1 FC",
-    "convnet-medium": "4 conv + 2 pool + 2 FC",
-    "convnet-deep": "8 conv + 4 pool + 3 FC",
-}
 AXES = ("east", "north", "up")
 _DPI = 110
 _ZOOM_FRACTION = 0.1  # of the scored span, from its start: where the methods part ways
 _MIN_ZOOM_EPOCHS = 20
-
-
-def method_style(name):
-    """(colour, line style) of a method; unknown methods get a stable neutral pair."""
-    if name in _STYLES:
-        return _STYLES[name]
-    return _NEUTRAL[zlib.crc32(name.encode()) % len(_NEUTRAL)]
-
-
-def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu):
-    """{name: (epoch indices, ENU (K, 3))} of the curves drawn per method.
-
-    raw-ins is the free INS itself, so it is drawn from the free-INS positions over the whole
-    run (whether or not it was scored); every other method at the scored epochs it estimated.
-    """
-    out = {RAW_INS: (np.arange(n_epochs), np.asarray(ins_enu, dtype=float))}
-    out.update(
-        (name, (np.asarray(test_idx), np.asarray(enu, dtype=float)))
-        for name, enu in method_enu.items()
-        if name != RAW_INS
-    )
-    return out
-
-
-def at_scored(idx, enu, test_idx):
-    """The rows of positions enu (at epoch indices idx) that fall on the scored epochs."""
-    return enu[np.searchsorted(idx, test_idx)]
 
 
 class _Track:
@@ -118,12 +72,6 @@ class _Track:
     def rmse_3d(self, name):
         est = at_scored(*self.estimates[name], self.test_idx)
         return score(est, self.truth[self.test_idx])["rmse_3d"]
-
-
-def _order(names):
-    """Methods in drawing order: shipped methods in palette order, then the rest by name."""
-    known = [m for m in _STYLES if m in names]
-    return known + sorted(set(names) - set(known))
 
 
 def _line(ax, x, y, name, label=None):
@@ -178,7 +126,7 @@ def component_figure(track, axis):
     for ax in (full, zoom):
         note = _mark_split(ax, track)
         _reference_line(ax, track.t, track.truth[:, axis])
-        for m in _order(track.estimates):
+        for m in drawing_order(track.estimates):
             idx, enu = track.estimates[m]
             _line(ax, track.t[idx], enu[:, axis], m)
         ax.set_xlabel("time since start (s)")
@@ -210,7 +158,7 @@ def trajectory_figure(track):
     margin = np.maximum(0.25 * (hi - lo), 50.0)  # per axis: heights span far less than E, N
     lo, hi = lo - margin, hi + margin
     curves = [("reference", track.truth, REFERENCE_COLOR, "-", 2.0)]
-    for m in _order(track.estimates):
+    for m in drawing_order(track.estimates):
         label = f"{m} (scored RMSE 3-D {_fmt_m(track.rmse_3d(m))} m)"
         curves.append((label, _framed(track.estimates[m][1], lo, hi), *method_style(m), 1.2))
     for ax, dims in ((ax2, 2), (ax3, 3)):
@@ -236,7 +184,7 @@ def error_growth_figure(tracks):
     ax = fig.subplots()
     ref = tracks[0]
     t = ref.t[ref.test_idx]
-    names = _order({m for tr in tracks for m in tr.estimates})
+    names = drawing_order({m for tr in tracks for m in tr.estimates})
     for m in names:
         errs = np.array([e for tr in tracks if (e := tr.scored_error(m)) is not None])
         lo, med, hi = np.percentile(errs, [10, 50, 90], axis=0)
@@ -405,7 +353,7 @@ def paper_tables(group):
     t5 = [
         [
             f"`{m}`",
-            ARCHITECTURE[m],
+            ARCHITECTURES[m.removeprefix("convnet-")].summary,
             f"{int(rows.loc[m, 'params']):,}",
             _fmt(rows.loc[m, "train_s_median"], ".2f"),
             _fmt(rows.loc[m, "train_cpu_s_median"], ".1f"),

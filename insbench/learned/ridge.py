@@ -1,7 +1,7 @@
 """ridge: a linear control for the ConvNets.
 
 scikit-learn's Ridge on the same windows, targets and normaliser as the ConvNets
-(insbench.features), the window flattened to 3 W numbers. If a ConvNet does not beat it,
+(insbench.learned.features), the window flattened to 3 W numbers. If a ConvNet does not beat it,
 depth bought nothing on that scenario.
 """
 
@@ -9,8 +9,8 @@ import time
 
 from sklearn.linear_model import Ridge
 
+from ..validation import require_choice, require_count, require_positive
 from .features import FEATURES, N_AXES, WindowMethod
-from .validation import require_choice, require_count, require_positive
 
 
 class RidgeWindow(WindowMethod):
@@ -22,7 +22,7 @@ class RidgeWindow(WindowMethod):
     window : int
         Epochs per input window (64, as the ConvNets).
     features : {"absolute", "relative"}
-        As the ConvNets; see insbench.features.
+        As the ConvNets; see insbench.learned.features.
     alpha : float
         L2 penalty on the standardised inputs (1.0).
     """

@@ -22,20 +22,25 @@ from filterpy.kalman import KalmanFilter
 from numba import njit
 
 import insbench as ib
-from insbench.earth import (
+from insbench.nav import (
     earth_rate_enu,
     metres_per_radian,
     normal_gravity,
+    quat_from_rotvec,
+    quat_mul,
+    quat_normalize,
+    quat_rotate,
     radii,
     transport_rate_enu,
 )
-from insbench.rotation import quat_from_rotvec, quat_mul, quat_normalize, quat_rotate
 from insbench.validation import require_positive, require_range
 
 # Error-state layout (ekf uses the first 15, ekf-sf all 21).
 POS, VEL, ATT = slice(0, 3), slice(3, 6), slice(6, 9)
 ACC_BIAS, GYRO_BIAS = slice(9, 12), slice(12, 15)
 ACC_SF, GYRO_SF = slice(15, 18), slice(18, 21)
+N_STATES, N_STATES_SF = 15, 21
+E, N, U = 0, 1, 2  # axes inside a block
 
 # The episode's initial state is the true one; these sigmas only keep P positive definite.
 _INITIAL_SIGMA = ((POS, 1e-3), (VEL, 1e-4), (ATT, 1e-6))  # m, m/s, rad
@@ -117,29 +122,32 @@ def _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n):
 
     f = np.zeros((n, n))
     # Position: the perturbed D matrix of eq. (4) in metres.
-    f[0, 0], f[0, 1], f[0, 2] = v[2] / rn - v[1] * tan_lat / rm, v[0] * tan_lat / rm, -v[0] / rn
-    f[1, 1], f[1, 2] = v[2] / rm, -v[1] / rm
-    for i in range(3):
-        f[i, 3 + i] = 1.0
+    f_rr = np.zeros((3, 3))
+    f_rr[E, E] = v[2] / rn - v[1] * tan_lat / rm
+    f_rr[E, N], f_rr[E, U] = v[0] * tan_lat / rm, -v[0] / rn
+    f_rr[N, N], f_rr[N, U] = v[2] / rm, -v[1] / rm
+    f[POS, POS] = f_rr
+    f[POS, VEL] = np.eye(3)
     # Velocity, eq. (2).
     v_x = _skew(v[0], v[1], v[2])
-    f[3:6, 0:3] = v_x @ (2.0 * d_ie + d_en_r)
-    f[5, 1] -= dgamma_dlat / rm  # g^n = (0, 0, -gamma(L, h))
-    f[5, 2] -= dgamma_dh
-    f[3:6, 3:6] = (
+    f_vr = v_x @ (2.0 * d_ie + d_en_r)
+    f_vr[U, N] -= dgamma_dlat / rm  # g^n = (0, 0, -gamma(L, h))
+    f_vr[U, U] -= dgamma_dh
+    f[VEL, POS] = f_vr
+    f[VEL, VEL] = (
         -_skew(2.0 * w_ie[0] + w_en[0], 2.0 * w_ie[1] + w_en[1], 2.0 * w_ie[2] + w_en[2])
         + v_x @ d_en_v
     )
-    f[3:6, 6:9] = -_skew(f_n[0], f_n[1], f_n[2])
-    f[3:6, 9:12] = -c_nb * gain_a  # scales column j by gain_a[j]: C G_a
+    f[VEL, ATT] = -_skew(f_n[0], f_n[1], f_n[2])
+    f[VEL, ACC_BIAS] = -c_nb * gain_a  # scales column j by gain_a[j]: C G_a
     # Attitude, eq. (3).
-    f[6:9, 0:3] = -(d_ie + d_en_r)
-    f[6:9, 3:6] = -d_en_v
-    f[6:9, 6:9] = -_skew(w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2])
-    f[6:9, 12:15] = -c_nb * gain_g
-    if n == 21:
-        f[3:6, 15:18] = -c_f * gain_a
-        f[6:9, 18:21] = -c_w * gain_g
+    f[ATT, POS] = -(d_ie + d_en_r)
+    f[ATT, VEL] = -d_en_v
+    f[ATT, ATT] = -_skew(w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2])
+    f[ATT, GYRO_BIAS] = -c_nb * gain_g
+    if n == N_STATES_SF:
+        f[VEL, ACC_SF] = -c_f * gain_a
+        f[ATT, GYRO_SF] = -c_w * gain_g
     return f
 
 
@@ -204,11 +212,10 @@ def error_transition(lla, vel, quat, gyro, accel, dt, stride, gain_a, gain_g, ps
         # White noise enters as C G n: its density is rotated into ENU with the attitude.
         q_c = np.zeros((n, n))
         c_a, c_g = c_nb * gain_a, c_nb * gain_g
-        q_c[3:6, 3:6] = psd[0] * (c_a @ c_a.T)
-        q_c[6:9, 6:9] = psd[1] * (c_g @ c_g.T)
-        for i in range(3):
-            q_c[9 + i, 9 + i] = psd[2]
-            q_c[12 + i, 12 + i] = psd[3]
+        q_c[VEL, VEL] = psd[0] * (c_a @ c_a.T)
+        q_c[ATT, ATT] = psd[1] * (c_g @ c_g.T)
+        q_c[ACC_BIAS, ACC_BIAS] = psd[2] * np.eye(3)
+        q_c[GYRO_BIAS, GYRO_BIAS] = psd[3] * np.eye(3)
         q_j = 0.5 * tau * (phi_j @ q_c @ phi_j.T + q_c)
         phi = phi_j @ phi
         q = phi_j @ q @ phi_j.T + q_j
@@ -297,7 +304,7 @@ class Ekf(ib.Method):
 
     @property
     def n_states(self):
-        return 21 if self.scale_factors else 15
+        return N_STATES_SF if self.scale_factors else N_STATES
 
     def fit(self, train):
         """Keep the available GNSS fixes of the training episode, as geodetic positions."""
@@ -387,8 +394,7 @@ class Ekf(ib.Method):
         -------
         FilterOutput
         """
-        if not hasattr(self, "fix_t_"):
-            raise RuntimeError(f"{self.name}: call fit before predict")
+        ib.check_fitted(self, "fix_t_")
         n = self.n_states
         dt = 1.0 / imu.rate_hz
         stride = max(1, int(round(imu.rate_hz / self.cov_rate_hz)))
@@ -405,7 +411,8 @@ class Ekf(ib.Method):
         p0, psd = self._noise_model(grade)
         kf = KalmanFilter(dim_x=n, dim_z=3)
         kf.P = p0
-        kf.H = np.hstack([np.eye(3), np.zeros((3, n - 3))])
+        kf.H = np.zeros((3, n))
+        kf.H[:, POS] = np.eye(3)
         kf.R = np.diag(self.fix_var_)
 
         t = float(initial_state.t)
@@ -462,8 +469,9 @@ class Ekf(ib.Method):
         the correction is the quaternion of -psi applied on the left.
         """
         m_lat, m_lon = metres_per_radian(lla[0], lla[2])
-        d_lla = np.array([dx[1] / m_lat, dx[0] / m_lon, dx[2]])
-        q = quat_mul(quat_from_rotvec(-dx[6], -dx[7], -dx[8]), tuple(quat))
+        dr, psi = dx[POS], dx[ATT]
+        d_lla = np.array([dr[N] / m_lat, dr[E] / m_lon, dr[U]])
+        q = quat_mul(quat_from_rotvec(-psi[0], -psi[1], -psi[2]), tuple(quat))
         sensor = sensor.copy()
         sensor[0] -= dx[ACC_BIAS]
         sensor[1] -= dx[GYRO_BIAS]

@@ -1,1 +1,0 @@
-"""Reference methods written against the public Method API only."""

@@ -1,0 +1,36 @@
+"""The seed paper's Table 2 as data: the three ConvNet depths' filters, pools and fully
+connected widths (no torch here, so reports and listings read it cheaply)."""
+
+from dataclasses import dataclass
+
+KERNEL = 3  # Table 2's "3x3", over time
+POOL = 2  # Table 2's "2x2", over time
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """One column of Table 2: convolution filters grouped by the max-pool that closes each
+    group, then the widths of the hidden fully connected layers."""
+
+    conv_blocks: tuple
+    fc: tuple
+
+    @property
+    def summary(self):
+        """Table 2's layer counts, e.g. '2 conv + 2 pool + 1 FC' (hidden FC layers)."""
+        n_conv = sum(len(block) for block in self.conv_blocks)
+        return f"{n_conv} conv + {len(self.conv_blocks)} pool + {len(self.fc)} FC"
+
+    @property
+    def min_window(self):
+        """Shortest window, epochs, that leaves one time step after every pool."""
+        return POOL ** len(self.conv_blocks)
+
+
+ARCHITECTURES = {
+    "shallow": Architecture(conv_blocks=((32,), (64,)), fc=(128,)),
+    "medium": Architecture(conv_blocks=((32, 64), (128, 256)), fc=(512, 256)),
+    "deep": Architecture(
+        conv_blocks=((32, 64), (128, 256), (512, 512), (1024, 1024)), fc=(1024, 512, 256)
+    ),
+}

@@ -1,0 +1,60 @@
+"""The look shared by the report's figures and the Rerun recordings: one colour and line
+style per method, and which curve is drawn for each.
+
+Colours follow the seed paper (reference red, shallow blue, medium green, deep magenta); every
+other method gets a neutral colour and its own line style.
+"""
+
+import zlib
+
+import numpy as np
+
+REFERENCE_COLOR = "red"
+GNSS_COLOR = "#f4a582"
+RAW_INS = "raw-ins"
+# (colour, line style) of the methods insbench ships; the three depths keep the paper's colours.
+_STYLES = {
+    "raw-ins": ("black", "-"),
+    "oracle": ("#8c564b", ":"),
+    "last-fix": ("#17becf", "-."),
+    "ekf": ("#555555", "--"),
+    "ekf-sf": ("#8a8a8a", "-."),
+    "ridge": ("#a6761d", "--"),
+    "convnet-shallow": ("blue", "-"),
+    "convnet-medium": ("green", "-"),
+    "convnet-deep": ("magenta", "-"),
+}
+_NEUTRAL = (("#6b6b47", "-."), ("#7a5c58", ":"), ("#4f5d6b", "--"), ("#9c8f7a", "-"))
+
+
+def method_style(name):
+    """(colour, line style) of a method; unknown methods get a stable neutral pair."""
+    if name in _STYLES:
+        return _STYLES[name]
+    return _NEUTRAL[zlib.crc32(name.encode()) % len(_NEUTRAL)]
+
+
+def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu):
+    """{name: (epoch indices, ENU (K, 3))} of the curves drawn per method.
+
+    raw-ins is the free INS itself, so it is drawn from the free-INS positions over the whole
+    run (whether or not it was scored); every other method at the scored epochs it estimated.
+    """
+    out = {RAW_INS: (np.arange(n_epochs), np.asarray(ins_enu, dtype=float))}
+    out.update(
+        (name, (np.asarray(test_idx), np.asarray(enu, dtype=float)))
+        for name, enu in method_enu.items()
+        if name != RAW_INS
+    )
+    return out
+
+
+def at_scored(idx, enu, test_idx):
+    """The rows of positions enu (at epoch indices idx) that fall on the scored epochs."""
+    return enu[np.searchsorted(idx, test_idx)]
+
+
+def drawing_order(names):
+    """Methods in drawing order: shipped methods in palette order, then the rest by name."""
+    known = [m for m in _STYLES if m in names]
+    return known + sorted(set(names) - set(known))

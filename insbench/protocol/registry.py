@@ -1,0 +1,58 @@
+"""The method registry: methods are found by name through the entry-point group
+``insbench.methods`` of installed packages, or registered for this process only::
+
+    [project.entry-points."insbench.methods"]
+    my-method = "my_package.module:MyMethod"
+"""
+
+import inspect
+from importlib.metadata import entry_points
+
+from ..validation import InputError
+
+ENTRY_POINT_GROUP = "insbench.methods"
+
+_registered = {}
+
+
+def register_method(name, factory):
+    """Register a method factory under name for this process only (notebooks, tests with
+    ``jobs=1``). Worker processes and Dask workers do not see it: for parallel suites,
+    register the method through the ``insbench.methods`` entry point of an installed package."""
+    _registered[name] = factory
+
+
+def available_methods():
+    """Names of every registered method, sorted."""
+    names = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)} | set(_registered)
+    return sorted(names)
+
+
+def method_class(name):
+    """The factory registered under name."""
+    if name in _registered:
+        return _registered[name]
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            return ep.load()
+    registered = ", ".join(available_methods())
+    raise InputError(f"method = {name!r}: not registered; registered methods are {registered}")
+
+
+def make_method(name, random_state=0, n_threads=1, **params):
+    """Instantiate a registered method; random_state and n_threads go to factories that take
+    them (learned methods), params are the method's own."""
+    factory = method_class(name)
+    accepted = inspect.signature(factory).parameters
+    extra = {}
+    if "random_state" in accepted:
+        extra["random_state"] = random_state
+    if "n_threads" in accepted:
+        extra["n_threads"] = n_threads
+    unknown = set(params) - set(accepted)
+    if unknown:
+        raise InputError(
+            f"method {name!r}: unknown parameter(s) {sorted(unknown)}; "
+            f"it takes {sorted(p for p in accepted if p not in ('random_state', 'n_threads'))}"
+        )
+    return factory(**params, **extra)

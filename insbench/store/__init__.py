@@ -1,0 +1,2 @@
+"""The results folder: its layout and result keys, atomic writes, and the provenance recorded
+beside the results. Both the harness (which writes) and the outputs (which read) use it."""

@@ -1,0 +1,69 @@
+"""The results folder of a suite: where each file lives and the key that makes a stored result
+reusable.
+
+::
+
+    <out_root>/<suite>/<grid hash>/
+      manifest.json
+      runs/<scenario id>/<seed>/<method>.json   one method's result on one run
+      tracks/<scenario id>/<seed>.npz           positions per epoch, for the figures
+      recordings/<scenario id>/<seed>.rrd       the run's Rerun recording
+      runs.csv, leaderboard.csv, report.md, figures/*.png
+
+A run spec here is anything with ``scenario`` (a Scenario), ``seed`` and ``params``
+({method: constructor parameters}); insbench.harness.config.RunSpec is one.
+"""
+
+import hashlib
+import json
+from pathlib import Path
+
+from .. import __version__
+
+
+def digest(obj, n):
+    """The first n hex digits of the SHA-256 of obj as canonical JSON: a stable short id."""
+    blob = json.dumps(obj, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:n]
+
+
+def scenario_id(scenario):
+    """Readable, unique folder name of a scenario."""
+    sc = scenario
+    return f"{sc.protocol}-{sc.family}-{sc.grade}-{sc.split}-{digest(sc.to_dict(), 6)}"
+
+
+def result_key(spec, method):
+    """Key of one method's result on one run: a stored result with this key is reused."""
+    key = [spec.scenario.to_dict(), spec.seed, method, spec.params.get(method, {}), __version__]
+    return digest(key, 16)
+
+
+def results_dir(suite_name, grid_hash, out_root="results"):
+    return Path(out_root) / suite_name / grid_hash
+
+
+def result_path(out_dir, spec, method):
+    return Path(out_dir) / "runs" / scenario_id(spec.scenario) / str(spec.seed) / f"{method}.json"
+
+
+def tracks_path(out_dir, spec):
+    return Path(out_dir) / "tracks" / scenario_id(spec.scenario) / f"{spec.seed}.npz"
+
+
+def recording_path(out_dir, spec):
+    return Path(out_dir) / "recordings" / scenario_id(spec.scenario) / f"{spec.seed}.rrd"
+
+
+def load_result(out_dir, spec, method):
+    """The stored result record of a method on a run, or None if there is none readable."""
+    try:
+        return json.loads(result_path(out_dir, spec, method).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def read_result(out_dir, spec, method):
+    """The stored result of a method on a run if it is finished and has the spec's key."""
+    res = load_result(out_dir, spec, method)
+    return res if res and res.get("key") == result_key(spec, method) else None

@@ -1,0 +1,57 @@
+"""Provenance of a suite's results: the package versions, the git commit and the machine, and
+the manifest that records them beside the suite config and where the time went."""
+
+import os
+import platform
+import subprocess
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+PACKAGES = ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy")
+
+
+def package_versions():
+    """Versions of Python and the packages a result depends on."""
+    out = {"python": platform.python_version()}
+    for pkg in PACKAGES:
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def git_commit():
+    """The commit of the checkout insbench runs from, or None outside a git checkout."""
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5)  # fmt: skip
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def machine():
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def time_split(summaries):
+    """Where the time of a suite invocation went: sums over its run summaries (simulation,
+    writing, recording, and fit / predict per method)."""
+    phases = {"simulation_s": 0.0, "writing_s": 0.0, "recording_s": 0.0}
+    per_method = {}
+    for s in summaries:
+        phases["simulation_s"] += s.get("sim_s", 0.0)
+        phases["writing_s"] += s.get("write_s", 0.0)
+        phases["recording_s"] += s.get("record_s", 0.0)
+        for m, r in s["methods"].items():
+            acc = per_method.setdefault(m, {"fit_s": 0.0, "predict_s": 0.0, "runs": 0})
+            acc["fit_s"] += r.get("fit_s", 0.0)
+            acc["predict_s"] += r.get("predict_s", 0.0)
+            acc["runs"] += 1
+    return {**phases, "methods": per_method}

@@ -1,0 +1,2 @@
+"""The suites insbench ships (smoke, paper, full), as TOML files read through
+importlib.resources; installed as ``insbench.suites``."""
