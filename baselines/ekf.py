@@ -4,10 +4,11 @@ The nominal navigation state is the library's strapdown (``ib.mechanize``) drive
 samples with the current sensor-error estimates removed; a ``filterpy`` KalmanFilter carries
 the covariance of the error state
 
-    x = [dr (3), dv (3), psi (3), db_a (3), db_g (3) | ds_a (3), ds_g (3)]
+    x = [dr (3), dv (3), psi (3), db_a (3), db_g (3) | ds_a (3), ds_g (3) | dm_a (6), dm_g (6)]
 
 (ENU position m, velocity m/s, attitude rad, accelerometer bias m/s^2, gyro bias rad/s | the
-``ekf-sf`` scale factors), every component estimate minus truth. Between events (GNSS fixes,
+``ekf-sf`` scale factors | and, where the grade's datasheet defines one, the off-diagonal
+misalignments of both triads), every component estimate minus truth. Between events (GNSS fixes,
 output epochs) the strapdown runs over the IMU chunk in numba, and ``error_transition``
 accumulates the transition matrix and system noise of that chunk at ``cov_rate_hz``. A fix
 updates the filter and the estimated error is fed back into the nominal state and the sensor
@@ -35,12 +36,16 @@ from insbench.nav import (
 )
 from insbench.validation import require_positive, require_range
 
-# Error-state layout (ekf uses the first 15, ekf-sf all 21).
+# Error-state layout: ekf uses the first 15; ekf-sf 21, or all 33 where the grade's
+# datasheet defines a misalignment.
 POS, VEL, ATT = slice(0, 3), slice(3, 6), slice(6, 9)
 ACC_BIAS, GYRO_BIAS = slice(9, 12), slice(12, 15)
 ACC_SF, GYRO_SF = slice(15, 18), slice(18, 21)
-N_STATES, N_STATES_SF = 15, 21
+ACC_MIS, GYRO_MIS = slice(21, 27), slice(27, 33)
+N_STATES, N_STATES_SF, N_STATES_MIS = 15, 21, 33
 E, N, U = 0, 1, 2  # axes inside a block
+# The misalignment states: element (i, j) of the off-diagonal of M, in this order.
+OFF_DIAGONAL = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 
 # The episode's initial state is the true one; these sigmas only keep P positive definite.
 _INITIAL_SIGMA = ((POS, 1e-3), (VEL, 1e-4), (ATT, 1e-6))  # m, m/s, rad
@@ -68,7 +73,7 @@ def _dcm(q0, q1, q2, q3):
 
 
 @njit(cache=True)
-def _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n):
+def _error_dynamics(lat, h, v, f_n, cg_a, cg_g, t_a, t_g, n):
     """System matrix F (n, n) of the error state, the linearised eqs. (1)-(4) in ENU.
 
     Parameters
@@ -76,20 +81,22 @@ def _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n):
     lat, h : float
         Latitude rad and height m of the nominal state.
     v : (3,) ENU velocity, m/s.
-    c_nb : (3, 3) attitude C_nb.
-    f_n : (3,) specific force in ENU, C_nb f^b, m/s^2.
-    c_f, c_w : (3, 3)
-        C_nb diag(f^b) and C_nb diag(omega_ib^b): how the scale-factor errors enter.
-    gain_a, gain_g : (3,)
-        1 / (1 + s) of the current scale-factor estimates: d(compensated) / d(raw).
+    f_n : (3,) specific force in ENU, C f_hat, m/s^2.
+    cg_a, cg_g : (3, 3)
+        C G_a and C G_g: how a bias error of each body axis enters, G = A_hat^-1 the
+        compensation matrix (A_hat = I + diag(s_hat) + M_hat).
+    t_a, t_g : (3, 3, 3)
+        t[:, i, j] = C G[:, i] f_j (w_j for the gyros): how the error of element (i, j) of A
+        enters (the diagonal: scale factors; off it: misalignments).
     n : int
-        15 (biases) or 21 (biases and scale factors).
+        15 (biases), 21 (and scale factors) or 33 (and misalignments).
 
     Notes
     -----
     With dr = T (lla_hat - lla), T = diag((R_N + h) cos L, R_M + h, 1) over (lon, lat, h) in
-    E, N, U order, C_hat = (I + [psi x]) C, and sensor errors entering the compensated
-    measurements as f_hat - f = -G_a (db_a + diag(f) ds_a) + noise (likewise for the gyros):
+    E, N, U order, C_hat = (I + [psi x]) C, and the sensor model f~ = A f + b + n compensated
+    as f_hat = A_hat^-1 (f~ - b_hat), the sensor errors enter as
+    f_hat - f = -G (db + dA f) + G n, dA = A_hat - A = diag(ds) + dM (likewise for the gyros):
 
     - position (eqs. (1), (4) perturbed): d(dr)/dt = F_rr dr + dv;
     - velocity (eq. (2)): d(dv)/dt = [v x] (2 dw_ie + dw_en) - [(2 w_ie + w_en) x] dv
@@ -99,7 +106,7 @@ def _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n):
     where dw_ie, dw_en are the changes of the earth and transport rates with dr and dv. The
     change of the radii of curvature with latitude is left out (relative size e^2 of terms
     already of order v / R). Same structure as Groves (2013), ch. 14 (there in NED); derived
-    here in ENU.
+    here in ENU. The scale-factor and cross-coupling states are Groves' (2013) sec. 14.2.7.
     """
     w_ie = earth_rate_enu(lat)
     w_en = transport_rate_enu(lat, h, v[0], v[1])
@@ -139,20 +146,26 @@ def _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n):
         + v_x @ d_en_v
     )
     f[VEL, ATT] = -_skew(f_n[0], f_n[1], f_n[2])
-    f[VEL, ACC_BIAS] = -c_nb * gain_a  # scales column j by gain_a[j]: C G_a
+    f[VEL, ACC_BIAS] = -cg_a
     # Attitude, eq. (3).
     f[ATT, POS] = -(d_ie + d_en_r)
     f[ATT, VEL] = -d_en_v
     f[ATT, ATT] = -_skew(w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2])
-    f[ATT, GYRO_BIAS] = -c_nb * gain_g
-    if n == N_STATES_SF:
-        f[VEL, ACC_SF] = -c_f * gain_a
-        f[ATT, GYRO_SF] = -c_w * gain_g
+    f[ATT, GYRO_BIAS] = -cg_g
+    if n >= N_STATES_SF:
+        for j in range(3):
+            f[VEL, ACC_SF.start + j] = -t_a[:, j, j]
+            f[ATT, GYRO_SF.start + j] = -t_g[:, j, j]
+    if n == N_STATES_MIS:
+        for k in range(6):
+            i, j = OFF_DIAGONAL[k]
+            f[VEL, ACC_MIS.start + k] = -t_a[:, i, j]
+            f[ATT, GYRO_MIS.start + k] = -t_g[:, i, j]
     return f
 
 
 @njit(cache=True)
-def error_transition(lla, vel, quat, gyro, accel, dt, stride, gain_a, gain_g, psd, n):
+def error_transition(lla, vel, quat, gyro, accel, dt, stride, g_a, g_g, psd, n):
     """Transition matrix and system noise of the error state over one mechanized chunk.
 
     Parameters
@@ -165,13 +178,13 @@ def error_transition(lla, vel, quat, gyro, accel, dt, stride, gain_a, gain_g, ps
         IMU sample interval, s.
     stride : int
         Samples per covariance step: F is evaluated on the means over each step.
-    gain_a, gain_g : (3,)
-        1 / (1 + s) of the scale-factor estimates.
+    g_a, g_g : (3, 3)
+        The compensation matrices A_hat^-1 of the current sensor-error estimates.
     psd : (4,)
         Spectral densities: accelerometer and gyro white noise ((m/s^2)^2/Hz, (rad/s)^2/Hz),
         accelerometer and gyro bias random walk ((m/s^2)^2/s, (rad/s)^2/s).
     n : int
-        Number of error states, 15 or 21.
+        Number of error states, 15, 21 or 33.
 
     Returns
     -------
@@ -183,13 +196,14 @@ def error_transition(lla, vel, quat, gyro, accel, dt, stride, gain_a, gain_g, ps
     m = gyro.shape[0]
     phi = np.eye(n)
     q = np.zeros((n, n))
+    cols_a, cols_g = np.ascontiguousarray(g_a.T), np.ascontiguousarray(g_g.T)  # G[:, i] rows
     for j0 in range(0, m, stride):
         j1 = min(j0 + stride, m)
         k = j1 - j0
         tau = k * dt
         c_nb = np.zeros((3, 3))
-        c_f = np.zeros((3, 3))
-        c_w = np.zeros((3, 3))
+        cf = np.zeros((3, 3, 3))  # cf[j] = mean of C f_j
+        cw = np.zeros((3, 3, 3))
         v = np.zeros(3)
         lat = h = 0.0
         for i in range(j0, j1):
@@ -200,20 +214,28 @@ def error_transition(lla, vel, quat, gyro, accel, dt, stride, gain_a, gain_g, ps
                 + _dcm(quat[i + 1, 0], quat[i + 1, 1], quat[i + 1, 2], quat[i + 1, 3])
             )
             c_nb += c
-            c_f += c * accel[i]
-            c_w += c * gyro[i]
+            for a in range(3):
+                cf[a] += c * accel[i, a]
+                cw[a] += c * gyro[i, a]
             v += 0.5 * (vel[i] + vel[i + 1])
             lat += 0.5 * (lla[i, 0] + lla[i + 1, 0])
             h += 0.5 * (lla[i, 2] + lla[i + 1, 2])
-        c_nb, c_f, c_w, v, lat, h = c_nb / k, c_f / k, c_w / k, v / k, lat / k, h / k
-        f_n = c_f.sum(axis=1)  # C diag(f) 1 = C f
-        a = _error_dynamics(lat, h, v, c_nb, f_n, c_f, c_w, gain_a, gain_g, n) * tau
-        phi_j = np.eye(n) + a + 0.5 * (a @ a)
+        c_nb, cf, cw, v, lat, h = c_nb / k, cf / k, cw / k, v / k, lat / k, h / k
+        f_n = np.zeros(3)
+        t_a = np.zeros((3, 3, 3))
+        t_g = np.zeros((3, 3, 3))
+        for a in range(3):
+            f_n += cf[a][:, a]  # C f = sum_j C e_j f_j
+            for b in range(3):
+                t_a[:, b, a] = cf[a] @ cols_a[b]
+                t_g[:, b, a] = cw[a] @ cols_g[b]
+        cg_a, cg_g = c_nb @ g_a, c_nb @ g_g
+        a_j = _error_dynamics(lat, h, v, f_n, cg_a, cg_g, t_a, t_g, n) * tau
+        phi_j = np.eye(n) + a_j + 0.5 * (a_j @ a_j)
         # White noise enters as C G n: its density is rotated into ENU with the attitude.
         q_c = np.zeros((n, n))
-        c_a, c_g = c_nb * gain_a, c_nb * gain_g
-        q_c[VEL, VEL] = psd[0] * (c_a @ c_a.T)
-        q_c[ATT, ATT] = psd[1] * (c_g @ c_g.T)
+        q_c[VEL, VEL] = psd[0] * (cg_a @ cg_a.T)
+        q_c[ATT, ATT] = psd[1] * (cg_g @ cg_g.T)
         q_c[ACC_BIAS, ACC_BIAS] = psd[2] * np.eye(3)
         q_c[GYRO_BIAS, GYRO_BIAS] = psd[3] * np.eye(3)
         q_j = 0.5 * tau * (phi_j @ q_c @ phi_j.T + q_c)
@@ -253,8 +275,11 @@ class FilterOutput:
         Estimated biases, m/s^2 and rad/s.
     accel_scale_factor, gyro_scale_factor : (K, 3)
         Estimated scale factors (zero for ``ekf``), fraction.
+    accel_misalignment, gyro_misalignment : (K, 3, 3)
+        Estimated misalignment matrices M (zero diagonal; zero unless estimated), rad.
     cov : (K, n, n)
-        Error-state covariance, state order POS, VEL, ATT, ACC_BIAS, GYRO_BIAS, ACC_SF, GYRO_SF.
+        Error-state covariance, state order POS, VEL, ATT, ACC_BIAS, GYRO_BIAS, ACC_SF, GYRO_SF,
+        ACC_MIS, GYRO_MIS (as far as n goes).
     nis : (U,)
         Normalised innovation squared y^T S^-1 y of each update (chi-square, 3 dof, if the
         filter is consistent).
@@ -268,12 +293,39 @@ class FilterOutput:
     gyro_bias: np.ndarray
     accel_scale_factor: np.ndarray
     gyro_scale_factor: np.ndarray
+    accel_misalignment: np.ndarray
+    gyro_misalignment: np.ndarray
     cov: np.ndarray
     nis: np.ndarray
 
 
+@dataclass
+class _Sensors:
+    """The filter's estimates of the IMU errors: biases b (3,) and A = I + diag(s) + M (3, 3)
+    per triad, the model f~ = A f + b of insbench's error model."""
+
+    accel_bias: np.ndarray
+    gyro_bias: np.ndarray
+    accel_a: np.ndarray
+    gyro_a: np.ndarray
+
+    @classmethod
+    def none(cls):
+        return cls(np.zeros(3), np.zeros(3), np.eye(3), np.eye(3))
+
+    def gains(self):
+        """The compensation matrices G = A^-1 of both triads."""
+        return np.linalg.inv(self.accel_a), np.linalg.inv(self.gyro_a)
+
+    def copy(self):
+        return _Sensors(*(x.copy() for x in (self.accel_bias, self.gyro_bias, self.accel_a,
+                                             self.gyro_a)))  # fmt: skip
+
+
 class Ekf(ib.Method):
     """Loosely coupled closed-loop error-state EKF: 15 states, GNSS position updates.
+
+    The subclass ``ekf-sf`` adds the sensor-calibration states the grade's datasheet defines.
 
     Parameters
     ----------
@@ -302,9 +354,14 @@ class Ekf(ib.Method):
         self.accel_bias_rw = accel_bias_rw
         self.gyro_bias_rw = gyro_bias_rw
 
-    @property
-    def n_states(self):
-        return N_STATES_SF if self.scale_factors else N_STATES
+    def n_states(self, grade):
+        """Error states for an IMU of this grade: 15; with ``scale_factors``, 21, and 33 where
+        the datasheet defines a misalignment (cross-coupling) of either triad."""
+        if not self.scale_factors:
+            return N_STATES
+        if grade.accel.misalignment or grade.gyro.misalignment:
+            return N_STATES_MIS
+        return N_STATES_SF
 
     def fit(self, train):
         """Keep the available GNSS fixes of the training episode, as geodetic positions."""
@@ -326,6 +383,7 @@ class Ekf(ib.Method):
             holds the last bias (and scale-factor) estimates with their sigmas and the NIS.
         """
         out = self.run_filter(test.imu, test.initial_state, test.grade, test.t)
+        n = self.n_states(test.grade)
         sigma = np.sqrt(np.diagonal(out.cov[-1]))
         info = {
             "n_updates": int(len(out.nis)),
@@ -335,24 +393,31 @@ class Ekf(ib.Method):
             "gyro_bias": out.gyro_bias[-1].tolist(),
             "gyro_bias_sigma": sigma[GYRO_BIAS].tolist(),
         }
-        if self.scale_factors:
+        if n >= N_STATES_SF:
             info |= {
                 "accel_scale_factor": out.accel_scale_factor[-1].tolist(),
                 "accel_scale_factor_sigma": sigma[ACC_SF].tolist(),
                 "gyro_scale_factor": out.gyro_scale_factor[-1].tolist(),
                 "gyro_scale_factor_sigma": sigma[GYRO_SF].tolist(),
             }
+        if n == N_STATES_MIS:
+            info |= {
+                "accel_misalignment": out.accel_misalignment[-1].tolist(),
+                "accel_misalignment_sigma": sigma[ACC_MIS].tolist(),
+                "gyro_misalignment": out.gyro_misalignment[-1].tolist(),
+                "gyro_misalignment_sigma": sigma[GYRO_MIS].tolist(),
+            }
         return ib.Estimate(
             enu=ib.lla_to_enu(out.lla, test.origin_lla), cov=out.cov[:, POS, POS], info=info
         )
 
-    def _noise_model(self, grade):
-        """Initial covariance P0 (n, n) and the spectral densities psd (4,) from the grade."""
-        rate = grade.rate_hz
+    def _noise_model(self, grade, rate_hz):
+        """Initial covariance P0 (n, n) and the spectral densities psd (4,) from the grade, for
+        an IMU sampled at rate_hz."""
 
         def white(spec):
             # Quantization adds white noise of variance lsb^2 / 12 per sample.
-            return spec.noise_density**2 + spec.quantization**2 / 12.0 / rate
+            return spec.noise_density**2 + spec.quantization**2 / 12.0 / rate_hz
 
         def walk(spec, override):
             if override is not None:
@@ -367,14 +432,18 @@ class Ekf(ib.Method):
                 walk(grade.gyro, self.gyro_bias_rw),
             ]
         )
-        sigma = np.zeros(self.n_states)
+        n = self.n_states(grade)
+        sigma = np.zeros(n)
         for block, s in _INITIAL_SIGMA:
             sigma[block] = s
         sigma[ACC_BIAS] = np.hypot(grade.accel.bias, grade.accel.bias_instability)
         sigma[GYRO_BIAS] = np.hypot(grade.gyro.bias, grade.gyro.bias_instability)
-        if self.scale_factors:
+        if n >= N_STATES_SF:
             sigma[ACC_SF] = grade.accel.scale_factor
             sigma[GYRO_SF] = grade.gyro.scale_factor
+        if n == N_STATES_MIS:
+            sigma[ACC_MIS] = grade.accel.misalignment
+            sigma[GYRO_MIS] = grade.gyro.misalignment
         return np.diag(sigma**2), psd
 
     def run_filter(self, imu, initial_state, grade, t_out):
@@ -395,7 +464,7 @@ class Ekf(ib.Method):
         FilterOutput
         """
         ib.check_fitted(self, "fix_t_")
-        n = self.n_states
+        n = self.n_states(grade)
         dt = 1.0 / imu.rate_hz
         stride = max(1, int(round(imu.rate_hz / self.cov_rate_hz)))
         if len(imu) == 0 or abs(imu.t[0] - dt - initial_state.t) > 1e-6 * dt:
@@ -408,7 +477,7 @@ class Ekf(ib.Method):
         events = np.union1d(n_out, n_fix[n_fix <= n_out.max()])
         is_out = np.isin(events, n_out)
 
-        p0, psd = self._noise_model(grade)
+        p0, psd = self._noise_model(grade, imu.rate_hz)
         kf = KalmanFilter(dim_x=n, dim_z=3)
         kf.P = p0
         kf.H = np.zeros((3, n))
@@ -419,20 +488,20 @@ class Ekf(ib.Method):
         lla = np.asarray(initial_state.lla, dtype=float)
         vel = np.asarray(initial_state.vel_enu, dtype=float)
         quat = np.asarray(initial_state.quat_nb, dtype=float)
-        sensor = np.zeros((4, 3))  # accel bias, gyro bias, accel SF, gyro SF estimates
+        sensor = _Sensors.none()
         done = 0
         rows, nis = [], []
         for k, n_k in enumerate(events):
             if n_k > done:
-                gain_a, gain_g = 1.0 / (1.0 + sensor[2]), 1.0 / (1.0 + sensor[3])
-                accel = (imu.accel[done:n_k] - sensor[0]) * gain_a
-                gyro = (imu.gyro[done:n_k] - sensor[1]) * gain_g
+                g_a, g_g = sensor.gains()
+                # f_hat = A_hat^-1 (f~ - b_hat), row by row.
+                accel = (imu.accel[done:n_k] - sensor.accel_bias) @ g_a.T
+                gyro = (imu.gyro[done:n_k] - sensor.gyro_bias) @ g_g.T
                 chunk = ib.ImuData(imu.t[done:n_k], gyro, accel, imu.rate_hz)
                 nav = ib.mechanize(chunk, ib.NavState(t, lla, vel, quat))
                 phi, q = error_transition(
-                    nav.lla, nav.vel_enu, nav.quat_nb, gyro, accel, dt, stride, gain_a, gain_g,
-                    psd, n,
-                )  # fmt: skip
+                    nav.lla, nav.vel_enu, nav.quat_nb, gyro, accel, dt, stride, g_a, g_g, psd, n
+                )
                 kf.predict(F=phi, Q=q)
                 kf.P = 0.5 * (kf.P + kf.P.T)
                 t, lla, vel, quat = nav.t[-1], nav.lla[-1], nav.vel_enu[-1], nav.quat_nb[-1]
@@ -446,19 +515,29 @@ class Ekf(ib.Method):
                 rows.append((t, lla, vel, quat, sensor.copy(), kf.P.copy()))
 
         take = np.searchsorted(events[is_out], n_out)  # a row per requested epoch
-        t_k, lla_k, vel_k, quat_k, sens_k, cov_k = (
-            np.array(c)[take] for c in zip(*rows, strict=True)
-        )
+        t_k, lla_k, vel_k, quat_k, sens_k, cov_k = (list(c) for c in zip(*rows, strict=True))
+
+        def column(get):
+            return np.array([get(sens_k[i]) for i in take])
+
+        def split(a):  # A = I + diag(s) + M -> (s, M)
+            diag = np.diagonal(a, axis1=-2, axis2=-1)
+            return diag - 1.0, a - np.eye(3) - diag[..., None] * np.eye(3)
+
+        accel_sf, accel_mis = split(column(lambda x: x.accel_a))
+        gyro_sf, gyro_mis = split(column(lambda x: x.gyro_a))
         return FilterOutput(
-            t=t_k,
-            lla=lla_k,
-            vel_enu=vel_k,
-            quat_nb=quat_k,
-            accel_bias=sens_k[:, 0],
-            gyro_bias=sens_k[:, 1],
-            accel_scale_factor=sens_k[:, 2],
-            gyro_scale_factor=sens_k[:, 3],
-            cov=cov_k,
+            t=np.array(t_k)[take],
+            lla=np.array(lla_k)[take],
+            vel_enu=np.array(vel_k)[take],
+            quat_nb=np.array(quat_k)[take],
+            accel_bias=column(lambda x: x.accel_bias),
+            gyro_bias=column(lambda x: x.gyro_bias),
+            accel_scale_factor=accel_sf,
+            gyro_scale_factor=gyro_sf,
+            accel_misalignment=accel_mis,
+            gyro_misalignment=gyro_mis,
+            cov=np.array(cov_k)[take],
             nis=np.array(nis),
         )
 
@@ -473,11 +552,16 @@ class Ekf(ib.Method):
         d_lla = np.array([dr[N] / m_lat, dr[E] / m_lon, dr[U]])
         q = quat_mul(quat_from_rotvec(-psi[0], -psi[1], -psi[2]), tuple(quat))
         sensor = sensor.copy()
-        sensor[0] -= dx[ACC_BIAS]
-        sensor[1] -= dx[GYRO_BIAS]
-        if self.scale_factors:
-            sensor[2] -= dx[ACC_SF]
-            sensor[3] -= dx[GYRO_SF]
+        sensor.accel_bias -= dx[ACC_BIAS]
+        sensor.gyro_bias -= dx[GYRO_BIAS]
+        n = len(dx)
+        if n >= N_STATES_SF:
+            sensor.accel_a[np.diag_indices(3)] -= dx[ACC_SF]
+            sensor.gyro_a[np.diag_indices(3)] -= dx[GYRO_SF]
+        if n == N_STATES_MIS:
+            for k, (i, j) in enumerate(OFF_DIAGONAL):
+                sensor.accel_a[i, j] -= dx[ACC_MIS][k]
+                sensor.gyro_a[i, j] -= dx[GYRO_MIS][k]
         return lla - d_lla, vel - dx[VEL], np.array(quat_normalize(q)), sensor
 
     @staticmethod
@@ -492,7 +576,9 @@ class Ekf(ib.Method):
 
 
 class EkfScaleFactor(Ekf):
-    """The 21-state variant: ``ekf`` plus accelerometer and gyro scale-factor states."""
+    """``ekf`` plus the sensor-calibration states of the datasheet: accelerometer and gyro
+    scale factors (21 states) and, where the grade defines a misalignment, the six
+    off-diagonal elements of each triad's misalignment matrix (33 states)."""
 
     name = "ekf-sf"
     scale_factors = True

@@ -1,16 +1,20 @@
-"""oracle: the noise-only floor of a corrector with no aiding and no motion prior.
+"""oracle: the inertial floor, of correctors that use the IMU alone.
 
-It restarts the INS from the true state at the first scored epoch and removes the drawn
-bias, scale factor and misalignment from the IMU, so only the random sensor errors drive its
-drift. It reads privileged information by design, so it is a reference row, never ranked; a
-method that beats it on a span without aiding has used information it should not have.
+It restarts the INS from the true state at the start of the scored span and removes from the
+IMU every error known at that instant: the drawn bias, scale factor and misalignment, and the
+bias drift as predicted from its realised state there. Only what no one could know then (white
+noise, the drift's later innovations) drives its error. It reads privileged information by
+design, so it is a reference row, never ranked. A method under it on a span without aiding
+uses a motion prior or information beyond the IMU (holding the last fix is such a prior): a
+fact to read, not an accusation.
 """
 
 import insbench as ib
 
 
 class Oracle(ib.Method):
-    """Free INS from the true state at test.t[0] on error-compensated IMU data."""
+    """Free INS from the true state at the start of the scored span on IMU data with every
+    error known at that instant removed (``ib.compensate``)."""
 
     name = "oracle"
     reference = True
@@ -19,6 +23,6 @@ class Oracle(ib.Method):
         if test.privileged is None:
             raise ib.InputError("oracle: needs the privileged block (a reference method)")
         start = test.privileged.true_state
-        imu = ib.compensate(test.imu.span(start.t), test.privileged.imu_errors)
+        imu = ib.compensate(test.imu.span(start.t), test.privileged.imu_errors, t_known=start.t)
         nav = ib.mechanize(imu, start, test.origin_lla)
         return ib.Estimate(enu=nav.at(test.t).enu)

@@ -13,9 +13,9 @@ import argparse
 import time
 
 import numpy as np
-from insbench.baselines.ekf import ACC_BIAS, GYRO_BIAS, GYRO_SF, POS, Ekf, EkfScaleFactor
 
 import insbench as ib
+from insbench.baselines.ekf import ACC_BIAS, GYRO_BIAS, GYRO_SF, POS, Ekf, EkfScaleFactor
 
 HOUR = 3600.0
 

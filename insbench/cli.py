@@ -2,11 +2,16 @@
 
 import argparse
 import json
+import os
 import sys
 from dataclasses import fields
 
 from .protocol.scenario import Scenario
-from .validation import InputError
+from .sim.seeding import MAX_SEED
+from .validation import InputError, require_count, require_writable_dir
+
+# More threads or workers than this only slow a CPU-bound run down.
+_MAX_THREADS = 4 * (os.cpu_count() or 1)
 
 # Scenario fields offered as options of `run`; their defaults and types come from Scenario.
 _SCENARIO_HELP = {
@@ -40,8 +45,8 @@ def _cmd_run(args):
     from .protocol.registry import method_class
     from .protocol.scenario import build_run
 
-    if args.threads < 1:
-        raise InputError(f"--threads = {args.threads}: must be a whole number >= 1")
+    require_count("--seed", args.seed, 0, maximum=MAX_SEED)
+    require_count("--threads", args.threads, 1, "torch threads", maximum=_MAX_THREADS)
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     for name in names:
         method_class(name)
@@ -109,21 +114,22 @@ def _cmd_list(args):
 
 
 def _cmd_suite(args):
-    from .harness.config import load_suite
+    from .harness.config import MAX_SEEDS, load_suite
     from .harness.runner import results_dir, run_suite
     from .outputs.leaderboard import format_board
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
-    if args.seeds is not None and args.seeds < 1:
-        raise InputError(f"--seeds = {args.seeds}: must be a whole number >= 1")
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs = {args.jobs}: must be a whole number >= 1")
+    if args.seeds is not None:
+        require_count("--seeds", args.seeds, 1, maximum=MAX_SEEDS)
+    if args.jobs is not None:
+        require_count("--jobs", args.jobs, 1, "parallel workers", maximum=_MAX_THREADS)
+    require_writable_dir("--out", args.out)
     if args.scheduler is not None and args.scheduler != "local" and "://" not in args.scheduler:
         raise InputError(
             f"--scheduler = {args.scheduler!r}: allowed are 'local' or a Dask scheduler address "
             "such as tcp://host:8786"
         )
-    suite = load_suite(args.name, seeds=args.seeds, methods=methods)
+    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt)
     out = results_dir(suite, args.out)
     n_runs = len(suite.expand())
     print(f"suite {suite.name}: {n_runs} runs ({len(suite.seeds)} seeds) -> {out}", flush=True)
@@ -143,6 +149,8 @@ def _cmd_suite(args):
         f"\n{outcome.jobs_run} runs computed, {outcome.jobs_skipped} reused, "
         f"{len(outcome.failed)} method results failed, {outcome.wall_s:.1f} s"
     )
+    for reason, n in sorted(outcome.recomputed.items()):
+        print(f"{n} results recomputed: {reason}")
     print(f"leaderboard: {outcome.out_dir / 'leaderboard.csv'}")
     print(f"report:      {outcome.out_dir / 'report.md'}")
     for sid, seed, tb in outcome.record_errors:
@@ -194,13 +202,22 @@ def _add_scenario_args(p):
             )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the same form as every other bad input), exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"insbench: error: {self.prog}: {message} (see --help)\n")
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m insbench",
         description="insbench: does a learned corrector of INS errors beat a Kalman filter? "
         "Simulate a MEMS strapdown INS, run methods on seeded scenarios, rank them.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_Parser
+    )
     p = sub.add_parser(
         "check",
         help="verify the simulator on this machine",
@@ -245,6 +262,12 @@ def build_parser():
     p.add_argument("--out", default="results", help="results root (default ./results)")
     p.add_argument("--methods", help="comma-separated methods replacing the suite's")
     p.add_argument("--fresh", action="store_true", help="recompute finished results")
+    p.add_argument(
+        "--salt",
+        help="secret mixed into the seed tree, so no method can rebuild a run from what it "
+        "receives (overrides the suite's 'salt'); give the same salt to reproduce the suite. "
+        "Use a long random string, e.g. $(openssl rand -hex 16)",
+    )
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_suite)
@@ -278,7 +301,10 @@ def build_parser():
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2), already printed
+        return exc.code
     try:
         return args.func(args)
     except InputError as exc:

@@ -2,8 +2,17 @@
 received and what is allowed; the CLI turns it into a message and exit code 2."""
 
 import math
+import os
+import tempfile
+from pathlib import Path
 
 import numpy as np
+
+# Peak memory of a run per IMU sample: about 300 B measured (a run with every baseline, from
+# ru_maxrss at 600 s and 6000 s), taken x3 for the recording, the learned methods' copies and
+# headroom; plus what a worker process holds before any run (Python, numpy, numba, torch).
+RUN_BYTES_PER_SAMPLE = 1024
+WORKER_BYTES = 512 * 2**20
 
 
 class InputError(ValueError):
@@ -66,10 +75,54 @@ def read_only(arr):
     return view
 
 
-def require_count(name, value, minimum=1, reason=None):
-    """Return value as int if it is a whole number >= minimum; otherwise an InputError naming
-    the minimum and, if given, the reason for it."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+def require_count(name, value, minimum=1, reason=None, maximum=None):
+    """Return value as int if it is a whole number in [minimum, maximum]; otherwise an
+    InputError naming the bounds and, if given, the reason for them."""
+    whole = not isinstance(value, bool) and isinstance(value, (int, np.integer))
+    if not whole or value < minimum or (maximum is not None and value > maximum):
+        bounds = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         why = f" ({reason})" if reason else ""
-        raise InputError(f"{name} = {value!r}: must be a whole number >= {minimum}{why}")
+        raise InputError(f"{name} = {value!r}: must be a whole number {bounds}{why}")
     return int(value)
+
+
+def require_writable_dir(name, path):
+    """Refuse a folder that cannot be created or written, before anything is written: a file is
+    made and removed in the nearest folder that exists (permission bits alone say nothing to
+    root, nor on a read-only or virtual file system)."""
+    target = Path(path).resolve()
+    probe = target
+    while not probe.exists():
+        probe = probe.parent
+    try:
+        if not probe.is_dir():
+            raise NotADirectoryError(probe)
+        fd, tmp = tempfile.mkstemp(prefix=".insbench-probe-", dir=probe)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError:
+        raise InputError(
+            f"{name} = {str(path)!r}: cannot write there ({probe} is not a writable folder)"
+        ) from None
+    return target
+
+
+def machine_memory_bytes():
+    """Physical memory of this machine, bytes."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def run_memory_bytes(n_samples):
+    """Memory one worker needs for a run of n_samples IMU samples, bytes (an estimate)."""
+    return WORKER_BYTES + RUN_BYTES_PER_SAMPLE * float(n_samples)
+
+
+def require_memory(what, need_bytes):
+    """Refuse work whose estimated memory exceeds the machine's; ``what`` names the key and
+    value that set the size."""
+    have = machine_memory_bytes()
+    if need_bytes > have:
+        raise InputError(
+            f"{what}: needs about {need_bytes / 2**30:.3g} GiB of memory, this machine has "
+            f"{have / 2**30:.3g} GiB"
+        )

@@ -13,7 +13,7 @@ def test_check_json_reports_every_family_grade_and_throughput():
     report = json.loads(out.stdout)
     assert set(report["roundtrip_max_error_m"]) == {"land", "air", "paper"}
     assert all(v < 0.01 for v in report["roundtrip_max_error_m"].values())
-    assert set(report["allan_ratio"]) == {"paper", "consumer", "industrial", "tactical"}
+    assert set(report["allan_ratio"]) == {"paper", "paper-hr", "consumer", "industrial", "tactical"}
     for ratios in report["allan_ratio"].values():
         assert set(ratios) == {"gyro", "accel"}
         assert all(abs(r - 1.0) < 0.1 for r in ratios.values())

@@ -83,9 +83,9 @@ def test_time_layers_equal_torch_conv1d_and_maxpool1d(length):
 @pytest.mark.parametrize(("depth", "minimum"), [("shallow", 4), ("medium", 4), ("deep", 16)])
 def test_too_short_window_names_the_minimum(depth, minimum):
     build_network(depth, minimum)  # the minimum itself is accepted
-    with pytest.raises(ib.InputError, match=f"window = {minimum - 1}: .*>= {minimum}"):
+    with pytest.raises(ib.InputError, match=rf"window = {minimum - 1}: .*in \[{minimum}, 4096\]"):
         build_network(depth, minimum - 1)
-    with pytest.raises(ib.InputError, match=f">= {minimum}"):
+    with pytest.raises(ib.InputError, match=rf"in \[{minimum}, "):
         ib.make_method(f"convnet-{depth}", window=minimum - 1)
 
 
@@ -244,10 +244,22 @@ def test_end_to_end_both_splits(runs, split, name, params):
 def test_relative_features_predict_corrections(runs):
     run = runs["temporal"]
     train, test = run.episodes()
-    est = ib.make_method("ridge", features="relative").fit(train).predict(test)
-    correction = est.enu - test.ins.enu[test.ins_index]
-    # a correction of the INS, not a position from the origin: it moves the estimate, finitely
-    assert np.all(np.isfinite(correction)) and np.abs(correction).max() > 0
+    w = 16
+    # Trained on corrections fix - INS, from windows that end at zero...
+    windows, targets = training_set(train, w, "relative")
+    ok = train.fixes.available
+    ins_train = train.ins.enu[train.ins_index]
+    np.testing.assert_allclose(targets, train.fixes.enu[ok] - ins_train[ok], atol=1e-9)
+    assert np.all(windows[:, -1, :] == 0.0)
+    # ... whereas the paper's absolute mapping targets the fix itself.
+    assert np.allclose(training_set(train, w, "absolute")[1], train.fixes.enu[ok])
+    # The estimate is the INS plus the model's correction.
+    method = ib.make_method("ridge", window=w, features="relative").fit(train)
+    x, base = make_windows(test, w, "relative")
+    np.testing.assert_array_equal(base, test.ins.enu[test.ins_index])
+    scaled = method.normaliser_.inputs(x).reshape(len(x), -1)
+    correction = method.normaliser_.inverse_targets(method.model_.predict(scaled))
+    np.testing.assert_allclose(method.predict(test).enu, base + correction, rtol=1e-12)
 
 
 def test_ridge_is_a_linear_map_of_the_flattened_window(runs):

@@ -4,12 +4,18 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
+
+import insbench as ib
 from insbench.baselines.ekf import (
     ACC_BIAS,
+    ACC_MIS,
     ACC_SF,
     ATT,
     GYRO_BIAS,
+    GYRO_MIS,
     GYRO_SF,
+    OFF_DIAGONAL,
     POS,
     VEL,
     Ekf,
@@ -17,10 +23,8 @@ from insbench.baselines.ekf import (
     error_transition,
     local_enu_offset,
 )
-from scipy.stats import chi2
-
-import insbench as ib
 from insbench.nav import quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
+from insbench.protocol.evaluate import evaluate
 
 PAPER = ib.GRADES["paper"]
 
@@ -57,9 +61,13 @@ def error_state(run, out):
     ]
     e[:, ACC_BIAS] = out.accel_bias - drawn.accel_bias
     e[:, GYRO_BIAS] = out.gyro_bias - drawn.gyro_bias
-    if e.shape[1] == 21:
+    if e.shape[1] >= 21:
         e[:, ACC_SF] = out.accel_scale_factor - drawn.accel_scale_factor
         e[:, GYRO_SF] = out.gyro_scale_factor - drawn.gyro_scale_factor
+    if e.shape[1] == 33:
+        rows, cols = np.array(OFF_DIAGONAL).T
+        e[:, ACC_MIS] = (out.accel_misalignment - drawn.accel_misalignment)[:, rows, cols]
+        e[:, GYRO_MIS] = (out.gyro_misalignment - drawn.gyro_misalignment)[:, rows, cols]
     return e
 
 
@@ -72,17 +80,23 @@ def test_transition_is_the_linearised_mechanization():
     start, end = traj.state_at(k0), traj.state_at(k0 + m)
     gyro, accel = imu.gyro[k0 : k0 + m], imu.accel[k0 : k0 + m]
     # Perturbations about the size of the filter's errors: 1 m, 1 cm/s, 0.1 mrad, 1 mg,
-    # 2 deg/h, 0.1 % scale factor.
-    size = np.repeat([1.0, 1e-2, 1e-4, 1e-2, 1e-5, 1e-3, 1e-3], 3)
-    for i in range(21):
-        dx = np.zeros(21)
+    # 2 deg/h, 0.1 % scale factor, 1 mrad misalignment.
+    size = np.concatenate([np.repeat([1.0, 1e-2, 1e-4, 1e-2, 1e-5, 1e-3, 1e-3], 3),
+                           np.full(12, 1e-3)])  # fmt: skip
+    rows, cols = np.array(OFF_DIAGONAL).T
+    for i in range(33):
+        dx = np.zeros(33)
         dx[i] = size[i]
         r_m, r_n = ib.radii(start.lla[0])
         h = start.lla[2]
         lla = start.lla + [dx[1] / (r_m + h), dx[0] / ((r_n + h) * np.cos(start.lla[0])), dx[2]]
         quat = np.array(quat_mul(quat_from_rotvec(*dx[ATT]), tuple(start.quat_nb)))
-        gain_a, gain_g = 1.0 / (1.0 + dx[ACC_SF]), 1.0 / (1.0 + dx[GYRO_SF])
-        acc_c, gyro_c = (accel - dx[ACC_BIAS]) * gain_a, (gyro - dx[GYRO_BIAS]) * gain_g
+        # The filter's compensation matrices when its estimates are off by dx (A = I + dA).
+        a_a, a_g = np.eye(3) + np.diag(dx[ACC_SF]), np.eye(3) + np.diag(dx[GYRO_SF])
+        a_a[rows, cols] += dx[ACC_MIS]
+        a_g[rows, cols] += dx[GYRO_MIS]
+        g_a, g_g = np.linalg.inv(a_a), np.linalg.inv(a_g)
+        acc_c, gyro_c = (accel - dx[ACC_BIAS]) @ g_a.T, (gyro - dx[GYRO_BIAS]) @ g_g.T
         nav = ib.mechanize(
             ib.ImuData(imu.t[k0 : k0 + m], gyro_c, acc_c, 100.0),
             ib.NavState(start.t, lla, start.vel_enu + dx[VEL], quat),
@@ -96,11 +110,11 @@ def test_transition_is_the_linearised_mechanization():
             ]
         )
         phi, _ = error_transition(
-            nav.lla, nav.vel_enu, nav.quat_nb, gyro_c, acc_c, 0.01, 10, gain_a, gain_g,
-            np.zeros(4), 21,
-        )  # fmt: skip
+            nav.lla, nav.vel_enu, nav.quat_nb, gyro_c, acc_c, 0.01, 10, g_a, g_g, np.zeros(4), 33
+        )
         predicted = phi @ dx
-        # What is left is second order in dx: relative size dx[i] itself for scale factors.
+        # What is left is second order in dx: relative size dx[i] itself for scale factors
+        # and misalignments.
         tol = 2e-3 if i >= 15 else 2e-4
         assert np.max(np.abs(actual - predicted)) < tol * np.max(np.abs(actual)), i
 
@@ -221,7 +235,10 @@ def test_unavailable_fixes_are_not_used():
 def test_registered_and_guards_its_inputs():
     assert isinstance(ib.make_method("ekf"), Ekf)
     sf = ib.make_method("ekf-sf")
-    assert isinstance(sf, EkfScaleFactor) and sf.n_states == 21 and sf.n_params == 0
+    assert isinstance(sf, EkfScaleFactor) and sf.n_params == 0
+    assert sf.n_states(PAPER) == 21 and sf.n_states(ib.GRADES["industrial"]) == 33
+    assert sf.n_states(ib.GRADES["industrial"].active(("bias", "noise"))) == 21
+    assert ib.make_method("ekf").n_states(ib.GRADES["industrial"]) == 15
     run = ib.build_run(ib.Scenario(duration_s=20.0), 0)
     train, test = run.episodes()
     with pytest.raises(ib.NotFittedError, match="before fit"):
@@ -230,3 +247,23 @@ def test_registered_and_guards_its_inputs():
         Ekf().fit(train).run_filter(test.imu, test.initial_state, test.grade, test.t + 0.005)
     with pytest.raises(ib.InputError, match="cov_rate_hz"):
         Ekf(cov_rate_hz=0.0)
+
+
+# Median over 8 seeds of rmse_3d(ekf) / rmse_3d(oracle) on the temporal paper protocol, 1200 s
+# (600 s aided, 600 s coasting), must stay under this on every grade and family. The oracle
+# starts from the true state with every error known at hand-over removed, so the ratio is
+# what the filter's own uncertainty at hand-over costs (docs/ekf.md has the table at 3000 s
+# and what each excess comes from). Before the filters' noise model followed what the
+# simulator draws, air-industrial was at 27.7.
+EKF_OVER_FLOOR_BOUND = 2.5
+
+
+@pytest.mark.parametrize("grade", ["paper", "industrial", "tactical"])
+def test_ekf_stays_near_the_inertial_floor_on_every_grade_and_family(grade):
+    for family in ("land", "air", "paper"):
+        ratios = []
+        for seed in range(8):
+            run = ib.build_run(ib.Scenario(family=family, grade=grade, duration_s=1200.0), seed)
+            res = evaluate(run, ["ekf", "oracle"])
+            ratios.append(res["ekf"].metrics["rmse_3d"] / res["oracle"].metrics["rmse_3d"])
+        assert np.median(ratios) < EKF_OVER_FLOOR_BOUND, (grade, family, np.round(ratios, 2))

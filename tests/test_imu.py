@@ -1,10 +1,11 @@
+import dataclasses
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import insbench as ib
-from insbench.sim.grades import DEG, G0, HOUR, TERMS
+from insbench.sim.grades import DEG, G0, HOUR, PAPER_TERMS, TERMS
 
 
 @pytest.fixture(scope="module")
@@ -61,12 +62,56 @@ def test_eq_5_6_deterministic_part_and_compensate(still):
     np.testing.assert_allclose(back.accel, still.accel, atol=1e-12)
 
 
-def test_extra_terms_are_opt_in_and_leave_base_draws_unchanged(still):
-    base = ib.corrupt(still, "industrial", seed=5)
-    more = ib.corrupt(still, "industrial", seed=5, terms=TERMS)
+def test_a_grade_simulates_every_term_its_datasheet_defines(still):
+    assert ib.GRADES["paper"].terms == PAPER_TERMS
+    assert ib.GRADES["industrial"].terms == TERMS
+    meas = ib.corrupt(still, "industrial", seed=5)
+    assert meas.errors.terms == TERMS and meas.errors.gyro_drift is not None
+    assert ib.Scenario(grade="industrial").terms == TERMS
+    assert ib.Scenario(grade="paper").terms == PAPER_TERMS
+
+
+def test_extra_terms_leave_base_draws_unchanged(still):
+    base = ib.corrupt(still, "industrial", seed=5, terms=PAPER_TERMS)
+    more = ib.corrupt(still, "industrial", seed=5)
     np.testing.assert_array_equal(base.errors.gyro_bias, more.errors.gyro_bias)
     np.testing.assert_array_equal(base.errors.accel_scale_factor, more.errors.accel_scale_factor)
     assert not np.allclose(base.gyro, more.gyro)
+
+
+def test_the_filters_are_told_which_terms_are_on():
+    grade = ib.GRADES["industrial"]
+    told = grade.active(PAPER_TERMS)
+    assert told.gyro.random_walk == 0.0 and told.gyro.bias_instability == 0.0
+    assert told.accel.misalignment == 0.0 and told.accel.quantization == 0.0
+    assert told.gyro.bias == grade.gyro.bias and told.gyro.noise_density == grade.gyro.noise_density
+    sc = ib.Scenario(grade="industrial", terms=PAPER_TERMS, duration_s=20.0)
+    assert ib.build_run(sc, 0).episodes()[1].grade == told
+    assert ib.build_run(dataclasses.replace(sc, terms=None), 0).episodes()[1].grade == grade
+
+
+def test_drift_known_at_an_instant_is_removed_exactly_up_to_it(still):
+    # Drift terms only: up to t_known compensate removes it exactly; after it, only the
+    # drift's innovations since t_known remain.
+    meas = ib.corrupt(still, "industrial", seed=3, terms=("bias_instability", "rate_random_walk"))
+    t_known = 1000.0
+    back = ib.compensate(meas, meas.errors, t_known=t_known)
+    before = meas.t <= t_known
+    np.testing.assert_allclose(back.gyro[before], still.gyro[before], atol=1e-15)
+    np.testing.assert_allclose(back.accel[before], still.accel[before], atol=1e-15)
+    drift = meas.errors.gyro_drift
+    k0 = np.searchsorted(meas.t, t_known)
+    after = ~before
+    innovation = (drift.gauss_markov + drift.random_walk)[after] - drift.known_at(
+        meas.t[after], t_known
+    )
+    np.testing.assert_allclose(back.gyro[after] - still.gyro[after], innovation, atol=1e-15)
+    # One sample after t_known the prediction misses by one step's innovation, about
+    # sqrt(2 dt / tau) = 0.8 % of the bias instability; far ahead only the random walk is held.
+    assert np.abs(innovation[0]).max() < 0.1 * ib.GRADES["industrial"].gyro.bias_instability
+    np.testing.assert_allclose(
+        drift.known_at(np.array([t_known + 1e6]), t_known), drift.random_walk[k0][None], atol=1e-18
+    )
 
 
 def test_gauss_markov_bias_has_configured_sigma(still):

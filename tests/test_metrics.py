@@ -16,9 +16,11 @@ def test_metrics_against_hand_computed_values():
     assert m["rmse_h"] == pytest.approx(np.sqrt(5 / 3))  # horizontal |e|^2 = 1, 4, 0
     assert m["final_error"] == pytest.approx(2.0)
     assert m["max_error"] == pytest.approx(2.0)
-    assert m["drift_pct"] == pytest.approx(100 * 2.0 / 7.0)  # path 3 + 4 m
+    assert m["drift_pct"] == pytest.approx(100 * (2.0 - 1.0) / 7.0)  # growth 1 m, path 3 + 4 m
     assert m["cep50"] == pytest.approx(1.0)  # median of 1, 2, 0
-    assert m["r95"] == pytest.approx(np.percentile([1, 2, 2], 95))
+    assert m["r95"] == pytest.approx(np.percentile([1, 2, 0], 95))  # horizontal
+    assert m["r95_3d"] == pytest.approx(np.percentile([1, 2, 2], 95))
+    assert np.isnan(m["nees_mean"]) and np.isnan(m["nees_in_band95"])  # no covariance
     assert m["improvement_vs_raw_pct"] == pytest.approx(100 * (1 - np.sqrt(3) / 4))
 
 
@@ -38,3 +40,33 @@ def test_score_rejects_bad_estimates():
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         ib.score(bad, truth)
+
+
+def test_axes_are_read_in_the_local_level_frame_at_the_true_position():
+    # 300 km east of the origin, an error of 10 km further east at the same height: in the
+    # tangent plane at the origin it leans into "up" by about 300/6371 rad (470 m); a navigator
+    # at the true position reads it east, with the 8 m drop of the earth's curvature over 10 km.
+    origin = ib.DEFAULT_ORIGIN_LLA
+    lla = ib.enu_to_lla(np.array([[300e3, 0.0, 0.0]]), origin)
+    lla_err = lla + np.array([[0.0, 10e3 / (6.378e6 * np.cos(lla[0, 0])), 0.0]])
+    truth, est = ib.lla_to_enu(lla, origin), ib.lla_to_enu(lla_err, origin)
+    plain = ib.score(est, truth)
+    local = ib.score(est, truth, origin_lla=origin)
+    assert plain["rmse_u"] > 400.0
+    assert local["rmse_u"] < 10.0 and local["rmse_e"] > 9.9e3
+    assert local["rmse_3d"] == pytest.approx(plain["rmse_3d"], rel=1e-12)
+
+
+def test_nees_of_errors_drawn_from_the_covariance_is_consistent():
+    gen = np.random.default_rng(0)
+    m = 20000
+    a = gen.normal(size=(m, 3, 3))
+    cov = a @ np.transpose(a, (0, 2, 1)) + 0.1 * np.eye(3)
+    err = np.einsum("mij,mj->mi", np.linalg.cholesky(cov), gen.standard_normal((m, 3)))
+    metrics = ib.score(err, np.zeros((m, 3)), cov=cov)
+    assert metrics["nees_mean"] == pytest.approx(3.0, rel=0.03)
+    assert metrics["nees_in_band95"] == pytest.approx(0.95, abs=0.006)
+    over = ib.score(err, np.zeros((m, 3)), cov=cov / 4.0)  # a filter twice too confident
+    assert over["nees_mean"] == pytest.approx(12.0, rel=0.03)
+    with pytest.raises(ValueError, match="covariance shape"):
+        ib.score(err, np.zeros((m, 3)), cov=cov[:, :2, :2])

@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import insbench as ib
 from insbench.protocol.evaluate import evaluate
@@ -55,13 +56,39 @@ def test_predict_receives_no_truth(run):
         # Inputs are read-only, so one method cannot change the next method's data.
         for arr in (ep.ins.enu, ep.ins.lla, ep.imu.gyro, ep.t):
             assert not arr.flags.writeable
-    # The only positions of the scored span a method gets are the free INS's.
-    scored_truth = run.truth_enu
-    for value in vars(test).values():
-        if isinstance(value, np.ndarray) and value.shape == scored_truth.shape:
-            assert not np.allclose(value, scored_truth)
+    # No array anywhere in an episode (the INS, the IMU, the fixes, the states, nested
+    # dataclasses included) holds a true position of the scored span: the only positions of the
+    # scored span a method gets are the free INS's.
+    scored = cKDTree(run.truth_enu)
+    checked = 0
+    for ep in (train, test):
+        for name, arr in _arrays(ep):
+            if arr.ndim == 2 and arr.shape[1] == 3 and len(arr):
+                distance, _ = scored.query(arr)
+                assert distance.min() > 1e-3, f"{name} holds the truth of the scored span"
+                checked += 1
+    assert checked >= 6  # ins.lla, ins.vel_enu, ins.enu, imu.gyro, imu.accel, fixes.enu, ...
+    # The check bites: the truth itself, hidden in a copy of the test episode, is caught.
+    leaky = dataclasses.replace(test, origin_lla=test.origin_lla)
+    object.__setattr__(leaky, "ins", run.traj.select(run.epochs))
+    assert any(
+        arr.ndim == 2 and arr.shape[1] == 3 and scored.query(arr)[0].min() < 1e-3
+        for _, arr in _arrays(leaky)
+    )
     _, ref_test = run.episodes(reference=True)
     assert ref_test.privileged.true_state.t == test.t[0]
+
+
+def _arrays(obj, name="episode"):
+    """(path, array) of every numpy array reachable from obj through dataclass fields and
+    cached properties (NavSolution.enu)."""
+    if isinstance(obj, np.ndarray):
+        yield name, obj
+    elif dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            yield from _arrays(getattr(obj, f.name), f"{name}.{f.name}")
+        if hasattr(obj, "enu") and "enu" not in {f.name for f in dataclasses.fields(obj)}:
+            yield f"{name}.enu", obj.enu
 
 
 def test_raw_ins_and_oracle(run):
@@ -91,14 +118,14 @@ def test_oracle_refuses_without_privileged_block(run):
         ib.make_method("oracle").predict(test)
 
 
-def test_failing_method_is_recorded_not_raised(run):
+def test_failing_method_is_recorded_not_raised(run, monkeypatch):
     class Broken(ib.Method):
         name = "broken"
 
         def predict(self, test):
             raise RuntimeError("boom")
 
-    ib.register_method("broken", Broken)
+    monkeypatch.setitem(ib.protocol.registry._registered, "broken", Broken)
     res = evaluate(run, ["broken", "raw-ins"])
     assert res["broken"].status == "failed" and "boom" in res["broken"].error
     assert res["raw-ins"].status == "ok"

@@ -102,7 +102,7 @@ def test_report_tables_flag_reference_leaky_below_floor_and_failures(out_dir):
         for r in group.itertuples():
             row = next(line for line in text.splitlines() if f"`{r.method}` |" in line)
             flagged = pd.notna(r.below_floor_p) and r.below_floor_p < 0.05
-            assert ("**below floor**" in row) == flagged
+            assert ("**under the inertial floor**" in row) == flagged
             if flagged:
                 assert f"under the oracle in {r.below_floor} of {r.n_runs} runs" in row
         assert "Table 4 analogue" in text and "Table 5 analogue" in text

@@ -83,6 +83,19 @@ def test_smoke_manifest(smoke):
     assert manifest["execution"]["jobs_run"] == 4
 
 
+def test_diagnostics_reach_the_result_files(smoke):
+    run_dir, _ = smoke
+    spec = load_suite("smoke").expand()[0]
+    ekf = json.loads(result_path(run_dir, spec, "ekf").read_text())["info"]
+    for key in ("gyro_bias", "gyro_bias_sigma", "accel_bias", "accel_bias_sigma"):
+        assert len(ekf[key]) == 3 and all(np.isfinite(ekf[key]))
+    sf = json.loads(result_path(run_dir, spec, "ekf-sf").read_text())["info"]
+    assert len(sf["gyro_scale_factor"]) == 3 and len(sf["gyro_scale_factor_sigma"]) == 3
+    net = json.loads(result_path(run_dir, spec, "convnet-shallow").read_text())["info"]
+    assert len(net["val_loss"]) == len(net["train_loss"]) == net["epochs_run"] >= 1
+    assert "info_dropped" not in net and "info_dropped" not in ekf
+
+
 def test_resume_recomputes_only_the_missing_result(smoke):
     run_dir, _ = smoke
     board_before = _without_timings(pd.read_csv(run_dir / "leaderboard.csv"))
@@ -142,8 +155,8 @@ class Exploding(ib.Method):
         raise RuntimeError("injected failure")
 
 
-def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path):
-    ib.register_method("exploding", Exploding)
+def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
+    monkeypatch.setitem(ib.protocol.registry._registered, "exploding", Exploding)
     methods = ["raw-ins", "exploding", "oracle"]
     data = {**SMALL, "scenario": [{"family": "paper", "methods": methods}], "methods": {}}
     outcome = run_suite(parse_suite(data), tmp_path, jobs=1, record=False, progress=False)
@@ -161,13 +174,13 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path):
     "text, message",
     [
         ('[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
-         "suite.colour = 'red': unknown key; allowed keys are description, name, seeds"),
+         "suite.colour = 'red': unknown key; allowed keys are description, name, salt, seeds"),
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
          "scenario[0].methods = 'magic': not registered; registered methods are"),
         ('[suite]\nname="x"\n[[scenario]]\nduration_s="long"\nmethods=["raw-ins"]\n',
          "scenario[0].duration_s = 'long': must be a number"),
         ('[suite]\nname="x"\nseeds=0\n[[scenario]]\nmethods=["raw-ins"]\n',
-         "suite.seeds = 0: must be a whole number >= 1"),
+         "suite.seeds = 0: must be a whole number in [1, 100000]"),
         ('[suite]\nname="x"\n[[scenario]]\nsplit="random"\nmethods=["raw-ins"]\n',
          "scenario[0]: split = 'random': allowed values are 'temporal', 'interleaved'"),
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nwindows=3\n',

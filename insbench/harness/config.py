@@ -5,6 +5,7 @@ A suite::
     [suite]
     name = "paper"
     seeds = 10                  # N (seeds 0..N-1) or an explicit list
+    salt = "..."                # optional: hides the seed tree from methods (--salt)
     [defaults]                  # any Scenario field, for every scenario
     duration_s = 3000
     [[scenario]]                # lists expand as a cartesian product
@@ -27,6 +28,7 @@ from pathlib import Path
 from .. import __version__
 from ..protocol.registry import available_methods, make_method, method_class
 from ..protocol.scenario import Scenario
+from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
 from ..validation import InputError
 
@@ -44,7 +46,9 @@ _SCENARIO_TYPES = {
     f.name: (str if f.type in ("str", str) else tuple if f.name == "terms" else float)
     for f in fields(Scenario)
 }
-_SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str}
+_SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str, "salt": str}
+# Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
+MAX_SEEDS = 100_000
 # Constructor parameters the runner sets per run (seed stream, worker threads), not the suite.
 RUNNER_PARAMS = {"random_state", "n_threads"}
 
@@ -57,6 +61,7 @@ class RunSpec:
     seed: int
     methods: tuple
     params: dict  # {method: {param: value}}
+    salt: str | None = None  # the suite's salt, mixed into the seed tree (never stored)
 
     @property
     def scenario_id(self):
@@ -71,21 +76,24 @@ class Suite:
     scenarios: tuple  # of (Scenario, methods tuple)
     params: dict  # {method: its effective constructor parameters}
     source: str  # the file it came from
+    salt: str | None = None
 
     def expand(self):
         """RunSpecs, one per scenario x seed."""
         return [
-            RunSpec(sc, seed, methods, {m: self.params.get(m, {}) for m in methods})
+            RunSpec(sc, seed, methods, {m: self.params.get(m, {}) for m in methods}, self.salt)
             for sc, methods in self.scenarios
             for seed in self.seeds
         ]
 
     def grid_hash(self):
         """Hash of what the runs compute apart from their seeds (scenarios, their methods and
-        configs, the package version): the results folder's id, so a rerun with more seeds
-        reuses the finished ones and a changed grid gets a folder of its own."""
+        configs, the salt's fingerprint, the package version): the results folder's id, so a
+        rerun with more seeds reuses the finished ones and a changed grid gets a folder of its
+        own. The code is not in it: a rerun after a code change finds its stale results there
+        and recomputes them (each result is keyed on the code, insbench.store.layout)."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
-        return digest([grid, self.params, __version__], 10)
+        return digest([grid, self.params, salt_fingerprint(self.salt), __version__], 10)
 
     def to_dict(self):
         return {
@@ -97,6 +105,8 @@ class Suite:
             ],
             "params": self.params,
             "source": self.source,
+            "salted": self.salt is not None,
+            "salt_fingerprint": salt_fingerprint(self.salt),
         }
 
 
@@ -177,16 +187,26 @@ def parse_suite(data, source="<dict>"):
         _fail("suite.name", None, "required: the suite's name")
     name = _check_type("suite.name", head["name"], str)
     seeds = head.get("seeds", 1)
+    allowed = (f"must be a whole number in [1, {MAX_SEEDS}] or a list of at most {MAX_SEEDS} "
+               f"distinct seeds in [0, {MAX_SEED}]")  # fmt: skip
     if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
-        _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+        _fail("suite.seeds", seeds, allowed)
     if isinstance(seeds, int):
-        if seeds < 1:
-            _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+        if not 1 <= seeds <= MAX_SEEDS:
+            _fail("suite.seeds", seeds, allowed)
         seeds = list(range(seeds))
-    if not seeds or not all(
-        isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds
-    ):
-        _fail("suite.seeds", seeds, "must be a whole number >= 1 or a list of seeds >= 0")
+    if (
+        not seeds
+        or len(seeds) > MAX_SEEDS
+        or len(set(seeds)) != len(seeds)
+        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
+                   for s in seeds)
+    ):  # fmt: skip
+        _fail("suite.seeds", seeds, allowed)
+    description = _check_type("suite.description", head.get("description", ""), str)
+    salt = head.get("salt")
+    if salt is not None and not (isinstance(salt, str) and salt):
+        _fail("suite.salt", salt, "must be a non-empty string")
     defaults = data.get("defaults", {})
     _check_keys("defaults", defaults, set(_SCENARIO_TYPES) | {"methods"})
     tables = data.get("scenario")
@@ -208,7 +228,7 @@ def parse_suite(data, source="<dict>"):
                 _fail(f"methods.{m}.{key}", p[key],
                       f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
     configs = {m: effective_config(m, params.get(m, {})) for _, ms in scenarios for m in ms}
-    return Suite(name, head.get("description", ""), tuple(seeds), tuple(scenarios), configs, source)
+    return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt)
 
 
 def effective_config(method, overrides):
@@ -248,8 +268,9 @@ def resolve_suite(name_or_path):
     )
 
 
-def load_suite(name_or_path, seeds=None, methods=None):
-    """Read, validate and apply the command-line overrides (--seeds N, --methods a,b)."""
+def load_suite(name_or_path, seeds=None, methods=None, salt=None):
+    """Read, validate and apply the command-line overrides (--seeds N, --methods a,b,
+    --salt S)."""
     path = resolve_suite(name_or_path)
     try:
         data = tomllib.loads(path.read_text())
@@ -257,6 +278,8 @@ def load_suite(name_or_path, seeds=None, methods=None):
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     if seeds is not None:
         data.setdefault("suite", {})["seeds"] = seeds
+    if salt is not None:
+        data.setdefault("suite", {})["salt"] = salt
     if methods is not None:
         for table in data.get("scenario", []):
             if isinstance(table, dict):

@@ -5,8 +5,10 @@ The results folder it writes is laid out in insbench.store.layout.
 """
 
 import os
+import threading
 import time
 import traceback
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -21,8 +23,19 @@ from ..protocol.evaluate import MethodResult, evaluate
 from ..protocol.scenario import build_run
 from ..store import layout
 from ..store.atomic import atomic_path, write_json
-from ..store.layout import read_result, recording_path, result_key, result_path, tracks_path
-from ..store.provenance import git_commit, machine, package_versions, time_split
+from ..store.layout import (
+    load_result,
+    read_result,
+    recording_path,
+    result_key,
+    result_path,
+    tracks_path,
+)
+from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
+from ..validation import InputError, require_memory, run_memory_bytes
+
+_CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
+_PARENT_POLL_S = 0.5  # s between a worker's checks that the suite process still lives
 
 
 @dataclass
@@ -35,6 +48,7 @@ class Outcome:
     failed: list  # (scenario_id, seed, method)
     wall_s: float
     record_errors: list  # (scenario_id, seed, traceback) of recordings that could not be written
+    recomputed: dict  # {reason: number of stored results recomputed for it}
 
 
 def results_dir(suite, out_root="results"):
@@ -43,16 +57,27 @@ def results_dir(suite, out_root="results"):
 
 
 def pending(out_dir, spec, fresh=False):
-    """Methods of a run that still need computing (missing, stale or failed results)."""
-    if fresh:
-        return list(spec.methods)
-    done = {m for m in spec.methods if (r := read_result(out_dir, spec, m)) and r["status"] == "ok"}
-    return [m for m in spec.methods if m not in done]
+    """{method: why it needs computing} of a run's methods without a finished, current result:
+    'new' (no result), 'failed', 'code changed' (stored by other code), 'spec changed' (other
+    key), 'fresh' (asked to recompute)."""
+    out = {}
+    for m in spec.methods:
+        stored = load_result(out_dir, spec, m)
+        if fresh:
+            out[m] = "fresh"
+        elif stored is None:
+            out[m] = "new"
+        elif stored.get("key") != result_key(spec, m):
+            out[m] = "code changed" if stored.get("code_hash") != code_hash() else "spec changed"
+        elif stored["status"] != "ok":
+            out[m] = "failed"
+    return out
 
 
 def _result_record(spec, result):
     return {
         "key": result_key(spec, result.method),
+        "code_hash": code_hash(),
         "scenario_id": spec.scenario_id,
         "scenario": asdict(spec.scenario),
         "seed": spec.seed,
@@ -103,18 +128,25 @@ def _stored_results(out_dir, spec, names):
     return out
 
 
-def execute(spec, out_dir, methods, n_threads=1, record=True, suite=""):
+def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=None):
     """Compute the given methods of one run and write their results; returns a summary.
 
     Never raises: a failure outside a method (simulation, writing) marks every method of the
     run failed with the traceback, and the suite goes on. A failed recording is reported in
-    the summary and leaves the results standing.
+    the summary and leaves the results standing. ``code`` is the code hash of the process
+    that planned the run: a worker running other code refuses it (a cluster whose workers
+    have another insbench installed would otherwise mix results of two codes).
     """
     out_dir = Path(out_dir)
     summary = {"scenario_id": spec.scenario_id, "seed": spec.seed, "methods": {}}
     try:
+        if code is not None and code != code_hash():
+            raise RuntimeError(
+                f"this worker runs insbench code {code_hash()}, the suite was planned with "
+                f"{code}: install the same insbench on every worker"
+            )
         t0 = time.perf_counter()
-        run = build_run(spec.scenario, spec.seed)
+        run = build_run(spec.scenario, spec.seed, spec.salt)
         t1 = time.perf_counter()
         results = evaluate(run, methods, n_threads=n_threads, params=spec.params)
         t2 = time.perf_counter()
@@ -147,12 +179,29 @@ def _execute_job(job):
     return execute(*job)
 
 
+def _exit_with_parent(parent_pid):
+    """Worker initializer: exit as soon as the process that started the pool is gone (killed,
+    say), instead of working through its queue as an orphan."""
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="insbench-parent-watch").start()
+
+
 def _local_pool(jobs, n_workers):
     if n_workers == 1:
         for job in jobs:
             yield _execute_job(job)
         return
-    with ProcessPoolExecutor(n_workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(
+        n_workers,
+        mp_context=get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
         for fut in as_completed([pool.submit(_execute_job, j) for j in jobs]):
             yield fut.result()
 
@@ -171,7 +220,11 @@ def _dask_pool(jobs, n_workers, scheduler):
         )
         client = Client(cluster)
     else:
-        cluster, client = None, Client(scheduler)
+        try:
+            cluster, client = None, Client(scheduler, timeout=_CONNECT_TIMEOUT_S)
+        except OSError as exc:
+            raise InputError(f"--scheduler = {scheduler!r}: no Dask scheduler answers there "
+                             f"({exc})") from None  # fmt: skip
     try:
         futures = client.map(_execute_job, jobs, pure=False)
         for fut in dask_completed(futures):
@@ -216,10 +269,16 @@ def run_suite(
     t_start = time.perf_counter()
     out_dir = results_dir(suite, out_root)
     n_workers = jobs or os.cpu_count() or 1
+    biggest = max(sc.n_samples for sc, _ in suite.scenarios)
+    require_memory(f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU samples)",
+                   n_workers * run_memory_bytes(biggest))  # fmt: skip
     n_threads = threads_per_job(n_workers)
     specs = suite.expand()
     todo = [(s, pending(out_dir, s, fresh)) for s in specs]
-    job_list = [(s, str(out_dir), m, n_threads, record, suite.name) for s, m in todo if m]
+    code = code_hash()
+    job_list = [(s, str(out_dir), list(m), n_threads, record, suite.name, code)
+                for s, m in todo if m]  # fmt: skip
+    recomputed = Counter(r for _, m in todo for r in m.values() if r != "new")
     summaries, failed, record_errors = [], [], []
     pool = (
         _dask_pool(job_list, n_workers, scheduler)
@@ -242,7 +301,7 @@ def run_suite(
     t_runs = time.perf_counter()
     write_tables(out_dir, specs)
     outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
-                      time.perf_counter() - t_start, record_errors)  # fmt: skip
+                      time.perf_counter() - t_start, record_errors, dict(recomputed))  # fmt: skip
     write_json(
         out_dir / "manifest.json",
         _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, t_runs - t_start),
@@ -263,6 +322,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
     return {
         "suite": suite.to_dict(),
         "seeds": list(suite.seeds),
+        "code_hash": code_hash(),
         "versions": package_versions(),
         "git_commit": git_commit(),
         "machine": machine(),
@@ -272,6 +332,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
             "scheduler": scheduler or "processes",
             "jobs_run": outcome.jobs_run,
             "jobs_skipped": outcome.jobs_skipped,
+            "recomputed": outcome.recomputed,
             "failed": [list(f) for f in outcome.failed],
             "recording_errors": outcome.record_errors,
         },

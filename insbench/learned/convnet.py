@@ -28,7 +28,7 @@ from torch import nn
 
 from ..validation import InputError, require_choice, require_count, require_positive, require_range
 from .architectures import ARCHITECTURES, KERNEL, POOL
-from .features import FEATURES, N_AXES, WindowMethod
+from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
 
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
 
@@ -80,8 +80,9 @@ def build_network(depth, window):
     arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
     n_pools = len(arch.conv_blocks)
     window = require_count(
-        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools"
-    )
+        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
+        maximum=MAX_WINDOW,
+    )  # fmt: skip
     layers, channels, length = [], N_AXES, window
     for block in arch.conv_blocks:
         for filters in block:

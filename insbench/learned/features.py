@@ -26,6 +26,7 @@ from ..validation import InputError, require_choice
 
 FEATURES = ("absolute", "relative")
 N_AXES = 3  # East, North, Up: the channels of a window and the outputs
+MAX_WINDOW = 4096  # epochs: over an hour at 1 Hz; longer windows only fill memory
 
 
 def window_indices(ins_index, window):

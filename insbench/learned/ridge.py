@@ -10,7 +10,7 @@ import time
 from sklearn.linear_model import Ridge
 
 from ..validation import require_choice, require_count, require_positive
-from .features import FEATURES, N_AXES, WindowMethod
+from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
 
 
 class RidgeWindow(WindowMethod):
@@ -33,7 +33,7 @@ class RidgeWindow(WindowMethod):
         self.window = window
         self.features = features
         self.alpha = alpha
-        require_count("window", window)
+        require_count("window", window, maximum=MAX_WINDOW)
         require_choice("features", features, FEATURES)
         require_positive("alpha", alpha)
 

@@ -132,11 +132,21 @@ def ecef_to_lla(xyz):
     )
 
 
-def _mat_enu_ecef(origin_lla):
-    """Rotation taking ECEF vectors into the ENU frame at the origin (rows: E, N, U)."""
-    lat, lon = origin_lla[0], origin_lla[1]
+def _mat_enu_ecef(lla):
+    """Rotation (..., 3, 3) taking ECEF vectors into the ENU frame at lla (..., 3) (rows: E,
+    N, U)."""
+    lla = np.asarray(lla, dtype=float)
+    lat, lon = lla[..., 0], lla[..., 1]
     sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+    rows = ([-so, co, np.zeros_like(lat)], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl])
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+
+
+def enu_to_local_level(vec_enu, lla, origin_lla):
+    """Vectors (N, 3) given in the ENU frame at origin_lla, expressed in the local-level ENU
+    frame at the positions lla (N, 3): east, north and up as a navigator at lla reads them."""
+    vec_ecef = np.asarray(vec_enu, dtype=float) @ _mat_enu_ecef(origin_lla)
+    return np.einsum("nij,nj->ni", _mat_enu_ecef(lla), vec_ecef)
 
 
 def lla_to_enu(lla, origin_lla):

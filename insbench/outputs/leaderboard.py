@@ -3,8 +3,11 @@ leaderboard.csv (one row per scenario group x method, ranked inside each honest 
 
 Statistics over seeds: medians with bootstrap 95 % intervals of the median of rmse_3d,
 paired comparisons with the EKF on the same seeds (win rate, Wilcoxon signed-rank p-value),
-``below_floor``, the runs a method scored under the noise-only oracle of the same run, and
-``below_floor_p``, the one-sided paired test over seeds that flags a method below the floor.
+``below_floor``, the runs a method scored under the oracle (the inertial floor) of the same
+run, and ``below_floor_p``, the one-sided paired test over seeds that flags a method under
+the floor: a fact to read (the method uses a motion prior or information beyond the IMU), not
+an accusation. The medians of the position NEES and of its share in the 95 % band score the
+consistency of the methods that return a covariance.
 Leaky (interleaved-split) rows and reference rows are reported but never ranked.
 """
 
@@ -16,7 +19,7 @@ from scipy.stats import wilcoxon
 
 from ..protocol.metrics import METRICS
 from ..store.atomic import atomic_path
-from ..store.layout import load_result
+from ..store.layout import load_result, result_key
 
 GROUP = ["scenario_id", "protocol", "family", "grade", "split", "leaky", "duration_s"]
 TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
@@ -35,11 +38,10 @@ def collect_runs(out_dir, specs):
     rows = []
     for spec in specs:
         for method in spec.methods:
-            res = load_result(out_dir, spec, method) or {
-                "status": "missing",
-                "metrics": {},
-                "timing": {},
-            }
+            res = load_result(out_dir, spec, method)
+            if res is None or res.get("key") != result_key(spec, method):
+                # Missing, or computed by other code or for another spec: never aggregated.
+                res = {"status": "missing" if res is None else "stale", "metrics": {}, "timing": {}}
             sc = spec.scenario
             row = {
                 "scenario_id": spec.scenario_id,
@@ -148,6 +150,9 @@ def leaderboard(runs):
                 final_error_median=mrows.final_error.median(),
                 max_error_median=mrows.max_error.median(),
                 drift_pct_median=mrows.drift_pct.median(),
+                r95_median=mrows.r95.median(),
+                nees_mean_median=mrows.nees_mean.median(),
+                nees_in_band95_median=mrows.nees_in_band95.median(),
                 improvement_vs_raw_pct=mrows.improvement_vs_raw_pct.median(),
                 win_rate_vs_ekf=win,
                 p_value_vs_ekf=p,
@@ -204,7 +209,7 @@ def format_board(board):
             if r.reference:
                 flags.append("reference")
             if below_floor_flag(r):
-                flags.append(f"BELOW FLOOR (p = {r.below_floor_p:.2g})")
+                flags.append(f"under the inertial floor (p = {r.below_floor_p:.2g})")
             if r.n_failed:
                 flags.append(f"{r.n_failed} failed, not ranked")
             rank = "" if pd.isna(r["rank"]) else str(int(r["rank"]))

@@ -23,7 +23,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from ..learned.architectures import ARCHITECTURES
-from ..protocol.metrics import score
+from ..protocol.metrics import rmse_3d
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
 from .leaderboard import below_floor_flag
@@ -71,7 +71,7 @@ class _Track:
 
     def rmse_3d(self, name):
         est = at_scored(*self.estimates[name], self.test_idx)
-        return score(est, self.truth[self.test_idx])["rmse_3d"]
+        return rmse_3d(est - self.truth[self.test_idx])
 
 
 def _line(ax, x, y, name, label=None):
@@ -149,32 +149,54 @@ def _framed(enu, lo, hi):
     return out
 
 
+# Markers set lines that run on top of each other apart (a held fix is a single point).
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*")
+_MARKS_PER_LINE = 12
+
+
 def trajectory_figure(track):
-    """Figure 11: (a) the 2-D (east, north) and (b) the 3-D trajectories, framed on the truth."""
-    fig = _new_figure(13, 6)
-    ax2 = fig.add_subplot(1, 2, 1)
-    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    """Figure 11: (a) the 2-D (east, north) and (b) the 3-D trajectories, framed on the truth.
+
+    Each method's line carries its own marker, and lines drawn first are wider, so a line that
+    runs under another stays visible; the legend has a column of its own.
+    """
     lo, hi = track.truth.min(axis=0), track.truth.max(axis=0)
-    margin = np.maximum(0.25 * (hi - lo), 50.0)  # per axis: heights span far less than E, N
+    margin = np.maximum(0.15 * (hi - lo), 50.0)  # per axis: heights span far less than E, N
     lo, hi = lo - margin, hi + margin
-    curves = [("reference", track.truth, REFERENCE_COLOR, "-", 2.0)]
-    for m in drawing_order(track.estimates):
-        label = f"{m} (scored RMSE 3-D {_fmt_m(track.rmse_3d(m))} m)"
-        curves.append((label, _framed(track.estimates[m][1], lo, hi), *method_style(m), 1.2))
+    extent = hi - lo
+    # The figure is as tall as the map needs at equal scales (within bounds), so the map
+    # fills its panel instead of floating in white space.
+    map_width_in = 6.5
+    height = float(np.clip(map_width_in * extent[1] / extent[0] + 1.6, 4.5, 8.0))
+    fig = _new_figure(15, height)
+    grid = fig.add_gridspec(1, 3, width_ratios=(3.2, 2.6, 1.4))
+    ax2 = fig.add_subplot(grid[0])
+    ax3 = fig.add_subplot(grid[1], projection="3d")
+    legend_ax = fig.add_subplot(grid[2])
+    legend_ax.axis("off")
+    curves = [("reference", track.truth, REFERENCE_COLOR, "-", 3.0, None)]
+    names = drawing_order(track.estimates)
+    for k, m in enumerate(names):
+        label = f"{m} ({_fmt_m(track.rmse_3d(m))} m)"
+        width = max(2.4 - 0.18 * k, 0.9)
+        curves.append((label, _framed(track.estimates[m][1], lo, hi), *method_style(m), width,
+                       _MARKERS[k % len(_MARKERS)]))  # fmt: skip
     for ax, dims in ((ax2, 2), (ax3, 3)):
-        for label, enu, color, style, width in curves:
-            ax.plot(*enu[:, :dims].T, color=color, linestyle=style, linewidth=width, label=label)
+        for label, enu, color, style, width, marker in curves:
+            every = max(1, len(enu) // _MARKS_PER_LINE)
+            ax.plot(*enu[:, :dims].T, color=color, linestyle=style, linewidth=width,
+                    marker=marker, markevery=every, markersize=5, label=label)  # fmt: skip
         for k, name in enumerate(AXES[:dims]):
             getattr(ax, f"set_{'xyz'[k]}lim")(lo[k], hi[k])
             getattr(ax, f"set_{'xyz'[k]}label")(f"{name} (m)")
     ax2.set_aspect("equal", adjustable="box")
     ax2.grid(alpha=0.3)
     ax2.set_title(f"(a) 2-D trajectory, seed {track.seed}")
-    ax3.set_title("(b) 3-D trajectory")
-    ax3.set_box_aspect(None, zoom=0.85)  # leaves room for the axis labels
-    fig.legend(
-        *ax2.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize="small"
-    )
+    ax3.set_box_aspect((1.0, extent[1] / extent[0], 0.45), zoom=0.95)
+    ax3.set_title("(b) 3-D trajectory (up exaggerated)")
+    handles, labels = ax2.get_legend_handles_labels()
+    legend_ax.legend(handles, labels, loc="center left", fontsize="small", frameon=False,
+                     title="scored RMSE 3-D", title_fontsize="small")  # fmt: skip
     return fig
 
 
@@ -290,8 +312,9 @@ def _flags(r):
         flags.append("leaky (not ranked)")
     if below_floor_flag(r):
         flags.append(
-            f"**below floor**: under the oracle in {int(r.below_floor)} of {int(r.n_runs)} runs "
-            f"(p = {r.below_floor_p:.2g})"
+            f"**under the inertial floor** in {int(r.below_floor)} of {int(r.n_runs)} runs "
+            f"(p = {r.below_floor_p:.2g}): the method uses a motion prior or information "
+            "beyond the IMU"
         )
     if r.n_failed:
         flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
@@ -334,6 +357,21 @@ def leaderboard_table(group):
             ]
         )
     return _md_table(header, rows)
+
+
+def consistency_lines(group):
+    """One line per method that returned a position covariance: its NEES over the scored
+    epochs against what an honest covariance gives."""
+    lines = []
+    for r in group.itertuples():
+        if pd.notna(r.nees_mean_median):
+            lines.append(
+                f"- `{r.method}`: mean position NEES {r.nees_mean_median:.3g} (3 if the "
+                "covariance is honest, more if over-confident, less if conservative), "
+                f"{100 * r.nees_in_band95_median:.0f} % of the scored epochs inside the 95 % "
+                "chi-square band (95 % expected); medians over seeds"
+            )
+    return "\n".join(lines)
 
 
 def paper_tables(group):
@@ -430,6 +468,9 @@ def _scenario_section(out_dir, sid, group, runs):
     head = f"## {first.family} / {first.grade} / {first.split}, {first.duration_s:g} s"
     parts = [head + (" - LEAKY split, not ranked" if leaky else ""), f"Scenario `{sid}`."]
     parts += ["### Leaderboard", leaderboard_table(group)]
+    consistency = consistency_lines(group)
+    if consistency:
+        parts += ["### Consistency of the returned covariances", consistency]
     if any(m in set(group.method) for m in CONVNETS):
         parts += ["### The paper's tables", paper_tables(group)]
     parts.append("### Figures")
@@ -476,9 +517,13 @@ How to read the tables: errors are estimate minus truth over the scored epochs, 
 `rmse_3d` is the RMSE of the 3-D error norm; medians and bootstrap 95 % intervals are over
 seeds. Rank is by median `rmse_3d` among honest rows only: reference rows (privileged, e.g. the
 noise-only `oracle`) and leaky rows (interleaved split) are shown but never ranked, nor are
-methods with failed runs. "Below floor" flags a method whose `rmse_3d` is under the oracle's
-over the seeds (one-sided paired Wilcoxon test, p < 0.05): a method without aiding or a
-motion prior over the scored span cannot do that honestly; one run under it can be chance.
+methods with failed runs. "Under the inertial floor" marks a method whose `rmse_3d` is under
+the oracle's over the seeds (one-sided paired Wilcoxon test, p < 0.05). The oracle is the floor
+of correctors that use the IMU alone; a method under it uses a motion prior or information
+beyond the IMU (a fact to read, not an accusation); one run under it can be chance.
+Consistency: for methods that return a covariance, the median over seeds of the mean position
+NEES over the scored epochs (3 if the covariance is honest, larger if over-confident) and of
+the share of epochs whose NEES lies in the 95 % band of a 3-dof chi-square (0.95 expected).
 `win vs ekf` is the share of seeds on which a method's `rmse_3d` is below the EKF's; `p vs ekf`
 is the Wilcoxon signed-rank p-value."""
 

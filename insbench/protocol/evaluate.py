@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..sim.seeding import rng
-from .metrics import score
+from .metrics import rmse_3d, score
 from .registry import make_method
 
 
@@ -26,9 +26,9 @@ class MethodResult:
     error: str = ""
 
 
-def model_seed(seed):
-    """Seed for a learned method's initialisation: the run's 'model_init' stream."""
-    return int(rng(seed, "model_init").integers(2**31 - 1))
+def model_seed(root):
+    """Seed for a learned method's initialisation: the 'model_init' stream of the run's root."""
+    return int(rng(root, "model_init").integers(2**31 - 1))
 
 
 def evaluate(run, methods, n_threads=1, params=None):
@@ -51,9 +51,9 @@ def evaluate(run, methods, n_threads=1, params=None):
     """
     params = params or {}
     truth = run.truth_enu
-    raw_enu = run.ins.enu[run.test_idx]
-    raw_rmse = score(raw_enu, truth)["rmse_3d"]
-    seed = model_seed(run.seed)
+    origin = run.traj.origin_lla
+    raw_rmse = rmse_3d(run.ins.enu[run.test_idx] - truth)
+    seed = model_seed(run.root)
     episodes = {}  # read-only, so one pair serves every method of its kind
     results = {}
     for name in methods:
@@ -70,7 +70,7 @@ def evaluate(run, methods, n_threads=1, params=None):
             t1, c1 = time.perf_counter(), time.process_time()
             est = method.predict(test)
             t2, c2 = time.perf_counter(), time.process_time()
-            metrics = score(est.enu, truth, raw_rmse)
+            metrics = score(est.enu, truth, raw_rmse, origin_lla=origin, cov=est.cov)
             results[name] = MethodResult(
                 name,
                 "ok",
@@ -96,12 +96,29 @@ def evaluate(run, methods, n_threads=1, params=None):
     return results
 
 
+MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file
+
+
 def _jsonable(info):
-    """The scalar entries of a method's info dict (arrays stay out of the metrics files)."""
-    out = {}
+    """A method's info dict as JSON values: scalars, and lists and arrays of numbers (loss
+    curves, final sensor-error estimates and their sigmas) as nested lists. An entry that is
+    neither, or larger than MAX_INFO_VALUES numbers, is left out and named under
+    ``info_dropped``, so nothing vanishes silently."""
+    out, dropped = {}, []
     for k, v in info.items():
         if isinstance(v, (bool, int, float, str)) or v is None:
             out[k] = v
         elif isinstance(v, np.generic):
             out[k] = v.item()
+        else:
+            try:
+                arr = np.asarray(v)
+            except (TypeError, ValueError):
+                arr = None
+            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= MAX_INFO_VALUES:
+                out[k] = arr.tolist()
+            else:
+                dropped.append(k)
+    if dropped:
+        out["info_dropped"] = sorted(dropped)
     return out

@@ -3,10 +3,16 @@
 The seed paper reports per-axis RMSE (its eq. (11), Table 4) and an "RMSE average over 3D"
 (Table 5) that is the mean of the three axis RMSEs: (23.63 + 22.10 + 81.50) / 3 = 42.41.
 Its "accuracy %" is not defined anywhere in the paper and is not computed here.
+
+East, north and up are read in the local-level frame at the true position, as a navigator
+there reads them: with errors of 100 km, the tangent plane at the origin would turn part of a
+horizontal error into "up". Norms (rmse_3d) do not depend on the frame.
 """
 
 import numpy as np
+from scipy.stats import chi2
 
+from ..nav.earth import enu_to_lla, enu_to_local_level
 from ..validation import InputError
 
 METRICS = (
@@ -21,29 +27,54 @@ METRICS = (
     "drift_pct",
     "cep50",
     "r95",
+    "r95_3d",
     "improvement_vs_raw_pct",
+    "nees_mean",
+    "nees_in_band95",
 )
+# Two-sided 95 % band of a 3-dof chi-square: where the position NEES of a consistent filter
+# falls at 95 % of the epochs.
+NEES_BAND95 = tuple(chi2.ppf([0.025, 0.975], df=3))
 
 
-def score(est_enu, truth_enu, raw_rmse_3d=None):
+def rmse_3d(err):
+    """sqrt(mean |e|^2) of errors (M, 3), m."""
+    return float(np.sqrt(np.mean(np.sum(np.asarray(err) ** 2, axis=1))))
+
+
+def nees(err, cov):
+    """Normalised estimation error squared e^T P^-1 e per epoch (M,) of errors (M, 3) and
+    their covariances (M, 3, 3): chi-square with 3 dof if the covariance is honest."""
+    return np.einsum("mi,mi->m", err, np.linalg.solve(cov, err[:, :, None])[:, :, 0])
+
+
+def score(est_enu, truth_enu, raw_rmse_3d=None, *, origin_lla=None, cov=None):
     """Metrics of estimated ENU positions (M, 3) against the truth (M, 3), m.
 
     Parameters
     ----------
     est_enu, truth_enu : (M, 3) arrays
-        Estimate and truth at the same epochs.
+        Estimate and truth at the same epochs, ENU m from origin_lla.
     raw_rmse_3d : float, optional
         rmse_3d of the free INS on the same epochs, for ``improvement_vs_raw_pct``.
+    origin_lla : (3,), optional
+        Origin of the ENU positions; per-axis errors are then taken in the local-level frame
+        at each true position. Without it, in the frame the positions are given in.
+    cov : (M, 3, 3), optional
+        The method's covariance of its positions, m^2 (local-level ENU), for the NEES.
 
     Returns
     -------
     dict
         ``rmse_e, rmse_n, rmse_u`` (eq. (11) per axis), ``rmse_avg3`` (their mean, the paper's
         "RMSE average over 3D"), ``rmse_3d`` = sqrt(mean |e|^2), ``rmse_h`` (horizontal),
-        ``final_error`` and ``max_error`` (3-D), ``drift_pct`` (final 3-D error over the
-        distance travelled in the span, %), ``cep50`` (median horizontal error), ``r95``
-        (95th percentile of the 3-D error), ``improvement_vs_raw_pct`` =
-        100 (1 - rmse_3d / raw_rmse_3d).
+        ``final_error`` and ``max_error`` (3-D), ``drift_pct`` (growth of the 3-D error from
+        the first to the last scored epoch over the distance travelled between them, %),
+        ``cep50`` (median horizontal error), ``r95`` (95th percentile of the horizontal
+        error), ``r95_3d`` (of the 3-D error), ``improvement_vs_raw_pct`` =
+        100 (1 - rmse_3d / raw_rmse_3d), ``nees_mean`` (mean position NEES, 3 if consistent)
+        and ``nees_in_band95`` (share of epochs whose NEES lies in the 95 % band of a 3-dof
+        chi-square, 0.95 if consistent); the last two NaN without a covariance.
     """
     est = np.asarray(est_enu, dtype=float)
     truth = np.asarray(truth_enu, dtype=float)
@@ -52,24 +83,41 @@ def score(est_enu, truth_enu, raw_rmse_3d=None):
     if not np.all(np.isfinite(est)):
         raise InputError("estimate: contains NaN or inf positions")
     e = est - truth
+    if origin_lla is not None:
+        e = enu_to_local_level(e, enu_to_lla(truth, origin_lla), origin_lla)
     axis_rmse = np.sqrt(np.mean(e**2, axis=0))
     norm_3d = np.linalg.norm(e, axis=1)
     norm_h = np.linalg.norm(e[:, :2], axis=1)
     distance = float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
-    rmse_3d = float(np.sqrt(np.mean(norm_3d**2)))
+    total = rmse_3d(e)
+    if cov is None:
+        nees_mean = in_band = float("nan")
+    else:
+        cov = np.asarray(cov, dtype=float)
+        if cov.shape != (len(e), 3, 3):
+            raise InputError(f"estimate: covariance shape {cov.shape} given, {(len(e), 3, 3)} "
+                             "required")  # fmt: skip
+        q = nees(e, cov)
+        nees_mean = float(np.mean(q))
+        in_band = float(np.mean((q >= NEES_BAND95[0]) & (q <= NEES_BAND95[1])))
     return {
         "rmse_e": float(axis_rmse[0]),
         "rmse_n": float(axis_rmse[1]),
         "rmse_u": float(axis_rmse[2]),
         "rmse_avg3": float(np.mean(axis_rmse)),
-        "rmse_3d": rmse_3d,
+        "rmse_3d": total,
         "rmse_h": float(np.sqrt(np.mean(norm_h**2))),
         "final_error": float(norm_3d[-1]),
         "max_error": float(np.max(norm_3d)),
-        "drift_pct": 100.0 * float(norm_3d[-1]) / distance if distance > 0 else float("nan"),
-        "cep50": float(np.median(norm_h)),
-        "r95": float(np.percentile(norm_3d, 95.0)),
-        "improvement_vs_raw_pct": (
-            100.0 * (1.0 - rmse_3d / raw_rmse_3d) if raw_rmse_3d else float("nan")
+        "drift_pct": (
+            100.0 * float(norm_3d[-1] - norm_3d[0]) / distance if distance > 0 else float("nan")
         ),
+        "cep50": float(np.median(norm_h)),
+        "r95": float(np.percentile(norm_h, 95.0)),
+        "r95_3d": float(np.percentile(norm_3d, 95.0)),
+        "improvement_vs_raw_pct": (
+            100.0 * (1.0 - total / raw_rmse_3d) if raw_rmse_3d else float("nan")
+        ),
+        "nees_mean": nees_mean,
+        "nees_in_band95": in_band,
     }

@@ -8,16 +8,24 @@ fixes of the training epochs are every method's aiding and training targets alik
 ``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from ..nav.strapdown import NavSolution, mechanize
 from ..sim.gnss import GnssFixes, make_fixes
-from ..sim.grades import PAPER_TERMS, check_terms, get_grade
+from ..sim.grades import check_terms, get_grade
 from ..sim.imu import ImuData, corrupt, ideal_imu
+from ..sim.seeding import root_seed
 from ..sim.trajectory import FAMILIES, Trajectory, make_trajectory
-from ..validation import InputError, require_choice, require_positive, require_range
+from ..validation import (
+    InputError,
+    require_choice,
+    require_memory,
+    require_positive,
+    require_range,
+    run_memory_bytes,
+)
 from .api import Episode, Privileged
 
 PROTOCOLS = ("paper",)
@@ -26,7 +34,8 @@ SPLITS = ("temporal", "interleaved")
 
 @dataclass(frozen=True)
 class Scenario:
-    """What a run simulates; every field has the seed paper's value as its default."""
+    """What a run simulates; every field has the seed paper's value as its default, and the
+    sensor errors are every term the grade's datasheet defines (Table 3's, for the paper)."""
 
     protocol: str = "paper"
     family: str = "paper"
@@ -38,7 +47,7 @@ class Scenario:
     split: str = "temporal"
     gnss_sigma_h_m: float = 1.5
     gnss_sigma_v_m: float = 3.0
-    terms: tuple = field(default=PAPER_TERMS)
+    terms: tuple | None = None  # None: every term the grade defines
 
     def __post_init__(self):
         require_choice("protocol", self.protocol, PROTOCOLS)
@@ -52,6 +61,11 @@ class Scenario:
         require_range("gnss_sigma_h_m", self.gnss_sigma_h_m, 0.0, 1e3)
         require_range("gnss_sigma_v_m", self.gnss_sigma_v_m, 0.0, 1e3)
         object.__setattr__(self, "terms", check_terms(grade, self.terms))
+        require_memory(
+            f"duration_s = {self.duration_s} at imu_rate_hz = {self.imu_rate_hz} "
+            f"({self.n_samples:.3g} IMU samples)",
+            run_memory_bytes(self.n_samples),
+        )
         ratio = self.imu_rate_hz / self.position_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise InputError(
@@ -77,6 +91,11 @@ class Scenario:
         return np.arange(0, n, 2), np.arange(1, n, 2)
 
     @property
+    def n_samples(self):
+        """IMU samples of a run (a float: it is checked against memory before it is used)."""
+        return float(self.duration_s) * float(self.imu_rate_hz)
+
+    @property
     def n_epochs(self):
         """Position epochs of a run: one per 1/position_rate_hz after the start."""
         return int(round(self.duration_s * self.imu_rate_hz)) // self.step
@@ -100,7 +119,7 @@ class Run:
     """One realised run (scenario x seed). Holds the truth; methods only get ``episodes``."""
 
     scenario: Scenario
-    seed: int
+    seed: int  # the run's label in the suite
     traj: Trajectory  # at the IMU rate
     meas: ImuData  # measured
     epochs: np.ndarray  # indices into traj of the position epochs
@@ -108,6 +127,7 @@ class Run:
     test_idx: np.ndarray
     fixes: GnssFixes  # at every epoch (only the training ones are ever handed out)
     ins: NavSolution  # free INS at the epochs
+    root: int  # root of the seed tree: the seed, or the seed mixed with the suite's salt
 
     @property
     def epoch_t(self):
@@ -127,7 +147,8 @@ class Run:
     def episodes(self, reference=False):
         """(train, test) Episodes; the privileged block only for reference methods."""
         sc = self.scenario
-        grade = get_grade(sc.grade)
+        # The datasheet with the terms a suite switched off zeroed: what a user knows.
+        grade = get_grade(sc.grade).active(sc.terms)
         t = self.epoch_t
         t_train_end = t[self.train_idx[-1]]
         # The drawn error constants stay with the harness (and the privileged block).
@@ -160,17 +181,24 @@ class Run:
         return train, test
 
 
-def build_run(scenario, seed):
-    """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split."""
+def build_run(scenario, seed, salt=None):
+    """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split.
+
+    Every draw comes from the seed tree rooted at ``root_seed(seed, salt)``: a suite salt
+    hides the seed from the methods (insbench.sim.seeding).
+    """
     sc = scenario
     grade = get_grade(sc.grade)
+    root = root_seed(seed, salt)
     # Table 3's warm-up: the IMU is powered and left still before the vehicle moves.
     traj = make_trajectory(
-        sc.family, sc.duration_s, sc.imu_rate_hz, seed, stationary_s=grade.warmup_s
+        sc.family, sc.duration_s, sc.imu_rate_hz, root, stationary_s=grade.warmup_s
     )
-    meas = corrupt(ideal_imu(traj), grade, seed, terms=sc.terms)
+    meas = corrupt(ideal_imu(traj), grade, root, terms=sc.terms)
     epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
     train_idx, test_idx = sc.split_indices()
-    fixes = make_fixes(traj.t[epochs], traj.enu[epochs], seed, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
-    return Run(sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, nav.select(epochs))
+    fixes = make_fixes(traj.t[epochs], traj.enu[epochs], root, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
+    return Run(
+        sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, nav.select(epochs), root
+    )

@@ -5,7 +5,7 @@ units (deg/h, ug, deg/s/rtHz, %) are converted to SI in ``_grade`` and nowhere e
 error model (insbench.sim.imu) draws one unit's constants from these magnitudes.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -18,6 +18,16 @@ HOUR = 3600.0
 PAPER_TERMS = ("scale_factor", "bias", "noise")
 EXTRA_TERMS = ("bias_instability", "rate_random_walk", "misalignment", "quantization")
 TERMS = PAPER_TERMS + EXTRA_TERMS
+# The SensorSpec field that holds each term's magnitude.
+TERM_FIELD = {
+    "scale_factor": "scale_factor",
+    "bias": "bias",
+    "noise": "noise_density",
+    "bias_instability": "bias_instability",
+    "rate_random_walk": "random_walk",
+    "misalignment": "misalignment",
+    "quantization": "quantization",
+}
 
 
 @dataclass(frozen=True)
@@ -48,6 +58,23 @@ class Grade:
     warmup_s: float
     source: str
 
+    def defines(self, term):
+        """True if the datasheet gives the term a magnitude (on either triad)."""
+        field_name = TERM_FIELD[term]
+        return getattr(self.gyro, field_name) != 0.0 or getattr(self.accel, field_name) != 0.0
+
+    @property
+    def terms(self):
+        """Every error term the datasheet defines: what a unit of this grade is simulated with
+        unless a suite switches terms off."""
+        return tuple(term for term in TERMS if self.defines(term))
+
+    def active(self, terms):
+        """The grade as a filter knows it when only ``terms`` are simulated: the magnitudes of
+        the other terms are zero (a user who switched a term off knows it is off)."""
+        off = {TERM_FIELD[term]: 0.0 for term in TERMS if term not in terms}
+        return replace(self, gyro=replace(self.gyro, **off), accel=replace(self.accel, **off))
+
 
 def _grade(
     name,
@@ -55,10 +82,11 @@ def _grade(
     *,
     gyro_sf_pct,
     gyro_bias_deg_h,
-    gyro_noise_deg_s_rthz,
     accel_sf_pct,
     accel_bias_ug,
     accel_noise_ug_rthz,
+    gyro_noise_deg_s_rthz=None,
+    gyro_arw_deg_rth=None,
     gyro_bi_deg_h=0.0,
     gyro_rrw_deg_h_rth=0.0,
     accel_bi_ug=0.0,
@@ -70,7 +98,13 @@ def _grade(
     rate_hz=100.0,
     warmup_s=5.0,
 ):
-    """A Grade from datasheet units; the one place they are converted to SI."""
+    """A Grade from datasheet units; the one place they are converted to SI. The gyro noise is
+    given either as a density, deg/s/sqrt(Hz), or as an angle random walk, deg/sqrt(h)
+    (1 deg/sqrt(h) = 1/60 deg/s/sqrt(Hz))."""
+    if (gyro_noise_deg_s_rthz is None) == (gyro_arw_deg_rth is None):
+        raise ValueError(f"grade {name!r}: give exactly one of the gyro noise density and ARW")
+    if gyro_arw_deg_rth is not None:
+        gyro_noise_deg_s_rthz = gyro_arw_deg_rth / np.sqrt(HOUR)
     ug = 1e-6 * G0
     gyro = SensorSpec(
         scale_factor=gyro_sf_pct / 100.0,
@@ -103,6 +137,18 @@ GRADES = {
         gyro_sf_pct=5.0,
         gyro_bias_deg_h=100.0,
         gyro_noise_deg_s_rthz=0.1,
+        accel_sf_pct=1.0,
+        accel_bias_ug=1000.0,
+        accel_noise_ug_rthz=500.0,
+    ),
+    # Table 3 with its gyro noise "0.1 deg/s/rtHz" read as 0.1 deg/rt(h): the unit may be a typo
+    # (6 deg/rt(h) is worse than a phone's gyro). A sensitivity row, not the paper's reading.
+    "paper-hr": _grade(
+        "paper-hr",
+        "Seed paper, Table 3, gyro noise read as 0.1 deg/rt(h) instead of 0.1 deg/s/rtHz",
+        gyro_sf_pct=5.0,
+        gyro_bias_deg_h=100.0,
+        gyro_arw_deg_rth=0.1,
         accel_sf_pct=1.0,
         accel_bias_ug=1000.0,
         accel_noise_ug_rthz=500.0,
@@ -171,14 +217,16 @@ def get_grade(grade):
     return GRADES[require_choice("grade", grade, tuple(GRADES))]
 
 
-def check_terms(grade, terms):
-    """The error terms as a tuple, if each is known and the grade gives it a magnitude."""
+def check_terms(grade, terms=None):
+    """The error terms as a tuple, if each is known and the grade gives it a magnitude; None
+    means every term the grade defines."""
+    if terms is None:
+        return grade.terms
     terms = tuple(terms)
     for term in terms:
         require_choice("terms", term, TERMS)
-    for term in set(terms) & set(EXTRA_TERMS):
-        field_name = {"rate_random_walk": "random_walk"}.get(term, term)
-        if getattr(grade.gyro, field_name) == 0.0 and getattr(grade.accel, field_name) == 0.0:
+    for term in sorted(set(terms) & set(EXTRA_TERMS)):
+        if not grade.defines(term):
             raise InputError(
                 f"terms = {term!r}: grade {grade.name!r} defines no {term}; its source: "
                 f"{grade.source}"

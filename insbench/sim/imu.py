@@ -5,9 +5,9 @@
     measured = (I + diag(SF) + M) true + b + b_GM(t) + b_RW(t) + eta,    eta ~ N(0, (N sqrt(f))^2)
 
 per sensor triad, where SF and b are the paper's scale factor and bias, eta the white noise of
-density N at sample rate f, and the misalignment M, Gauss-Markov bias instability b_GM,
-random-walk bias b_RW and output quantization are opt-in terms. The magnitudes come from a
-grade (insbench.sim.grades).
+density N at sample rate f, M the misalignment, b_GM the Gauss-Markov bias instability, b_RW
+the random-walk bias, and the output is quantized. The magnitudes come from a grade
+(insbench.sim.grades); by default every term the grade's datasheet defines is simulated.
 """
 
 from dataclasses import dataclass, field, replace
@@ -17,13 +17,40 @@ from scipy.signal import lfilter
 
 from ..nav.strapdown import inverse_kernel
 from ..validation import read_only, require_array, require_positive
-from .grades import PAPER_TERMS, check_terms, get_grade
+from .grades import check_terms, get_grade
 from .seeding import rng
 
 
 @dataclass(frozen=True)
+class BiasDrift:
+    """The realised time-varying bias of one triad at the sample times t (N,): its
+    Gauss-Markov part (N, 3) of correlation time tau_s and its random-walk part (N, 3)."""
+
+    t: np.ndarray
+    gauss_markov: np.ndarray
+    random_walk: np.ndarray
+    tau_s: float
+
+    def known_at(self, t, t_known):
+        """The drift at times t (M,) as known at t_known: realised up to t_known, then the
+        minimum-variance prediction from its state there (the Gauss-Markov part decays as
+        exp(-(t - t_known) / tau_s), the random walk holds)."""
+        k = np.searchsorted(self.t, t)
+        k0 = max(int(np.searchsorted(self.t, t_known, side="right")) - 1, 0)
+        ahead = np.asarray(t) > self.t[k0]
+        decay = np.exp(-np.clip(np.asarray(t) - self.t[k0], 0.0, None) / self.tau_s)[:, None]
+        predicted = self.gauss_markov[k0] * decay + self.random_walk[k0]
+        realised = (
+            self.gauss_markov[np.minimum(k, len(self.t) - 1)]
+            + self.random_walk[np.minimum(k, len(self.t) - 1)]
+        )
+        return np.where(ahead[:, None], predicted, realised)
+
+
+@dataclass(frozen=True)
 class ImuErrors:
-    """The error constants drawn for one IMU (SI units; zero where a term is off)."""
+    """The errors drawn for one IMU (SI units; zero where a term is off): the constants and,
+    where a bias-instability or rate-random-walk term is on, the realised bias drift."""
 
     grade: str
     terms: tuple
@@ -33,6 +60,8 @@ class ImuErrors:
     accel_bias: np.ndarray  # (3,) m/s^2
     gyro_misalignment: np.ndarray  # (3, 3) rad, zero diagonal
     accel_misalignment: np.ndarray  # (3, 3) rad, zero diagonal
+    gyro_drift: BiasDrift | None = None  # rad/s
+    accel_drift: BiasDrift | None = None  # m/s^2
 
 
 @dataclass(frozen=True)
@@ -99,21 +128,27 @@ def _gauss_markov(gen, n, spec, dt):
     return lfilter([1.0], [1.0, -phi], drive, axis=0)
 
 
-def _triad(true, spec, sf, bias, mis, terms, gen, dt):
+def _triad(t, true, spec, sf, bias, mis, terms, gen, dt):
+    """Measured samples of one triad and its realised bias drift (None without drift terms)."""
     n = len(true)
     out = true @ (np.eye(3) + np.diag(sf) + mis).T + bias
     if "noise" in terms:
         out += gen.normal(0.0, spec.noise_density / np.sqrt(dt), size=(n, 3))
-    if "bias_instability" in terms:
-        out += _gauss_markov(gen, n, spec, dt)
-    if "rate_random_walk" in terms:
-        out += np.cumsum(gen.normal(0.0, spec.random_walk * np.sqrt(dt), size=(n, 3)), axis=0)
+    drift = None
+    if {"bias_instability", "rate_random_walk"} & set(terms):
+        gm = rw = np.zeros((n, 3))
+        if "bias_instability" in terms:
+            gm = _gauss_markov(gen, n, spec, dt)
+        if "rate_random_walk" in terms:
+            rw = np.cumsum(gen.normal(0.0, spec.random_walk * np.sqrt(dt), size=(n, 3)), axis=0)
+        out += gm + rw
+        drift = BiasDrift(read_only(t), read_only(gm), read_only(rw), spec.bias_corr_time_s)
     if "quantization" in terms:
         out = np.round(out / spec.quantization) * spec.quantization
-    return out
+    return out, drift
 
 
-def corrupt(imu, grade="paper", seed=0, terms=PAPER_TERMS):
+def corrupt(imu, grade="paper", seed=0, terms=None):
     """Apply a grade's sensor errors, eqs. (5)-(6), to ideal IMU data.
 
     Parameters
@@ -124,14 +159,15 @@ def corrupt(imu, grade="paper", seed=0, terms=PAPER_TERMS):
         'paper' (Table 3), 'consumer', 'industrial', 'tactical', or a custom Grade.
     seed : int
         Root seed: constants from its 'imu_errors' stream, noise from 'imu_noise'.
-    terms : sequence of str
-        Error terms to apply; the default is the paper's scale factor, bias and white noise.
-        Opt-in: 'bias_instability', 'rate_random_walk', 'misalignment', 'quantization'.
+    terms : sequence of str, optional
+        Error terms to apply, of 'scale_factor', 'bias', 'noise' (the paper's) and
+        'bias_instability', 'rate_random_walk', 'misalignment', 'quantization'; default every
+        term the grade defines (``Grade.terms``).
 
     Returns
     -------
     ImuData
-        Measured samples; ``.errors`` holds the drawn constants.
+        Measured samples; ``.errors`` holds the drawn constants and bias drift.
     """
     g = get_grade(grade)
     terms = check_terms(g, terms)
@@ -156,31 +192,38 @@ def corrupt(imu, grade="paper", seed=0, terms=PAPER_TERMS):
     )
     noise = rng(seed, "imu_noise")
     dt = 1.0 / imu.rate_hz
-    gyro = _triad(
-        imu.gyro, g.gyro, errors.gyro_scale_factor, errors.gyro_bias,
+    gyro, gyro_drift = _triad(
+        imu.t, imu.gyro, g.gyro, errors.gyro_scale_factor, errors.gyro_bias,
         errors.gyro_misalignment, terms, noise, dt,
     )  # fmt: skip
-    accel = _triad(
-        imu.accel, g.accel, errors.accel_scale_factor, errors.accel_bias,
+    accel, accel_drift = _triad(
+        imu.t, imu.accel, g.accel, errors.accel_scale_factor, errors.accel_bias,
         errors.accel_misalignment, terms, noise, dt,
     )  # fmt: skip
+    errors = replace(errors, gyro_drift=gyro_drift, accel_drift=accel_drift)
     return ImuData(imu.t, gyro, accel, imu.rate_hz, errors)
 
 
-def compensate(meas, errors):
-    """Remove the constant errors (bias, scale factor, misalignment) from measured samples.
+def compensate(meas, errors, t_known=None):
+    """Remove the errors known at time t_known from measured samples.
 
-    Inverts ``(I + diag(SF) + M) true + b``; what is left is the random part of the errors.
+    Inverts ``(I + diag(SF) + M) true + b`` for the constants. With ``t_known``, the bias drift
+    (bias instability, rate random walk) is removed as it is known at that instant: realised
+    up to t_known, predicted from its state there afterwards (``BiasDrift.known_at``). What is
+    left is what no one could know at t_known: the white noise, the drift's innovations after
+    t_known, the quantization.
     """
 
-    def undo(x, sf, b, m):
+    def undo(x, sf, b, m, drift):
+        if drift is not None and t_known is not None:
+            x = x - drift.known_at(meas.t, t_known)
         return np.linalg.solve(np.eye(3) + np.diag(sf) + m, (x - b).T).T
 
     return replace(
         meas,
-        gyro=undo(meas.gyro, errors.gyro_scale_factor, errors.gyro_bias, errors.gyro_misalignment),
-        accel=undo(
-            meas.accel, errors.accel_scale_factor, errors.accel_bias, errors.accel_misalignment
-        ),
+        gyro=undo(meas.gyro, errors.gyro_scale_factor, errors.gyro_bias,
+                  errors.gyro_misalignment, errors.gyro_drift),
+        accel=undo(meas.accel, errors.accel_scale_factor, errors.accel_bias,
+                   errors.accel_misalignment, errors.accel_drift),
         errors=None,
-    )
+    )  # fmt: skip

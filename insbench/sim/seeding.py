@@ -1,9 +1,32 @@
 """The seed tree. Every random draw of a run comes from one named stream of its root seed, so a
-run is reproducible bit for bit and the streams are independent of each other."""
+run is reproducible bit for bit and the streams are independent of each other.
+
+The root is the run's seed, or, in a salted suite, the seed mixed with the suite's salt: a
+method then receives nothing (its ``random_state`` is drawn from the tree) from which the
+seed, and so the run's truth, could be rebuilt without the salt.
+"""
+
+import hashlib
 
 import numpy as np
 
 STREAMS = ("trajectory", "imu_errors", "imu_noise", "gnss", "model_init")
+MAX_SEED = 2**63 - 1  # seeds are labels a suite file and a command line can both carry
+
+
+def root_seed(seed, salt=None):
+    """The root of a run's seed tree: the seed itself, or with a salt (str) a 128-bit number
+    from the SHA-256 of salt and seed."""
+    if salt is None:
+        return int(seed)
+    digest = hashlib.sha256(f"{salt}\x00{int(seed)}".encode()).digest()
+    return int.from_bytes(digest[:16], "big")
+
+
+def salt_fingerprint(salt):
+    """What may be recorded of a salt: None, or the first 12 hex digits of its SHA-256 (enough
+    to tell two salts apart, nothing to rebuild a long random salt from)."""
+    return None if salt is None else hashlib.sha256(str(salt).encode()).hexdigest()[:12]
 
 
 def rng(seed, stream):

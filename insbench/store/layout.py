@@ -10,8 +10,9 @@ reusable.
       recordings/<scenario id>/<seed>.rrd       the run's Rerun recording
       runs.csv, leaderboard.csv, report.md, figures/*.png
 
-A run spec here is anything with ``scenario`` (a Scenario), ``seed`` and ``params``
-({method: constructor parameters}); insbench.harness.config.RunSpec is one.
+A run spec here is anything with ``scenario`` (a Scenario), ``seed``, ``salt`` (None or the
+suite's salt) and ``params`` ({method: constructor parameters});
+insbench.harness.config.RunSpec is one.
 """
 
 import hashlib
@@ -19,6 +20,8 @@ import json
 from pathlib import Path
 
 from .. import __version__
+from ..sim.seeding import salt_fingerprint
+from .provenance import code_hash
 
 
 def digest(obj, n):
@@ -34,8 +37,10 @@ def scenario_id(scenario):
 
 
 def result_key(spec, method):
-    """Key of one method's result on one run: a stored result with this key is reused."""
-    key = [spec.scenario.to_dict(), spec.seed, method, spec.params.get(method, {}), __version__]
+    """Key of one method's result on one run: a stored result with this key is reused. It
+    covers the scenario, the seed and salt, the method's config, and the code."""
+    key = [spec.scenario.to_dict(), spec.seed, salt_fingerprint(spec.salt), method,
+           spec.params.get(method, {}), __version__, code_hash()]  # fmt: skip
     return digest(key, 16)
 
 

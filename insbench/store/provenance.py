@@ -1,6 +1,8 @@
-"""Provenance of a suite's results: the package versions, the git commit and the machine, and
-the manifest that records them beside the suite config and where the time went."""
+"""Provenance of a suite's results: the hash of the code that computed them, the package
+versions, the git commit and the machine, and where the time went."""
 
+import functools
+import hashlib
 import os
 import platform
 import subprocess
@@ -8,6 +10,35 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 PACKAGES = ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy")
+
+
+def source_hash(roots):
+    """SHA-256 (16 hex digits) of the Python sources under roots, {name: folder}: every ``.py``
+    file by its path under the name and its bytes, so a change to any file changes it."""
+    files = {}
+    for name, folder in roots.items():
+        for path in Path(folder).rglob("*.py"):
+            files[f"{name}/{path.relative_to(folder).as_posix()}"] = path
+    digest = hashlib.sha256()
+    for key in sorted(files):
+        digest.update(key.encode() + b"\x00" + files[key].read_bytes() + b"\x00")
+    return digest.hexdigest()[:16]
+
+
+@functools.cache
+def code_hash():
+    """The hash of the insbench code this process runs (insbench/ and its baselines): every
+    stored result and trained model is keyed on it, so a change to the code is never served a
+    stale number. The version string alone would not do: it stays put between commits."""
+    import insbench
+    import insbench.baselines
+
+    return source_hash(
+        {
+            "insbench": Path(insbench.__file__).parent,
+            "insbench/baselines": Path(insbench.baselines.__file__).parent,
+        }
+    )
 
 
 def package_versions():

@@ -1,0 +1,110 @@
+"""Bad input, as a new user types it: one line on stderr naming the key, the value and what is
+allowed, exit code 2, no traceback, nothing written."""
+
+import subprocess
+import sys
+
+import pytest
+
+from insbench.cli import main
+
+SUITE = """[suite]
+name = "bad"
+seeds = {seeds}
+[[scenario]]
+duration_s = {duration}
+gnss_sigma_h_m = {sigma}
+methods = ["raw-ins", "ridge"]
+[methods.ridge]
+window = {window}
+"""
+GOOD = {"seeds": 1, "duration": 60, "sigma": 1.5, "window": 32}
+
+RUN_CASES = [
+    (["--duration-s", "1e12"], "duration_s = 1000000000000.0 at imu_rate_hz = 100.0"),
+    (["--duration-s", "1e300"], "GiB of memory, this machine has"),
+    (["--imu-rate-hz", "1e15", "--duration-s", "10"], "GiB of memory"),
+    (["--seed", "-1"], "--seed = -1: must be a whole number in [0, "),
+    (["--seed", "99999999999999999999999"], "--seed = 99999999999999999999999"),
+    (["--duration-s", "nan"], "duration_s = nan: must be a finite number > 0"),
+    (["--duration-s", "-3"], "duration_s = -3.0: must be a finite number > 0"),
+    (["--duration-s", "abc"], "argument --duration-s: invalid float value: 'abc'"),
+    (["--imu-rate-hz", "0"], "imu_rate_hz = 0.0"),
+    (["--position-rate-hz", "0.3"], "position_rate_hz = 0.3: must divide imu_rate_hz"),
+    (["--gnss-sigma-h-m", "inf"], "gnss_sigma_h_m = inf: must lie in"),
+    (["--gnss-sigma-v-m", "-1"], "gnss_sigma_v_m = -1.0: must lie in"),
+    (["--train-fraction", "nan"], "train_fraction = nan: must lie in (0.0, 1.0)"),
+    (["--threads", "0"], "--threads = 0: must be a whole number in [1, "),
+    (["--threads", "100000"], "--threads = 100000: must be a whole number in [1, "),
+    (["--family", "boat"], "family = 'boat': allowed values are"),
+    (["--grade", "navy"], "grade = 'navy': allowed values are"),
+    (["--method", "ekf,nope"], "method = 'nope': not registered"),
+]
+
+SUITE_ARGS = [
+    (["--seeds", "0"], "--seeds = 0: must be a whole number in [1, 100000]"),
+    (["--seeds", "1000000000"], "--seeds = 1000000000: must be a whole number in [1, 100000]"),
+    (["--jobs", "0"], "--jobs = 0: must be a whole number in [1, "),
+    (["--jobs", "100000"], "--jobs = 100000: must be a whole number in [1, "),
+    (["--out", "/proc/no/such/place"], "--out = '/proc/no/such/place': cannot write there"),
+    (["--salt", ""], "suite.salt = '': must be a non-empty string"),
+    (["--methods", "raw-ins,nope"], "scenario[0].methods = 'nope': not registered"),
+]
+
+SUITE_FILES = [
+    ({"seeds": -1}, "suite.seeds = -1: must be a whole number in [1, 100000]"),
+    ({"seeds": "[0, 0]"}, "suite.seeds = [0, 0]: must be a whole number in [1, 100000]"),
+    ({"seeds": "2.5"}, "suite.seeds = 2.5: must be a whole number"),
+    ({"duration": "nan"}, "scenario[0]: duration_s = nan: must be a finite number > 0"),
+    ({"duration": "inf"}, "scenario[0]: duration_s = inf: must be a finite number > 0"),
+    ({"duration": "-60"}, "scenario[0]: duration_s = -60.0: must be a finite number > 0"),
+    ({"duration": "1e12"}, "scenario[0]: duration_s = 1000000000000.0 at imu_rate_hz"),
+    ({"duration": '"long"'}, "scenario[0].duration_s = 'long': must be a number"),
+    ({"sigma": "-1"}, "scenario[0]: gnss_sigma_h_m = -1.0: must lie in [0.0, 1000.0]"),
+    ({"sigma": "nan"}, "scenario[0]: gnss_sigma_h_m = nan: must lie in [0.0, 1000.0]"),
+    ({"window": 0}, "methods.ridge: window = 0: must be a whole number in [1, 4096]"),
+    ({"window": 10**9}, "methods.ridge: window = 1000000000: must be a whole number in [1, 4096]"),
+    ({"window": "true"}, "methods.ridge: window = True: must be a whole number"),
+]
+
+
+def _refused(capsys, argv, message, out_dir):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("insbench: error: ") and err.count("\n") == 1, err
+    assert message in err, err
+    assert "Traceback" not in err
+    assert not out_dir.exists(), "something was written"
+
+
+@pytest.mark.parametrize("args, message", RUN_CASES)
+def test_run_refuses_bad_input(capsys, tmp_path, args, message):
+    argv = ["run", *(["--method", "raw-ins"] if "--method" not in args else []), *args]
+    _refused(capsys, argv, message, tmp_path / "results")
+
+
+@pytest.mark.parametrize("args, message", SUITE_ARGS)
+def test_suite_refuses_bad_options(capsys, tmp_path, args, message):
+    out = tmp_path / "results"
+    argv = ["suite", "smoke", "--out", str(out), "--no-progress", *args]
+    _refused(capsys, argv, message, out if "--out" not in args else tmp_path / "none")
+
+
+@pytest.mark.parametrize("change, message", SUITE_FILES)
+def test_suite_refuses_bad_files(capsys, tmp_path, change, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(SUITE.format(**{**GOOD, **change}))
+    out = tmp_path / "results"
+    _refused(capsys, ["suite", str(path), "--out", str(out), "--no-progress"], message, out)
+
+
+def test_the_real_command_line_prints_one_line_and_no_traceback(tmp_path):
+    for args in (["run", "--method", "ekf", "--duration-s", "1e12"],
+                 ["run", "--method", "ekf", "--seed", "-1"],
+                 ["suite", "smoke", "--jobs", "0", "--out", str(tmp_path / "r")]):  # fmt: skip
+        out = subprocess.run([sys.executable, "-m", "insbench", *args], capture_output=True,
+                             text=True, cwd=tmp_path)  # fmt: skip
+        assert out.returncode == 2 and out.stdout == ""
+        assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
+    assert list(tmp_path.iterdir()) == []
