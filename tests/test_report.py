@@ -104,7 +104,7 @@ def test_report_tables_flag_reference_leaky_below_floor_and_failures(out_dir):
             flagged = pd.notna(r.below_floor_p) and r.below_floor_p < 0.05
             assert ("**under the inertial floor**" in row) == flagged
             if flagged:
-                assert f"under the oracle in {r.below_floor} of {r.n_runs} runs" in row
+                assert f"under the inertial floor** in {r.below_floor} of {r.n_runs} runs" in row
         assert "Table 4 analogue" in text and "Table 5 analogue" in text
         assert "| `convnet-deep` | 8 conv + 4 pool + 3 FC | 100,000 |" in text
         assert "recordings/" in text
