@@ -27,6 +27,11 @@ TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
 # measured.
 INFO = ("train_wall_s", "train_cpu_s", "epochs_run", "best_epoch", "best_val_loss",
         "infer_ms_per_window")  # fmt: skip
+# Metrics whose median over seeds is a leaderboard column under the metric's own name (the
+# paper's per-axis RMSEs), and those that get a "_median" suffix.
+MEDIANS_AS_IS = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "improvement_vs_raw_pct")
+MEDIANS_SUFFIXED = ("final_error", "max_error", "drift_pct", "r95", "r95_3d", "nees_mean",
+                    "nees_in_band95")  # fmt: skip
 FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
 BOOTSTRAP_RESAMPLES = 2000
 FLOOR_METHOD = "oracle"
@@ -133,11 +138,9 @@ def leaderboard(runs):
                 p_floor = _below_floor_p(ok, mrows)
             else:
                 lo = hi = win = p = p_floor = np.nan
+            row.update({m: mrows[m].median() for m in MEDIANS_AS_IS})
+            row.update({f"{m}_median": mrows[m].median() for m in MEDIANS_SUFFIXED})
             row.update(
-                rmse_e=mrows.rmse_e.median(),
-                rmse_n=mrows.rmse_n.median(),
-                rmse_u=mrows.rmse_u.median(),
-                rmse_avg3=mrows.rmse_avg3.median(),
                 rmse_3d_mean=mrows.rmse_3d.mean(),
                 rmse_3d_median=mrows.rmse_3d.median(),
                 rmse_3d_std=mrows.rmse_3d.std(ddof=1)
@@ -147,13 +150,6 @@ def leaderboard(runs):
                 else np.nan,
                 rmse_3d_ci95_lo=lo,
                 rmse_3d_ci95_hi=hi,
-                final_error_median=mrows.final_error.median(),
-                max_error_median=mrows.max_error.median(),
-                drift_pct_median=mrows.drift_pct.median(),
-                r95_median=mrows.r95.median(),
-                nees_mean_median=mrows.nees_mean.median(),
-                nees_in_band95_median=mrows.nees_in_band95.median(),
-                improvement_vs_raw_pct=mrows.improvement_vs_raw_pct.median(),
                 win_rate_vs_ekf=win,
                 p_value_vs_ekf=p,
                 below_floor=int(mrows.below_floor.sum()),
