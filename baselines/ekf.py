@@ -25,6 +25,7 @@ from numba import njit
 import insbench as ib
 from insbench.nav import (
     earth_rate_enu,
+    local_enu_offset,
     metres_per_radian,
     normal_gravity,
     quat_from_rotvec,
@@ -242,24 +243,6 @@ def error_transition(lla, vel, quat, gyro, accel, dt, stride, g_a, g_g, psd, n):
         phi = phi_j @ phi
         q = phi_j @ q @ phi_j.T + q_j
     return phi, q
-
-
-def local_enu_offset(lla, lla_ref):
-    """ENU metres of lla relative to lla_ref in the local-level frame at lla, first order.
-
-    Parameters
-    ----------
-    lla, lla_ref : (..., 3) latitude rad, longitude rad, height m.
-
-    Returns
-    -------
-    (..., 3) ``T (lla - lla_ref)``, T = ((R_N + h) cos L, R_M + h, 1) on (lon, lat, h).
-    """
-    lla, lla_ref = np.asarray(lla, dtype=float), np.asarray(lla_ref, dtype=float)
-    d = lla - lla_ref
-    d_lon = np.angle(np.exp(1j * d[..., 1]))  # across the antimeridian
-    m_lat, m_lon = metres_per_radian(lla[..., 0], lla[..., 2])
-    return np.stack([m_lon * d_lon, m_lat * d[..., 0], d[..., 2]], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from multiprocessing import get_context
 import numpy as np
 
 import insbench as ib
+from insbench.nav import local_enu_offset
 from insbench.protocol.metrics import nees
 
 CASES = (("paper", "air"), ("paper", "paper"), ("industrial", "land"), ("industrial", "air"),
@@ -40,11 +41,9 @@ def one(job):
     out = {}
     for name in ("ekf", "ekf-sf"):
         est = ib.make_method(name).fit(train).predict(test)
-        err = ib.protocol.metrics.enu_to_local_level(
-            est.enu - run.truth_enu,
-            ib.enu_to_lla(run.truth_enu, run.traj.origin_lla),
-            run.traj.origin_lla,
-        )
+        origin = run.traj.origin_lla
+        lla_true, lla_est = (ib.enu_to_lla(p, origin) for p in (run.truth_enu, est.enu))
+        err = -local_enu_offset(lla_true, lla_est)  # T (lla_est - lla_true), T at the truth
         out[name] = (
             float(np.mean(nees(err, est.cov))),
             float(np.mean(nees(err[:, :2], est.cov[:, :2, :2]))),

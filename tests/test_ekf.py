@@ -21,9 +21,8 @@ from insbench.baselines.ekf import (
     Ekf,
     EkfScaleFactor,
     error_transition,
-    local_enu_offset,
 )
-from insbench.nav import quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
+from insbench.nav import local_enu_offset, quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
 from insbench.protocol.evaluate import evaluate
 
 PAPER = ib.GRADES["paper"]

@@ -43,9 +43,10 @@ def test_score_rejects_bad_estimates():
 
 
 def test_axes_are_read_in_the_local_level_frame_at_the_true_position():
-    # 300 km east of the origin, an error of 10 km further east at the same height: in the
-    # tangent plane at the origin it leans into "up" by about 300/6371 rad (470 m); a navigator
-    # at the true position reads it east, with the 8 m drop of the earth's curvature over 10 km.
+    # 300 km east of the origin, an estimate 10 km further east at the same height: in the
+    # tangent plane at the origin the error leans into "up" by about 300/6371 rad (470 m) plus
+    # the curvature drop of the chord; a navigator at the true position reads 10 km east and
+    # no height error.
     origin = ib.DEFAULT_ORIGIN_LLA
     lla = ib.enu_to_lla(np.array([[300e3, 0.0, 0.0]]), origin)
     lla_err = lla + np.array([[0.0, 10e3 / (6.378e6 * np.cos(lla[0, 0])), 0.0]])
@@ -53,8 +54,12 @@ def test_axes_are_read_in_the_local_level_frame_at_the_true_position():
     plain = ib.score(est, truth)
     local = ib.score(est, truth, origin_lla=origin)
     assert plain["rmse_u"] > 400.0
-    assert local["rmse_u"] < 10.0 and local["rmse_e"] > 9.9e3
+    assert local["rmse_u"] < 1e-6 and local["rmse_n"] < 1e-6
+    east_arc = (lla_err - lla)[0, 1] * ib.nav.metres_per_radian(lla[0, 0], lla[0, 2])[1]
+    assert local["rmse_e"] == pytest.approx(east_arc, rel=1e-9)
+    # The 3-D norm is the straight-line distance, whatever the frame.
     assert local["rmse_3d"] == pytest.approx(plain["rmse_3d"], rel=1e-12)
+    assert local["rmse_3d"] == pytest.approx(np.linalg.norm(est - truth), rel=1e-12)
 
 
 def test_nees_of_errors_drawn_from_the_covariance_is_consistent():

@@ -132,21 +132,11 @@ def ecef_to_lla(xyz):
     )
 
 
-def _mat_enu_ecef(lla):
-    """Rotation (..., 3, 3) taking ECEF vectors into the ENU frame at lla (..., 3) (rows: E,
-    N, U)."""
-    lla = np.asarray(lla, dtype=float)
-    lat, lon = lla[..., 0], lla[..., 1]
+def _mat_enu_ecef(origin_lla):
+    """Rotation taking ECEF vectors into the ENU frame at the origin (rows: E, N, U)."""
+    lat, lon = origin_lla[0], origin_lla[1]
     sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-    rows = ([-so, co, np.zeros_like(lat)], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl])
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
-
-
-def enu_to_local_level(vec_enu, lla, origin_lla):
-    """Vectors (N, 3) given in the ENU frame at origin_lla, expressed in the local-level ENU
-    frame at the positions lla (N, 3): east, north and up as a navigator at lla reads them."""
-    vec_ecef = np.asarray(vec_enu, dtype=float) @ _mat_enu_ecef(origin_lla)
-    return np.einsum("nij,nj->ni", _mat_enu_ecef(lla), vec_ecef)
+    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
 
 
 def lla_to_enu(lla, origin_lla):
@@ -161,3 +151,23 @@ def enu_to_lla(enu, origin_lla):
     origin_lla = np.asarray(origin_lla, dtype=float)
     xyz = np.asarray(enu, dtype=float) @ _mat_enu_ecef(origin_lla) + lla_to_ecef(origin_lla)
     return ecef_to_lla(xyz)
+
+
+def local_enu_offset(lla, lla_ref):
+    """ENU metres of lla relative to lla_ref in the local-level frame at lla, first order.
+
+    Parameters
+    ----------
+    lla, lla_ref : (..., 3) latitude rad, longitude rad, height m.
+
+    Returns
+    -------
+    (..., 3) ``T (lla - lla_ref)``, T = ((R_N + h) cos L, R_M + h, 1) on (lon, lat, h) at lla:
+    the east and north arc lengths and the height difference, as a navigator at lla reads a
+    position error (and as an error-state filter defines it).
+    """
+    lla, lla_ref = np.asarray(lla, dtype=float), np.asarray(lla_ref, dtype=float)
+    d = lla - lla_ref
+    d_lon = np.angle(np.exp(1j * d[..., 1]))  # across the antimeridian
+    m_lat, m_lon = metres_per_radian(lla[..., 0], lla[..., 2])
+    return np.stack([m_lon * d_lon, m_lat * d[..., 0], d[..., 2]], axis=-1)

@@ -4,15 +4,18 @@ The seed paper reports per-axis RMSE (its eq. (11), Table 4) and an "RMSE averag
 (Table 5) that is the mean of the three axis RMSEs: (23.63 + 22.10 + 81.50) / 3 = 42.41.
 Its "accuracy %" is not defined anywhere in the paper and is not computed here.
 
-East, north and up are read in the local-level frame at the true position, as a navigator
-there reads them: with errors of 100 km, the tangent plane at the origin would turn part of a
-horizontal error into "up". Norms (rmse_3d) do not depend on the frame.
+East, north and up are read as a navigator at the true position reads them: the east and
+north arc lengths and the height difference from the truth to the estimate, in the local-level
+frame there (the error-state definition of the filters, so their covariances are compared with
+the same error). In the tangent plane at the origin, an error of 100 km would instead lean
+into "up" by the earth's curvature (d^2 / 2R = 785 m for 100 km). The 3-D norms (rmse_3d,
+final and maximum error, r95_3d) are the straight-line distance, free of any frame.
 """
 
 import numpy as np
 from scipy.stats import chi2
 
-from ..nav.earth import enu_to_lla, enu_to_local_level
+from ..nav.earth import enu_to_lla, local_enu_offset
 from ..validation import InputError
 
 METRICS = (
@@ -59,7 +62,8 @@ def score(est_enu, truth_enu, raw_rmse_3d=None, *, origin_lla=None, cov=None):
         rmse_3d of the free INS on the same epochs, for ``improvement_vs_raw_pct``.
     origin_lla : (3,), optional
         Origin of the ENU positions; per-axis errors are then taken in the local-level frame
-        at each true position. Without it, in the frame the positions are given in.
+        at each true position (arc lengths east and north, height difference up). Without
+        it, in the frame the positions are given in.
     cov : (M, 3, 3), optional
         The method's covariance of its positions, m^2 (local-level ENU), for the NEES.
 
@@ -83,13 +87,14 @@ def score(est_enu, truth_enu, raw_rmse_3d=None, *, origin_lla=None, cov=None):
     if not np.all(np.isfinite(est)):
         raise InputError("estimate: contains NaN or inf positions")
     e = est - truth
-    if origin_lla is not None:
-        e = enu_to_local_level(e, enu_to_lla(truth, origin_lla), origin_lla)
-    axis_rmse = np.sqrt(np.mean(e**2, axis=0))
     norm_3d = np.linalg.norm(e, axis=1)
+    total = rmse_3d(e)
+    if origin_lla is not None:
+        # T (lla_est - lla_true) with T at the truth: minus the truth's offset from the estimate.
+        e = -local_enu_offset(enu_to_lla(truth, origin_lla), enu_to_lla(est, origin_lla))
+    axis_rmse = np.sqrt(np.mean(e**2, axis=0))
     norm_h = np.linalg.norm(e[:, :2], axis=1)
     distance = float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
-    total = rmse_3d(e)
     if cov is None:
         nees_mean = in_band = float("nan")
     else:
