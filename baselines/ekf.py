@@ -16,6 +16,7 @@ corrections, so the error state is zero again (closed loop). The equations, thei
 the validation are in docs/ekf.md.
 """
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -301,8 +302,7 @@ class _Sensors:
         return np.linalg.inv(self.accel_a), np.linalg.inv(self.gyro_a)
 
     def copy(self):
-        return _Sensors(*(x.copy() for x in (self.accel_bias, self.gyro_bias, self.accel_a,
-                                             self.gyro_a)))  # fmt: skip
+        return copy.deepcopy(self)
 
 
 class Ekf(ib.Method):
@@ -366,7 +366,7 @@ class Ekf(ib.Method):
             holds the last bias (and scale-factor) estimates with their sigmas and the NIS.
         """
         out = self.run_filter(test.imu, test.initial_state, test.grade, test.t)
-        n = self.n_states(test.grade)
+        n = out.cov.shape[-1]
         sigma = np.sqrt(np.diagonal(out.cov[-1]))
         info = {
             "n_updates": int(len(out.nis)),

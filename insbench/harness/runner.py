@@ -10,7 +10,7 @@ import time
 import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -79,7 +79,7 @@ def _result_record(spec, result):
         "key": result_key(spec, result.method),
         "code_hash": code_hash(),
         "scenario_id": spec.scenario_id,
-        "scenario": asdict(spec.scenario),
+        "scenario": spec.scenario.to_dict(),
         "seed": spec.seed,
         "method": result.method,
         "params": spec.params.get(result.method, {}),
