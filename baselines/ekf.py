@@ -1,4 +1,4 @@
-"""ekf and ekf-sf: a loosely coupled, closed-loop error-state EKF on GNSS position fixes.
+"""ekf, ekf-sf, ekf-nhc: a loosely coupled, closed-loop error-state EKF on GNSS position fixes.
 
 The nominal navigation state is the library's strapdown (``ib.mechanize``) driven by the IMU
 samples with the current sensor-error estimates removed; a ``filterpy`` KalmanFilter carries
@@ -20,7 +20,7 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
+from filterpy.kalman import KalmanFilter, update
 from numba import njit
 
 import insbench as ib
@@ -346,18 +346,9 @@ class Ekf(ib.Method):
             return N_STATES_MIS
         return N_STATES_SF
 
-    def fit(self, train):
-        """Keep the available GNSS fixes of the training episode, as geodetic positions."""
-        if train.fixes is None:
-            raise ib.InputError(f"{self.name}: the training episode has no GNSS fixes")
-        ok = np.asarray(train.fixes.available, dtype=bool)
-        self.fix_t_ = np.asarray(train.fixes.t, dtype=float)[ok]
-        self.fix_lla_ = ib.enu_to_lla(train.fixes.enu[ok], train.origin_lla)
-        self.fix_var_ = np.maximum(train.fixes.sigma_enu, self.gnss_sigma_floor_m) ** 2
-        return self
-
     def predict(self, test):
-        """Run the filter from the initial state over test.imu, aiding at the stored fixes.
+        """Run the filter from the initial state over test.imu, aided by test.fixes (none
+        inside the scored span or an outage: there it coasts).
 
         Returns
         -------
@@ -365,7 +356,7 @@ class Ekf(ib.Method):
             ENU positions at test.t and their 3x3 covariance (local-level frame, m^2); info
             holds the last bias (and scale-factor) estimates with their sigmas and the NIS.
         """
-        out = self.run_filter(test.imu, test.initial_state, test.grade, test.t)
+        out = self.run_filter(test, test.t)
         n = out.cov.shape[-1]
         sigma = np.sqrt(np.diagonal(out.cov[-1]))
         info = {
@@ -429,16 +420,15 @@ class Ekf(ib.Method):
             sigma[GYRO_MIS] = grade.gyro.misalignment
         return np.diag(sigma**2), psd
 
-    def run_filter(self, imu, initial_state, grade, t_out):
-        """The filter over imu from initial_state, aided by the fitted fixes.
+    def run_filter(self, episode, t_out):
+        """The filter over episode.imu from episode.initial_state, aided by episode.fixes.
 
         Parameters
         ----------
-        imu : ImuData
-            Measured samples, the first covering the interval that starts at initial_state.t.
-        initial_state : NavState
-        grade : Grade
-            Source of the noise model and the initial sensor-error sigmas.
+        episode : Episode
+            Its IMU samples (the first covering the interval that starts at the initial
+            state), initial state, grade (the noise model and the initial sensor-error
+            sigmas), fixes and vehicle.
         t_out : (K,) s
             Output epochs, on the IMU sample grid; fixes after the last are not used.
 
@@ -446,7 +436,13 @@ class Ekf(ib.Method):
         -------
         FilterOutput
         """
-        ib.check_fitted(self, "fix_t_")
+        imu, initial_state, grade = episode.imu, episode.initial_state, episode.grade
+        fixes = episode.fixes
+        if fixes is None:
+            raise ib.InputError(f"{self.name}: the episode has no GNSS fixes")
+        ok = np.asarray(fixes.available, dtype=bool)
+        fix_t = np.asarray(fixes.t, dtype=float)[ok]
+        fix_lla = ib.enu_to_lla(fixes.enu[ok], episode.origin_lla)
         n = self.n_states(grade)
         dt = 1.0 / imu.rate_hz
         stride = max(1, int(round(imu.rate_hz / self.cov_rate_hz)))
@@ -455,17 +451,19 @@ class Ekf(ib.Method):
                 f"{self.name}: the IMU must start at the initial state, t = {initial_state.t} s"
             )
         n_out = self._samples_to(imu, np.asarray(t_out, dtype=float), "output epochs")
-        n_fix = self._samples_to(imu, self.fix_t_[self.fix_t_ <= imu.t[-1] + 0.5 * dt], "fixes")
+        n_fix = self._samples_to(imu, fix_t[fix_t <= imu.t[-1] + 0.5 * dt], "fixes")
         fix_of = dict(zip(n_fix.tolist(), range(len(n_fix)), strict=True))
-        events = np.union1d(n_out, n_fix[n_fix <= n_out.max()])
+        n_nhc = self._constraint_samples(episode, n_out.max())
+        events = np.union1d(np.union1d(n_out, n_fix[n_fix <= n_out.max()]), n_nhc)
         is_out = np.isin(events, n_out)
+        is_nhc = np.isin(events, n_nhc)
 
         p0, psd = self._noise_model(grade, imu.rate_hz)
         kf = KalmanFilter(dim_x=n, dim_z=3)
         kf.P = p0
         kf.H = np.zeros((3, n))
         kf.H[:, POS] = np.eye(3)
-        kf.R = np.diag(self.fix_var_)
+        kf.R = np.diag(np.maximum(fixes.sigma_enu, self.gnss_sigma_floor_m) ** 2)
 
         t = float(initial_state.t)
         lla = np.asarray(initial_state.lla, dtype=float)
@@ -490,8 +488,13 @@ class Ekf(ib.Method):
                 t, lla, vel, quat = nav.t[-1], nav.lla[-1], nav.vel_enu[-1], nav.quat_nb[-1]
                 done = n_k
             if n_k in fix_of:
-                kf.update(local_enu_offset(lla, self.fix_lla_[fix_of[n_k]]))
+                kf.update(local_enu_offset(lla, fix_lla[fix_of[n_k]]))
                 nis.append(float(kf.y[:, 0] @ kf.SI @ kf.y[:, 0]))
+                lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
+                kf.x[:] = 0.0
+            if is_nhc[k]:
+                z, h = self._constraint(vel, quat, n)
+                kf.x, kf.P = update(kf.x, kf.P, z, self._constraint_r, h)
                 lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
                 kf.x[:] = 0.0
             if is_out[k]:
@@ -547,6 +550,10 @@ class Ekf(ib.Method):
                 sensor.gyro_a[i, j] -= dx[GYRO_MIS][k]
         return lla - d_lla, vel - dx[VEL], np.array(quat_normalize(q)), sensor
 
+    def _constraint_samples(self, episode, last):
+        """Sample counts (up to last) at which a motion constraint updates: none for ekf."""
+        return np.zeros(0, dtype=int)
+
     @staticmethod
     def _samples_to(imu, t, what):
         """Number of IMU samples that carry the initial state to each time t (on the grid)."""
@@ -565,3 +572,50 @@ class EkfScaleFactor(Ekf):
 
     name = "ekf-sf"
     scale_factors = True
+
+
+class EkfNhc(Ekf):
+    """``ekf`` plus the non-holonomic constraint of a road vehicle: its velocity has no
+    lateral and no vertical component in the body frame.
+
+    The constraint is a pseudo-measurement z = (v_y^b, v_z^b) = 0 with sigma ``nhc_sigma_mps``
+    every 1 / ``nhc_rate_hz`` s, aided spans and outages alike (Dissanayake et al. 2001;
+    Shin 2001; Groves 2013, sec. 15.4.1). On an aircraft it does not hold: the run is skipped.
+
+    Parameters
+    ----------
+    nhc_rate_hz : float
+        Rate of the constraint updates, Hz (at most the IMU rate).
+    nhc_sigma_mps : float
+        1-sigma of the lateral and vertical body velocity the constraint allows, m/s: what
+        side slip, suspension travel and the IMU's lever arm give a real car.
+    """
+
+    name = "ekf-nhc"
+
+    def __init__(self, cov_rate_hz=10.0, gnss_sigma_floor_m=0.1, accel_bias_rw=None,
+                 gyro_bias_rw=None, nhc_rate_hz=10.0, nhc_sigma_mps=0.1):  # fmt: skip
+        super().__init__(cov_rate_hz, gnss_sigma_floor_m, accel_bias_rw, gyro_bias_rw)
+        self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
+        self.nhc_sigma_mps = require_positive("nhc_sigma_mps", nhc_sigma_mps)
+        self._constraint_r = np.eye(2) * self.nhc_sigma_mps**2
+
+    def _constraint_samples(self, episode, last):
+        if episode.vehicle != "ground":
+            raise ib.NotApplicable(
+                f"{self.name}: the non-holonomic constraint holds for ground vehicles; this "
+                f"run's vehicle is {episode.vehicle!r}"
+            )
+        stride = max(1, int(round(episode.imu.rate_hz / self.nhc_rate_hz)))
+        return np.arange(stride, last + 1, stride)
+
+    @staticmethod
+    def _constraint(vel, quat, n):
+        """Pseudo-measurement and its H (2, n): z = C_bn_hat v_hat [y, z rows] (the constraint's
+        true value is 0), with C_nb_hat = (I + [psi x]) C_nb, so to first order
+        z = C_bn (dv + [v x] psi) + noise."""
+        c_bn = _dcm(*quat).T[1:]
+        h = np.zeros((2, n))
+        h[:, VEL] = c_bn
+        h[:, ATT] = c_bn @ _skew(*vel)
+        return c_bn @ vel, h

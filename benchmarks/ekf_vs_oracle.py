@@ -40,9 +40,9 @@ BLOCKS = {
 
 def coast_budget(train, test):
     """Predicted end-of-coast position variance of ekf and the part of it from each block."""
-    ekf = Ekf().fit(train)
+    ekf = Ekf()
     t0 = train.t[-1]
-    out = ekf.run_filter(test.imu, test.initial_state, test.grade, np.array([t0]))
+    out = ekf.run_filter(test, np.array([t0]))
     imu = test.imu.span(t0)
     accel = imu.accel - out.accel_bias[0]
     gyro = imu.gyro - out.gyro_bias[0]

@@ -16,7 +16,15 @@ __version__ = "0.1.0"
 
 from .nav.earth import enu_to_lla, lla_to_enu, normal_gravity, radii
 from .nav.strapdown import NavSolution, NavState, mechanize
-from .protocol.api import Episode, Estimate, Method, NotFittedError, Privileged, check_fitted
+from .protocol.api import (
+    Episode,
+    Estimate,
+    Method,
+    NotApplicable,
+    NotFittedError,
+    Privileged,
+    check_fitted,
+)
 from .protocol.metrics import score
 from .protocol.registry import available_methods, make_method, register_method
 from .protocol.scenario import Run, Scenario, build_run
@@ -32,6 +40,7 @@ __all__ = [
     "Estimate",
     "GnssFixes",
     "Method",
+    "NotApplicable",
     "NotFittedError",
     "Privileged",
     "Run",

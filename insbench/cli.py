@@ -15,9 +15,11 @@ _MAX_THREADS = 4 * (os.cpu_count() or 1)
 
 # Scenario fields offered as options of `run`; their defaults and types come from Scenario.
 _SCENARIO_HELP = {
+    "protocol": "paper (one span without aiding after a training span) or outage (GNSS "
+    "outages in an aided run)",
     "family": "trajectory family",
     "grade": "IMU grade (paper = Table 3)",
-    "duration_s": "seconds",
+    "duration_s": "seconds (default: 3000 for paper, 3600 for outage)",
     "split": "temporal (first part trains, rest scored) or interleaved (every other epoch "
     "trains: the paper's possible leaky reading, flagged)",
     "train_fraction": "share of the epochs that trains, in (0, 1)",
@@ -25,6 +27,9 @@ _SCENARIO_HELP = {
     "position_rate_hz": "epoch rate",
     "gnss_sigma_h_m": "fix noise, horizontal, m",
     "gnss_sigma_v_m": "fix noise, vertical, m",
+    "outage_s": "outage lengths, s, comma-separated, cycled (outage protocol)",
+    "convergence_s": "aided time before the first outage, s (outage protocol)",
+    "aided_gap_s": "least aided time between outages, s (outage protocol)",
 }
 
 
@@ -190,15 +195,30 @@ def _cmd_view(args):
     return 0
 
 
+def _numbers(text):
+    """A comma-separated list of numbers, as a tuple of floats."""
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: not a comma-separated list of numbers"
+        ) from None
+
+
 def _add_scenario_args(p):
     for f in fields(Scenario):
         if f.name in _SCENARIO_HELP:
-            default = f"{f.default:g}" if isinstance(f.default, float) else f.default
+            if isinstance(f.default, tuple):
+                kind, shown = _numbers, ",".join(f"{x:g}" for x in f.default)
+            elif isinstance(f.default, float) or f.default is None:
+                kind, shown = float, f"{f.default:g}" if f.default is not None else ""
+            else:
+                kind, shown = type(f.default), f.default
             p.add_argument(
                 f"--{f.name.replace('_', '-')}",
-                type=type(f.default),
+                type=kind,
                 default=f.default,
-                help=f"{_SCENARIO_HELP[f.name]} (default {default})",
+                help=_SCENARIO_HELP[f.name] + (f" (default {shown})" if shown != "" else ""),
             )
 
 

@@ -43,8 +43,7 @@ def aided(scenario, seed, method=Ekf):
     """Run the filter over the training span of a run, output at every fix."""
     run = ib.build_run(scenario, seed)
     train, _ = run.episodes()
-    ekf = method().fit(train)
-    return run, ekf.run_filter(train.imu, train.initial_state, train.grade, train.t)
+    return run, method().run_filter(train, train.t)
 
 
 def error_state(run, out):
@@ -224,8 +223,7 @@ def test_unavailable_fixes_are_not_used():
     mask = np.ones(len(train.t), dtype=bool)
     mask[100:130] = False
     fixes = dataclasses.replace(train.fixes, available=mask)
-    ekf = Ekf().fit(dataclasses.replace(train, fixes=fixes))
-    out = ekf.run_filter(train.imu, train.initial_state, train.grade, train.t)
+    out = Ekf().run_filter(dataclasses.replace(train, fixes=fixes), train.t)
     assert len(out.nis) == mask.sum()
     sigma_e = np.sqrt(out.cov[:, 0, 0])
     assert np.all(np.diff(sigma_e[100:130]) > 0.0) and sigma_e[129] > 3.0 * sigma_e[99]
@@ -240,10 +238,10 @@ def test_registered_and_guards_its_inputs():
     assert ib.make_method("ekf").n_states(ib.GRADES["industrial"]) == 15
     run = ib.build_run(ib.Scenario(duration_s=20.0), 0)
     train, test = run.episodes()
-    with pytest.raises(ib.NotFittedError, match="before fit"):
-        Ekf().predict(test)
+    with pytest.raises(ib.InputError, match="no GNSS fixes"):
+        Ekf().predict(dataclasses.replace(test, fixes=None))
     with pytest.raises(ib.InputError, match="IMU sample times"):
-        Ekf().fit(train).run_filter(test.imu, test.initial_state, test.grade, test.t + 0.005)
+        Ekf().run_filter(test, test.t + 0.005)
     with pytest.raises(ib.InputError, match="cov_rate_hz"):
         Ekf(cov_rate_hz=0.0)
 

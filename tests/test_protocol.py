@@ -24,7 +24,9 @@ def test_paper_protocol_split_and_rates(run):
     assert train.imu.t[-1] == pytest.approx(100.0)  # training sees no later IMU data
     assert len(train.ins) == 100 and len(test.ins) == 200
     np.testing.assert_array_equal(test.ins.t[test.ins_index], test.t)
-    assert test.fixes is None and len(train.fixes) == 100
+    # The test span is aided by exactly the training fixes (the EKF's, last-fix's), no more.
+    assert len(train.fixes) == 100
+    np.testing.assert_array_equal(test.fixes.t, train.fixes.t)
     assert not train.leaky and not test.leaky
 
 
@@ -131,7 +133,7 @@ def test_failing_method_is_recorded_not_raised(run, monkeypatch):
     assert res["raw-ins"].status == "ok"
 
 
-@pytest.mark.parametrize("name", ["last-fix", "ekf", "ekf-sf", "ridge", "convnet-shallow"])
+@pytest.mark.parametrize("name", ["ridge", "convnet-shallow"])
 def test_predict_before_fit_raises_the_one_not_fitted_error(run, name):
     _, test = run.episodes()
     with pytest.raises(ib.NotFittedError, match=f"{name}: predict called before fit"):
@@ -140,7 +142,10 @@ def test_predict_before_fit_raises_the_one_not_fitted_error(run, name):
 
 
 def test_registry_lists_every_builtin_method():
-    builtin = "raw-ins oracle last-fix ekf ekf-sf ridge convnet-shallow convnet-medium convnet-deep"
+    builtin = (
+        "raw-ins oracle last-fix ekf ekf-sf ekf-nhc const-vel ridge convnet-shallow "
+        "convnet-medium convnet-deep"
+    )
     assert set(builtin.split()) <= set(ib.available_methods())
     with pytest.raises(ValueError, match=r"method = 'nope': not registered; registered .*raw-ins"):
         ib.make_method("nope")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..protocol.registry import available_methods, make_method, method_class
-from ..protocol.scenario import Scenario
+from ..protocol.scenario import PROTOCOLS, Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
 from ..validation import InputError
@@ -42,8 +42,11 @@ class ConfigError(InputError):
     """A suite file or override is invalid."""
 
 
+# How a suite file spells each Scenario field: "strings" and "numbers" are lists that a list of
+# lists expands.
+_LISTS = {"terms": "strings", "outage_s": "numbers"}
 _SCENARIO_TYPES = {
-    f.name: (str if f.type in ("str", str) else tuple if f.name == "terms" else float)
+    f.name: _LISTS.get(f.name, str if f.type in ("str", str) else int if f.type is int else float)
     for f in fields(Scenario)
 }
 _SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str, "salt": str}
@@ -114,15 +117,27 @@ def _fail(key, value, allowed):
     raise ConfigError(f"{key} = {value!r}: {allowed}")
 
 
+def _is_number(value):
+    return not isinstance(value, bool) and isinstance(value, (int, float))
+
+
 def _check_type(key, value, kind):
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not _is_number(value):
             _fail(key, value, "must be a number")
         return float(value)
-    if kind is tuple:
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(key, value, "must be a whole number")
+        return value
+    if kind == "strings":
         if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
             _fail(key, value, "must be a list of strings")
         return tuple(value)
+    if kind == "numbers":
+        if not (isinstance(value, list) and all(_is_number(v) for v in value)):
+            _fail(key, value, "must be a list of numbers")
+        return tuple(float(v) for v in value)
     if not isinstance(value, kind):
         _fail(key, value, f"must be a {kind.__name__}")
     return value
@@ -160,9 +175,9 @@ def _scenario_grid(where, table):
         if key == "methods":
             continue
         kind = _SCENARIO_TYPES[key]
-        # a list expands, except for 'terms', which is itself a list (a list of lists expands)
+        # a list expands, except for a list-valued field (a list of lists expands)
         expands = isinstance(value, list) and (
-            kind is not tuple or value and isinstance(value[0], list)
+            kind not in _LISTS.values() or value and isinstance(value[0], list)
         )
         values = value if expands else [value]
         if not values:
@@ -172,9 +187,15 @@ def _scenario_grid(where, table):
     for combo in itertools.product(*axes.values()):
         kwargs = dict(zip(axes, combo, strict=True))
         try:
-            out.append((Scenario(**kwargs), tuple(methods)))
+            scenario = Scenario(**kwargs)
         except InputError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+        for m in methods:
+            offered = getattr(method_class(m), "protocols", PROTOCOLS)
+            if scenario.protocol not in offered:
+                _fail(f"{where}.methods", m, f"has no reading in protocol "
+                      f"{scenario.protocol!r}; it runs in {', '.join(offered)}")  # fmt: skip
+        out.append((scenario, tuple(methods)))
     return out
 
 

@@ -34,6 +34,7 @@ from ..store.layout import (
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
 
+FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
 _PARENT_POLL_S = 0.5  # s between a worker's checks that the suite process still lives
 
@@ -69,7 +70,7 @@ def pending(out_dir, spec, fresh=False):
             out[m] = "new"
         elif stored.get("key") != result_key(spec, m):
             out[m] = "code changed" if stored.get("code_hash") != code_hash() else "spec changed"
-        elif stored["status"] != "ok":
+        elif stored["status"] not in FINISHED:
             out[m] = "failed"
     return out
 
@@ -88,6 +89,7 @@ def _result_record(spec, result):
         "leaky": spec.scenario.leaky,
         "n_params": result.n_params,
         "metrics": result.metrics,
+        "outage_metrics": result.outage_metrics,
         "timing": result.timing,
         "info": result.info,
         "error": result.error,
@@ -106,6 +108,7 @@ def _write_tracks(path, run, results):
             fixes_enu=run.fixes.enu,
             train_idx=run.train_idx,
             test_idx=run.test_idx,
+            outages=run.outages,
             **arrays,
         )
 
@@ -122,8 +125,8 @@ def _stored_results(out_dir, spec, names):
             res = read_result(out_dir, spec, m)
             if res and res["status"] == "ok" and f"enu__{m}" in tracks.files:
                 out[m] = MethodResult(
-                    m, "ok", res["metrics"], res["timing"], res["n_params"], res["reference"],
-                    res["info"], tracks[f"enu__{m}"],
+                    m, "ok", res["metrics"], res["outage_metrics"], res["timing"],
+                    res["n_params"], res["reference"], res["info"], tracks[f"enu__{m}"],
                 )  # fmt: skip
     return out
 
@@ -291,7 +294,7 @@ def run_suite(
         failed += [
             (summary["scenario_id"], summary["seed"], m)
             for m, r in summary["methods"].items()
-            if r["status"] != "ok"
+            if r["status"] not in FINISHED
         ]
         if "record_error" in summary:
             record_errors.append([summary["scenario_id"], summary["seed"], summary["record_error"]])

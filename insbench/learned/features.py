@@ -152,8 +152,12 @@ class WindowMethod(Method):
     Subclasses set ``window`` and ``features`` in ``__init__`` and implement
     ``_fit_scaled(x, y)`` (standardised windows (M, W, 3) and targets (M, 3), returns a dict
     of training records) and ``_predict_scaled(x)`` (returns standardised outputs (M, 3) and
-    a dict of inference records).
+    a dict of inference records). The paper protocol's mapping: the outage protocol has no
+    reading of it (its learned methods are built for that protocol, docs/methods.md).
     """
+
+    protocols = ("paper",)
+    learns = True
 
     def fit(self, train):
         """Build the training windows, fit the normaliser on them and the model; returns self."""

@@ -1,10 +1,12 @@
 """The Method protocol: what a method sees (Episode) and returns (Estimate).
 
 A method is scikit-learn shaped: parameters in ``__init__``, ``fit(train)`` then
-``predict(test)``; insbench.protocol.registry finds methods by name. The harness builds
-the episodes; a method never receives the truth of the span it is scored on: Episode has no
-truth attribute, and only reference methods (``reference = True``, never ranked) receive the
-``privileged`` block.
+``predict(test)``; insbench.protocol.registry finds methods by name. ``train`` is the
+training Episode in the paper protocol and a training set (a tuple of Episodes, each with
+its reference trajectory where the protocol gives one) in the outage protocol. The harness
+builds the episodes; a method never receives the truth of the span it is scored on: a test
+Episode carries no truth, and only reference methods (``reference = True``, never ranked)
+receive the ``privileged`` block.
 """
 
 import inspect
@@ -23,19 +25,30 @@ class NotFittedError(InputError):
     """A method was asked to predict before it was fitted."""
 
 
+class NotApplicable(Exception):  # noqa: N818 -- a verdict on the run, not an error
+    """Raised by a method whose model does not hold for the run (a ground-vehicle constraint
+    on an aircraft): its row is 'skipped' with this message, not a failure."""
+
+
 def check_fitted(method, attribute):
     """Raise NotFittedError unless ``method`` has the attribute its fit sets."""
     if not hasattr(method, attribute):
         raise NotFittedError(f"{method.name}: predict called before fit")
 
 
+def outage_index(t, outages):
+    """Index of the outage (start, end] each time of t lies in (times inside outages)."""
+    return np.searchsorted(np.asarray(outages)[:, 1], np.asarray(t) - 1e-9)
+
+
 @dataclass(frozen=True)
 class Privileged:
     """What a reference method may read that no honest method can: the true state at the
-    first epoch of its episode and the IMU error constants drawn for the run."""
+    start of the scored span (and of each outage) and the IMU errors drawn for the run."""
 
-    true_state: NavState  # at t[0] of the episode
+    true_state: NavState  # at the start of the scored span (the first outage's start)
     imu_errors: ImuErrors
+    outage_states: tuple = ()  # of NavState, at each outage's start (outage protocol)
 
 
 @dataclass(frozen=True)
@@ -58,10 +71,20 @@ class Episode:
         Origin of all ENU positions.
     grade : Grade
         The IMU's datasheet (error magnitudes and densities), as a user would know it.
+    vehicle : str
+        'ground' (a road vehicle: motion constraints apply) or 'air'.
     fixes : GnssFixes or None
-        Aiding positions at the epochs t (training) or None (no aiding: scored spans).
+        Every aiding position a method may use: at the epochs t (training episode), at the
+        training epochs before the scored span (paper test episode), or outside the outages
+        (outage test episode). Never a fix inside an outage.
+    outages : (n, 2) s or None
+        Outage protocol: the (start, end] intervals without fixes; t are their epochs.
+    reference_traj : NavSolution or None
+        Training episodes of the outage protocol: the reference trajectory (position,
+        velocity, attitude at the IMU rate), as a dataset's reference system gives it; in the
+        'within' reading only outside the outages. Never set on a test episode.
     leaky : bool
-        True where the split lets training epochs interleave with scored ones.
+        True where the training data interleave with the scored epochs.
     privileged : Privileged or None
         Set only for reference methods.
     """
@@ -72,7 +95,10 @@ class Episode:
     initial_state: NavState
     origin_lla: np.ndarray
     grade: Grade
+    vehicle: str = "ground"
     fixes: GnssFixes | None = None
+    outages: np.ndarray | None = None
+    reference_traj: NavSolution | None = None
     leaky: bool = False
     privileged: Privileged | None = None
 
@@ -84,6 +110,11 @@ class Episode:
     def ins_index(self):
         """Indices into ``ins`` of the epochs t."""
         return np.searchsorted(self.ins.t, self.t)
+
+    @property
+    def outage_index(self):
+        """Outage protocol: the index into ``outages`` of each epoch t."""
+        return outage_index(self.t, self.outages)
 
 
 @dataclass(frozen=True)
@@ -102,9 +133,11 @@ class Method:
 
     name = "method"
     reference = False  # a privileged reference row (oracle): reported, never ranked
+    protocols = ("paper", "outage")  # the protocols it has a reading for
+    learns = False  # True if fit learns from the training data (the harness then builds it)
 
     def fit(self, train):
-        """Learn from a training episode; returns self."""
+        """Learn from the training episode (paper) or training set (outage); returns self."""
         return self
 
     def predict(self, test):

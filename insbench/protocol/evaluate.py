@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..sim.seeding import rng
-from .metrics import rmse_3d, score
+from .api import NotApplicable
+from .metrics import rmse_3d, score, score_outages
 from .registry import make_method
 
 
@@ -16,8 +17,9 @@ class MethodResult:
     """One method on one run: status, metrics, timings and its estimate at the scored epochs."""
 
     method: str
-    status: str  # "ok" or "failed"
+    status: str  # "ok", "failed", or "skipped" (the method's model does not hold for the run)
     metrics: dict = field(default_factory=dict)
+    outage_metrics: list = field(default_factory=list)  # a dict per outage (outage protocol)
     timing: dict = field(default_factory=dict)
     n_params: int = 0
     reference: bool = False
@@ -47,14 +49,19 @@ def evaluate(run, methods, n_threads=1, params=None):
     Returns
     -------
     dict
-        {name: MethodResult}; a method that raises is recorded as failed with its traceback.
+        {name: MethodResult}; a method that raises is recorded as failed with its traceback,
+        one that raises NotApplicable as skipped with its message.
     """
     params = params or {}
     truth = run.truth_enu
     origin = run.traj.origin_lla
-    raw_rmse = rmse_3d(run.ins.enu[run.test_idx] - truth)
+    outage = run.scenario.protocol == "outage"
+    # Improvement over the free INS from t = 0 is the paper's reading; in the outage protocol
+    # the leaderboard compares with pure INS per outage instead.
+    raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - truth)
+    distance = run.outage_distance() if outage else None
     seed = model_seed(run.root)
-    episodes = {}  # read-only, so one pair serves every method of its kind
+    episodes = {}  # read-only, so one set serves every method of its kind
     results = {}
     for name in methods:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -62,19 +69,24 @@ def evaluate(run, methods, n_threads=1, params=None):
             method = make_method(
                 name, random_state=seed, n_threads=n_threads, **params.get(name, {})
             )
-            kind = bool(method.reference)
+            kind = (bool(method.reference), bool(method.learns))
             if kind not in episodes:
-                episodes[kind] = run.episodes(reference=kind)
+                episodes[kind] = run.episodes(reference=kind[0], training=kind[1])
             train, test = episodes[kind]
             method.fit(train)
             t1, c1 = time.perf_counter(), time.process_time()
             est = method.predict(test)
             t2, c2 = time.perf_counter(), time.process_time()
             metrics = score(est.enu, truth, raw_rmse, origin_lla=origin, cov=est.cov)
+            per_outage = (
+                score_outages(est.enu, truth, run.outage_of, distance, origin_lla=origin,
+                              cov=est.cov) if outage else []
+            )  # fmt: skip
             results[name] = MethodResult(
                 name,
                 "ok",
                 metrics,
+                per_outage,
                 {
                     "fit_s": t1 - t0,
                     "fit_cpu_s": c1 - c0,
@@ -86,6 +98,8 @@ def evaluate(run, methods, n_threads=1, params=None):
                 _jsonable(est.info or {}),
                 np.asarray(est.enu, dtype=float),
             )
+        except NotApplicable as exc:
+            results[name] = MethodResult(name, "skipped", error=str(exc))
         except Exception:
             results[name] = MethodResult(
                 name,

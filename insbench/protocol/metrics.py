@@ -35,6 +35,10 @@ METRICS = (
     "nees_mean",
     "nees_in_band95",
 )
+# Per outage (outage protocol): horizontal and 3-D error at its end, maximum horizontal error,
+# RMS horizontal and 3-D error over its epochs, horizontal end error over the distance
+# travelled in it (%), and the mean position NEES over its epochs.
+OUTAGE_METRICS = ("end_h", "end_3d", "max_h", "rms_h", "rms_3d", "drift_pct", "nees_mean")
 # Two-sided 95 % band of a 3-dof chi-square: where the position NEES of a consistent filter
 # falls at 95 % of the epochs.
 NEES_BAND95 = tuple(chi2.ppf([0.025, 0.975], df=3))
@@ -49,6 +53,73 @@ def nees(err, cov):
     """Normalised estimation error squared e^T P^-1 e per epoch (M,) of errors (M, 3) and
     their covariances (M, 3, 3): chi-square with 3 dof if the covariance is honest."""
     return np.einsum("mi,mi->m", err, np.linalg.solve(cov, err[:, :, None])[:, :, 0])
+
+
+def _checked_estimate(est_enu, truth_enu):
+    est = np.asarray(est_enu, dtype=float)
+    truth = np.asarray(truth_enu, dtype=float)
+    if est.shape != truth.shape or est.ndim != 2 or est.shape[1] != 3 or len(est) == 0:
+        raise InputError(f"estimate: shape {est.shape} given, {truth.shape} required")
+    if not np.all(np.isfinite(est)):
+        raise InputError("estimate: contains NaN or inf positions")
+    return est, truth
+
+
+def _checked_cov(cov, m):
+    cov = np.asarray(cov, dtype=float)
+    if cov.shape != (m, 3, 3):
+        raise InputError(f"estimate: covariance shape {cov.shape} given, {(m, 3, 3)} required")
+    return cov
+
+
+def local_error(est_enu, truth_enu, origin_lla=None):
+    """Errors (M, 3) m of ENU estimates against the truth, in the local-level frame at each true
+    position (east and north arc lengths, height difference), or, without origin_lla, in the
+    frame the positions are given in."""
+    if origin_lla is None:
+        return est_enu - truth_enu
+    # T (lla_est - lla_true) with T at the truth: minus the truth's offset from the estimate.
+    return -local_enu_offset(enu_to_lla(truth_enu, origin_lla), enu_to_lla(est_enu, origin_lla))
+
+
+def score_outages(est_enu, truth_enu, outage_of, distance, *, origin_lla=None, cov=None):
+    """OUTAGE_METRICS of each outage, from the estimates at the scored epochs.
+
+    Parameters
+    ----------
+    est_enu, truth_enu : (M, 3) m
+        Estimate and truth at the scored epochs (the epochs inside outages, in time order).
+    outage_of : (M,) int
+        The outage of each scored epoch, 0..n-1.
+    distance : (n,) m
+        Distance travelled in each outage (``drift_pct`` is NaN where it is 0).
+    origin_lla, cov
+        As for ``score``.
+
+    Returns
+    -------
+    list of dict
+        One dict per outage, OUTAGE_METRICS as keys.
+    """
+    est, truth = _checked_estimate(est_enu, truth_enu)
+    e = local_error(est, truth, origin_lla)
+    norm_h = np.linalg.norm(e[:, :2], axis=1)
+    norm_3d = np.linalg.norm(est - truth, axis=1)
+    q = np.full(len(e), np.nan) if cov is None else nees(e, _checked_cov(cov, len(e)))
+    out = []
+    for k, d in enumerate(np.asarray(distance, dtype=float)):
+        sel = np.flatnonzero(outage_of == k)
+        h, e3 = norm_h[sel], norm_3d[sel]
+        out.append({
+            "end_h": float(h[-1]),
+            "end_3d": float(e3[-1]),
+            "max_h": float(h.max()),
+            "rms_h": float(np.sqrt(np.mean(h**2))),
+            "rms_3d": float(np.sqrt(np.mean(e3**2))),
+            "drift_pct": 100.0 * float(h[-1]) / d if d > 0 else float("nan"),
+            "nees_mean": float(np.mean(q[sel])),
+        })  # fmt: skip
+    return out
 
 
 def score(est_enu, truth_enu, raw_rmse_3d=None, *, origin_lla=None, cov=None):
@@ -80,29 +151,17 @@ def score(est_enu, truth_enu, raw_rmse_3d=None, *, origin_lla=None, cov=None):
         and ``nees_in_band95`` (share of epochs whose NEES lies in the 95 % band of a 3-dof
         chi-square, 0.95 if consistent); the last two NaN without a covariance.
     """
-    est = np.asarray(est_enu, dtype=float)
-    truth = np.asarray(truth_enu, dtype=float)
-    if est.shape != truth.shape or est.ndim != 2 or est.shape[1] != 3 or len(est) == 0:
-        raise InputError(f"estimate: shape {est.shape} given, {truth.shape} required")
-    if not np.all(np.isfinite(est)):
-        raise InputError("estimate: contains NaN or inf positions")
-    e = est - truth
-    norm_3d = np.linalg.norm(e, axis=1)
-    total = rmse_3d(e)
-    if origin_lla is not None:
-        # T (lla_est - lla_true) with T at the truth: minus the truth's offset from the estimate.
-        e = -local_enu_offset(enu_to_lla(truth, origin_lla), enu_to_lla(est, origin_lla))
+    est, truth = _checked_estimate(est_enu, truth_enu)
+    norm_3d = np.linalg.norm(est - truth, axis=1)
+    total = rmse_3d(est - truth)
+    e = local_error(est, truth, origin_lla)
     axis_rmse = np.sqrt(np.mean(e**2, axis=0))
     norm_h = np.linalg.norm(e[:, :2], axis=1)
     distance = float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
     if cov is None:
         nees_mean = in_band = float("nan")
     else:
-        cov = np.asarray(cov, dtype=float)
-        if cov.shape != (len(e), 3, 3):
-            raise InputError(f"estimate: covariance shape {cov.shape} given, {(len(e), 3, 3)} "
-                             "required")  # fmt: skip
-        q = nees(e, cov)
+        q = nees(e, _checked_cov(cov, len(e)))
         nees_mean = float(np.mean(q))
         in_band = float(np.mean((q >= NEES_BAND95[0]) & (q <= NEES_BAND95[1])))
     return {

@@ -6,8 +6,18 @@ positions at ``position_rate_hz`` (1 Hz: 3000 epochs for 3000 s); the first
 every other epoch trains (``split = 'interleaved'``: the leaky reading, flagged). The GNSS
 fixes of the training epochs are every method's aiding and training targets alike; with
 ``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
+
+Protocol ``outage`` (the field's): one GNSS-aided run (3600 s); after ``convergence_s``,
+outages of the lengths ``outage_s``, cycled, each followed by at least ``aided_gap_s`` of
+aiding, every start delayed by a draw from [0, ``outage_jitter_s``] of the run's 'outages'
+stream. An outage (t_s, t_s + L] withholds the fixes of its epochs; those epochs are scored.
+Learned methods train on ``n_train_runs`` other runs of the same family and grade with their
+reference trajectories (``train = 'cross'``) or on the scored run's own aided spans
+(``train = 'within'``: leaky, flagged). docs/protocol.md has the whole protocol.
 """
 
+import functools
+import itertools
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -16,31 +26,37 @@ from ..nav.strapdown import NavSolution, mechanize
 from ..sim.gnss import GnssFixes, make_fixes
 from ..sim.grades import check_terms, get_grade
 from ..sim.imu import ImuData, corrupt, ideal_imu
-from ..sim.seeding import root_seed
+from ..sim.seeding import rng, root_seed, training_root
 from ..sim.trajectory import FAMILIES, Trajectory, make_trajectory
 from ..validation import (
     InputError,
     require_choice,
+    require_count,
     require_memory,
     require_positive,
     require_range,
     run_memory_bytes,
 )
-from .api import Episode, Privileged
+from .api import Episode, Privileged, outage_index
 
-PROTOCOLS = ("paper",)
+PROTOCOLS = ("paper", "outage")
 SPLITS = ("temporal", "interleaved")
+TRAIN_READINGS = ("cross", "within")
+DEFAULT_DURATION_S = {"paper": 3000.0, "outage": 3600.0}
+MAX_TRAIN_RUNS = 64
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """What a run simulates; every field has the seed paper's value as its default, and the
-    sensor errors are every term the grade's datasheet defines (Table 3's, for the paper)."""
+    """What a run simulates; every field has the seed paper's value as its default (the
+    outage fields the field's usual values), and the sensor errors are every term the grade's
+    datasheet defines (Table 3's, for the paper). ``train_fraction`` and ``split`` belong to
+    the paper protocol; ``convergence_s`` to ``n_train_runs`` to the outage protocol."""
 
     protocol: str = "paper"
     family: str = "paper"
     grade: str = "paper"
-    duration_s: float = 3000.0
+    duration_s: float | None = None  # None: the protocol's, 3000 s (paper) or 3600 s (outage)
     imu_rate_hz: float = 100.0
     position_rate_hz: float = 1.0
     train_fraction: float = 0.5
@@ -48,13 +64,22 @@ class Scenario:
     gnss_sigma_h_m: float = 1.5
     gnss_sigma_v_m: float = 3.0
     terms: tuple | None = None  # None: every term the grade defines
+    convergence_s: float = 300.0
+    outage_s: tuple = (10.0, 30.0, 60.0, 120.0, 300.0)
+    aided_gap_s: float = 120.0
+    outage_jitter_s: float = 60.0
+    train: str = "cross"
+    n_train_runs: int = 8
 
     def __post_init__(self):
         require_choice("protocol", self.protocol, PROTOCOLS)
         require_choice("family", self.family, tuple(FAMILIES))
         grade = get_grade(self.grade)
         require_choice("split", self.split, SPLITS)
-        require_positive("duration_s", self.duration_s)
+        require_choice("train", self.train, TRAIN_READINGS)
+        if self.duration_s is None:
+            object.__setattr__(self, "duration_s", DEFAULT_DURATION_S[self.protocol])
+        object.__setattr__(self, "duration_s", require_positive("duration_s", self.duration_s))
         require_positive("imu_rate_hz", self.imu_rate_hz)
         require_positive("position_rate_hz", self.position_rate_hz)
         require_range("train_fraction", self.train_fraction, 0.0, 1.0, closed=False)
@@ -72,6 +97,9 @@ class Scenario:
                 f"position_rate_hz = {self.position_rate_hz}: must divide imu_rate_hz = "
                 f"{self.imu_rate_hz} into a whole number of samples"
             )
+        if self.protocol == "outage":
+            self._check_outages()
+            return
         n = self.n_epochs
         n_train = len(self.split_indices()[0])
         if n < 4 or not 1 <= n_train < n:
@@ -80,6 +108,50 @@ class Scenario:
                 f"{self.position_rate_hz} Hz, {n_train} of them training with train_fraction = "
                 f"{self.train_fraction}; at least 4 epochs and one each side of the split needed"
             )
+
+    def _check_outages(self):
+        epoch = 1.0 / self.position_rate_hz
+        lengths = self.outage_s
+        if isinstance(lengths, (int, float)) or not lengths:
+            raise InputError(f"outage_s = {lengths!r}: must be a non-empty list of lengths, s")
+        for length in lengths:
+            require_positive("outage_s", length)
+            if abs(length / epoch - round(length / epoch)) > 1e-9:
+                raise InputError(
+                    f"outage_s = {length!r}: must be a whole number of position epochs "
+                    f"({epoch:g} s at {self.position_rate_hz:g} Hz)"
+                )
+        object.__setattr__(self, "outage_s", tuple(float(x) for x in lengths))
+        require_range("convergence_s", self.convergence_s, 0.0, self.duration_s, closed=False)
+        require_range("aided_gap_s", self.aided_gap_s, epoch, np.inf)
+        require_range("outage_jitter_s", self.outage_jitter_s, 0.0, np.inf)
+        object.__setattr__(self, "n_train_runs", require_count(
+            "n_train_runs", self.n_train_runs, 1, "training runs held in memory",
+            maximum=MAX_TRAIN_RUNS))  # fmt: skip
+        # The latest the first outage can end: its start may be delayed by the whole jitter.
+        latest_end = self.convergence_s + self.outage_jitter_s + epoch + self.outage_s[0]
+        if latest_end > self.duration_s:
+            raise InputError(
+                f"duration_s = {self.duration_s:g}: too short to hold one outage; convergence_s "
+                f"+ outage_jitter_s + one epoch + outage_s[0] = {latest_end:g} s"
+            )
+
+    def outage_intervals(self, root):
+        """Outages (n, 2) of a run as (start, end) times, s: the fixes of the epochs in
+        (start, end] are withheld. Starts are on the epoch grid, drawn from the 'outages'
+        stream of the run's seed tree; the first after ``convergence_s``, each next one at
+        least ``aided_gap_s`` after the previous end."""
+        epoch = 1.0 / self.position_rate_hz
+        gen = rng(root, "outages")
+        out, earliest = [], self.convergence_s
+        for length in itertools.cycle(self.outage_s):
+            start = np.ceil((earliest + gen.uniform(0.0, self.outage_jitter_s)) / epoch - 1e-9)
+            start = max(start, 1.0) * epoch  # the fix at the start epoch is the last one given
+            if start + length > self.duration_s + 1e-9:
+                break
+            out.append((start, start + length))
+            earliest = start + length + self.aided_gap_s
+        return np.array(out, dtype=float).reshape(-1, 2)
 
     def split_indices(self):
         """(train, scored) positions in the epoch list: the first round(train_fraction * K)
@@ -107,11 +179,18 @@ class Scenario:
 
     @property
     def leaky(self):
+        """True where training data interleave with the scored epochs: the paper protocol's
+        interleaved split, the outage protocol's 'within' reading."""
+        if self.protocol == "outage":
+            return self.train == "within"
         return self.split == "interleaved"
 
     def to_dict(self):
         """The fields as JSON-ready values (``terms`` as a list)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)} | {"terms": list(self.terms)}
+        return {f.name: getattr(self, f.name) for f in fields(self)} | {
+            "terms": list(self.terms),
+            "outage_s": list(self.outage_s),
+        }
 
 
 @dataclass(frozen=True)
@@ -123,11 +202,13 @@ class Run:
     traj: Trajectory  # at the IMU rate
     meas: ImuData  # measured
     epochs: np.ndarray  # indices into traj of the position epochs
-    train_idx: np.ndarray  # positions in epochs
-    test_idx: np.ndarray
-    fixes: GnssFixes  # at every epoch (only the training ones are ever handed out)
+    train_idx: np.ndarray  # positions in epochs: training (paper) or aided (outage) epochs
+    test_idx: np.ndarray  # positions in epochs: the scored ones
+    fixes: GnssFixes  # at every epoch (only those at train_idx are ever handed out)
     ins: NavSolution  # free INS at the epochs
     root: int  # root of the seed tree: the seed, or the seed mixed with the suite's salt
+    outages: np.ndarray  # (n, 2) start and end times, s (outage protocol; empty otherwise)
+    salt: str | None = None  # the suite's salt: it seeds the cross-training runs
 
     @property
     def epoch_t(self):
@@ -144,52 +225,92 @@ class Run:
         """True ENU positions at the scored epochs (for the scorer only)."""
         return self.epoch_truth_enu[self.test_idx]
 
-    def episodes(self, reference=False):
-        """(train, test) Episodes; the privileged block only for reference methods."""
+    @property
+    def outage_of(self):
+        """Index (M,) of the outage each scored epoch lies in (outage protocol)."""
+        return outage_index(self.epoch_t[self.test_idx], self.outages)
+
+    def outage_distance(self):
+        """Distance travelled in each outage (n,), m, along the truth at the IMU rate."""
+        step = np.linalg.norm(np.diff(self.traj.enu, axis=0), axis=1)
+        travelled = np.concatenate([[0.0], np.cumsum(step)])
+        at = np.searchsorted(self.traj.t, self.outages - 1e-9)
+        return travelled[at[:, 1]] - travelled[at[:, 0]]
+
+    def episodes(self, reference=False, training=True):
+        """(train, test): the training Episode (paper protocol) or training set, a tuple of
+        Episodes (outage protocol; empty unless ``training``, as simulating the cross-training
+        runs costs time only learned methods need), and the test Episode; the privileged
+        block only for reference methods."""
         sc = self.scenario
-        # The datasheet with the terms a suite switched off zeroed: what a user knows.
-        grade = get_grade(sc.grade).active(sc.terms)
-        t = self.epoch_t
-        t_train_end = t[self.train_idx[-1]]
         # The drawn error constants stay with the harness (and the privileged block).
         imu = replace(self.meas, errors=None)
-        common = dict(
-            initial_state=self.traj.initial_state(),
-            origin_lla=self.traj.origin_lla,
-            grade=grade,
-            leaky=sc.leaky,
-        )
+        common = _known(self, leaky=sc.leaky)
+        t = self.epoch_t
+        aided_fixes = self.fixes.subset(self.train_idx)
+        privileged = None
+        if sc.protocol == "outage":
+            if reference:
+                starts = tuple(self.traj.state_at(self._sample(t_s)) for t_s in self.outages[:, 0])
+                privileged = Privileged(starts[0], self.meas.errors, starts)
+            test = Episode(t[self.test_idx], self.ins, imu, fixes=aided_fixes,
+                           outages=self.outages, privileged=privileged, **common)  # fmt: skip
+            if not training:
+                return (), test
+            if sc.train == "cross":
+                return training_runs(sc, self.salt), test
+            aided = ~_inside(self.traj.t, self.outages)
+            within = Episode(t[self.train_idx], self.ins, imu, fixes=aided_fixes,
+                             reference_traj=self.traj.select(aided), **common)  # fmt: skip
+            return (within,), test
+
+        t_train_end = t[self.train_idx[-1]]
         n_seen = self.train_idx[-1] + 1
         train = Episode(
             t=t[self.train_idx],
             ins=self.ins.select(slice(0, n_seen)),
             imu=imu if sc.leaky else imu.span(-np.inf, t_train_end),
-            fixes=self.fixes.subset(self.train_idx),
+            fixes=aided_fixes,
             **common,
         )
-        privileged = None
         if reference:
             k0 = self.epochs[self.test_idx[0]]
             privileged = Privileged(self.traj.state_at(k0), self.meas.errors)
-        test = Episode(
-            t=t[self.test_idx],
-            ins=self.ins,
-            imu=imu,
-            privileged=privileged,
-            **common,
-        )
+        # The test span may be aided by every fix of the training span (the paper's EKF is).
+        test = Episode(t[self.test_idx], self.ins, imu, fixes=aided_fixes,
+                       privileged=privileged, **common)  # fmt: skip
         return train, test
 
+    def _sample(self, t):
+        return int(np.searchsorted(self.traj.t, t - 1e-9))
 
-def build_run(scenario, seed, salt=None):
-    """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split.
 
-    Every draw comes from the seed tree rooted at ``root_seed(seed, salt)``: a suite salt
-    hides the seed from the methods (insbench.sim.seeding).
-    """
+def _known(run, leaky):
+    """Episode fields a user of the IMU knows: its initial state, the ENU origin, the
+    datasheet with the terms a suite switched off zeroed, and the kind of vehicle."""
+    sc = run.scenario
+    return dict(
+        initial_state=run.traj.initial_state(),
+        origin_lla=run.traj.origin_lla,
+        grade=get_grade(sc.grade).active(sc.terms),
+        vehicle=FAMILIES[sc.family].vehicle,
+        leaky=leaky,
+    )
+
+
+def _inside(t, outages):
+    """Mask of the times t (N,) inside an outage (start, end]."""
+    k = np.searchsorted(outages[:, 1], t - 1e-9)  # the first outage ending at or after t
+    inside = np.zeros(len(t), dtype=bool)
+    ok = k < len(outages)
+    inside[ok] = t[ok] > outages[k[ok], 0] + 1e-9
+    return inside
+
+
+def _simulate(scenario, root):
+    """Trajectory, measured IMU, position epochs, fixes and free INS of one seed tree."""
     sc = scenario
     grade = get_grade(sc.grade)
-    root = root_seed(seed, salt)
     # Table 3's warm-up: the IMU is powered and left still before the vehicle moves.
     traj = make_trajectory(
         sc.family, sc.duration_s, sc.imu_rate_hz, root, stationary_s=grade.warmup_s
@@ -197,8 +318,43 @@ def build_run(scenario, seed, salt=None):
     meas = corrupt(ideal_imu(traj), grade, root, terms=sc.terms)
     epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
-    train_idx, test_idx = sc.split_indices()
     fixes = make_fixes(traj.t[epochs], traj.enu[epochs], root, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
-    return Run(
-        sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, nav.select(epochs), root
-    )
+    return traj, meas, epochs, fixes, nav.select(epochs)
+
+
+def build_run(scenario, seed, salt=None):
+    """Simulate one run of a scenario: trajectory, IMU errors, free INS, fixes, split or
+    outages.
+
+    Every draw comes from the seed tree rooted at ``root_seed(seed, salt)``: a suite salt
+    hides the seed from the methods (insbench.sim.seeding).
+    """
+    sc = scenario
+    root = root_seed(seed, salt)
+    traj, meas, epochs, fixes, ins = _simulate(sc, root)
+    if sc.protocol == "outage":
+        outages = sc.outage_intervals(root)
+        scored = _inside(traj.t[epochs], outages)
+        train_idx, test_idx = np.flatnonzero(~scored), np.flatnonzero(scored)
+        fixes = replace(fixes, available=fixes.available & ~scored)
+    else:
+        outages = np.zeros((0, 2))
+        train_idx, test_idx = sc.split_indices()
+    return Run(sc, int(seed), traj, meas, epochs, train_idx, test_idx, fixes, ins, root,
+               outages, salt)  # fmt: skip
+
+
+@functools.lru_cache(maxsize=1)
+def training_runs(scenario, salt=None):
+    """The cross-training set of an outage scenario: ``n_train_runs`` aided runs of its
+    family and grade from the training seed stream (insbench.sim.seeding.training_root), each
+    with its own IMU unit, every fix, and its reference trajectory at the IMU rate, as a
+    dataset's reference system gives it. Simulated once per scenario in a process."""
+    out = []
+    for k in range(scenario.n_train_runs):
+        traj, meas, epochs, fixes, ins = _simulate(scenario, training_root(k, salt))
+        run = Run(scenario, -1, traj, meas, epochs, np.arange(len(epochs)), np.arange(0),
+                  fixes, ins, training_root(k, salt), np.zeros((0, 2)), salt)  # fmt: skip
+        out.append(Episode(traj.t[epochs], ins, replace(meas, errors=None), fixes=fixes,
+                           reference_traj=traj, **_known(run, leaky=False)))  # fmt: skip
+    return tuple(out)

@@ -10,7 +10,8 @@ import hashlib
 
 import numpy as np
 
-STREAMS = ("trajectory", "imu_errors", "imu_noise", "gnss", "model_init")
+# Appended streams leave the earlier ones unchanged (SeedSequence children are keyed by index).
+STREAMS = ("trajectory", "imu_errors", "imu_noise", "gnss", "model_init", "outages")
 MAX_SEED = 2**63 - 1  # seeds are labels a suite file and a command line can both carry
 
 
@@ -21,6 +22,14 @@ def root_seed(seed, salt=None):
         return int(seed)
     digest = hashlib.sha256(f"{salt}\x00{int(seed)}".encode()).digest()
     return int.from_bytes(digest[:16], "big")
+
+
+def training_root(k, salt=None):
+    """Root of the k-th training run of the outage protocol's cross reading: a number in
+    [2^127, 2^128), so no scored run's root (a seed <= MAX_SEED, or a salted 128-bit hash of
+    one, which would have to hit this very number) is ever a training run's."""
+    digest = hashlib.sha256(f"insbench-training\x00{int(k)}\x00{salt}".encode()).digest()
+    return int.from_bytes(digest[:16], "big") | (1 << 127)
 
 
 def salt_fingerprint(salt):

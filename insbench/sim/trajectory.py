@@ -48,6 +48,7 @@ class Family:
     weights: dict  # relative frequency of the manoeuvres
     coordinated: bool  # bank into turns so specific force stays in the body x-z plane
     starts_moving: bool
+    vehicle: str  # "ground" (wheels on a road: motion constraints apply) or "air"
 
 
 FAMILIES = {
@@ -65,6 +66,7 @@ FAMILIES = {
         weights={"straight": 3, "turn": 3, "speed": 1, "stop": 1, "climb": 1},
         coordinated=False,
         starts_moving=False,
+        vehicle="ground",
     ),
     "air": Family(
         speed_mps=(60.0, 110.0),
@@ -80,6 +82,7 @@ FAMILIES = {
         weights={"straight": 2, "turn": 3, "speed": 1, "climb": 2},
         coordinated=True,
         starts_moving=True,
+        vehicle="air",
     ),
     "paper": Family(
         speed_mps=(10.0, 20.0),
@@ -95,6 +98,7 @@ FAMILIES = {
         weights={"straight": 2, "turn": 3, "speed": 1, "climb": 2},
         coordinated=False,
         starts_moving=False,
+        vehicle="ground",
     ),
 }
 
