@@ -77,7 +77,7 @@ def test_a_stale_result_is_never_aggregated(tmp_path, other_code):
     other_code()
     from insbench.outputs.leaderboard import collect_runs
 
-    runs = collect_runs(out, suite.expand())
+    runs, _ = collect_runs(out, suite.expand())
     assert (runs.status == "stale").all() and runs.rmse_3d.isna().all()
 
 

@@ -9,6 +9,13 @@ the floor: a fact to read (the method uses a motion prior or information beyond 
 an accusation. The medians of the position NEES and of its share in the 95 % band score the
 consistency of the methods that return a covariance.
 Leaky (interleaved-split) rows and reference rows are reported but never ranked.
+
+Outage protocol: outages.csv has one row per (scenario, seed, method, outage), and the
+leaderboard one row per (scenario group, outage length, method), ranked per outage length by
+the median horizontal error at the outage end. Its interval is a cluster bootstrap over seeds
+(a seed's outages share its IMU unit and the filter's state, so they are not independent);
+the paired tests against ``ekf`` and the oracle compare per-seed means of the outage-by-outage
+differences (Wilcoxon signed-rank); the win rate counts outages.
 """
 
 import zlib
@@ -17,7 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import wilcoxon
 
-from ..protocol.metrics import METRICS
+from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
 
@@ -36,26 +43,36 @@ FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below th
 BOOTSTRAP_RESAMPLES = 2000
 FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
+PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
+OUTAGE_RANK_METRIC = "end_h"
+FAILED = ("failed", "missing", "stale")  # statuses that unrank a method; "skipped" does not
+
+
+def _group_columns(spec):
+    sc = spec.scenario
+    return {
+        "scenario_id": spec.scenario_id,
+        "protocol": sc.protocol,
+        "family": sc.family,
+        "grade": sc.grade,
+        "split": sc.reading,
+        "leaky": sc.leaky,
+        "duration_s": sc.duration_s,
+    }
 
 
 def collect_runs(out_dir, specs):
-    """One row per (scenario, seed, method) of the specs, from the stored result files."""
-    rows = []
+    """(runs, outages): one row per (scenario, seed, method) of the specs, and one per
+    (scenario, seed, method, outage) of the outage protocol's, from the stored result files."""
+    rows, outage_rows = [], []
     for spec in specs:
         for method in spec.methods:
             res = load_result(out_dir, spec, method)
             if res is None or res.get("key") != result_key(spec, method):
                 # Missing, or computed by other code or for another spec: never aggregated.
                 res = {"status": "missing" if res is None else "stale", "metrics": {}, "timing": {}}
-            sc = spec.scenario
             row = {
-                "scenario_id": spec.scenario_id,
-                "protocol": sc.protocol,
-                "family": sc.family,
-                "grade": sc.grade,
-                "split": sc.split,
-                "leaky": sc.leaky,
-                "duration_s": sc.duration_s,
+                **_group_columns(spec),
                 "seed": spec.seed,
                 "method": method,
                 "status": res["status"],
@@ -67,6 +84,12 @@ def collect_runs(out_dir, specs):
             row.update({k: res.get("info", {}).get(k, np.nan) for k in INFO})
             row["error"] = ((res.get("error") or "").strip().splitlines() or [""])[-1]
             rows.append(row)
+            for k, o in enumerate(res.get("outage_metrics", [])):
+                outage_rows.append({
+                    **_group_columns(spec), "seed": spec.seed, "method": method,
+                    "reference": row["reference"], "outage": k, "start_s": o["start_s"],
+                    "outage_s": o["length_s"], **{m: o.get(m, np.nan) for m in OUTAGE_METRICS},
+                })  # fmt: skip
     runs = pd.DataFrame(rows)
     floor = runs[(runs.method == FLOOR_METHOD) & (runs.status == "ok")].set_index(
         ["scenario_id", "seed"]
@@ -76,7 +99,29 @@ def collect_runs(out_dir, specs):
     runs["below_floor"] = (
         (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
     )
-    return runs
+    columns = [*GROUP, "seed", "method", "reference", "outage", "start_s", "outage_s",
+               *OUTAGE_METRICS]  # fmt: skip
+    return runs, pd.DataFrame(outage_rows, columns=columns)
+
+
+def _paired(mine, other, alternative="two-sided"):
+    """Win rate and Wilcoxon signed-rank p-value of mine - other (Series on a shared index:
+    seeds, or seed and outage), over the index they share. p is NaN with fewer than two
+    pairs, 1 when every pair ties."""
+    shared = mine.index.intersection(other.index)
+    if len(shared) == 0:
+        return np.nan, np.nan
+    diff = (mine[shared] - other[shared]).to_numpy()
+    win = float(np.mean(diff < 0))
+    if len(diff) < 2:
+        return win, np.nan
+    if np.all(diff == 0):
+        return win, 1.0
+    return win, float(wilcoxon(diff, alternative=alternative).pvalue)
+
+
+def _per_seed(rows, metric="rmse_3d"):
+    return rows.set_index("seed")[metric]
 
 
 def _below_floor_p(ok, method_rows):
@@ -86,13 +131,10 @@ def _below_floor_p(ok, method_rows):
     noise-driven random walk, and an honest method whose extra error is small lands on
     either side of it. Systematically under it, over seeds, is the signal.
     """
-    floor = ok[ok.method == FLOOR_METHOD].set_index("seed")["rmse_3d"]
-    mine = method_rows.set_index("seed")["rmse_3d"]
-    seeds = mine.index.intersection(floor.index)
-    diff = (mine[seeds] - floor[seeds]).to_numpy()
-    if method_rows.method.iloc[0] == FLOOR_METHOD or len(diff) < 2 or np.all(diff == 0):
+    if method_rows.method.iloc[0] == FLOOR_METHOD:
         return np.nan
-    return float(wilcoxon(diff, alternative="less").pvalue)
+    floor = _per_seed(ok[ok.method == FLOOR_METHOD])
+    return _paired(_per_seed(method_rows), floor, "less")[1]
 
 
 def _bootstrap_median_ci(x, gen):
@@ -105,16 +147,9 @@ def _bootstrap_median_ci(x, gen):
 
 def _paired_vs_baseline(ok, method_rows):
     """Win rate and Wilcoxon p-value of a method's rmse_3d against the EKF, seed by seed."""
-    base = ok[ok.method == BASELINE_METHOD].set_index("seed")["rmse_3d"]
-    mine = method_rows.set_index("seed")["rmse_3d"]
-    seeds = mine.index.intersection(base.index)
-    if method_rows.method.iloc[0] == BASELINE_METHOD or len(seeds) == 0:
+    if method_rows.method.iloc[0] == BASELINE_METHOD:
         return np.nan, np.nan
-    diff = (mine[seeds] - base[seeds]).to_numpy()
-    win = float(np.mean(diff < 0))
-    if len(diff) < 2 or np.all(diff == 0):
-        return win, np.nan if len(diff) < 2 else 1.0
-    return win, float(wilcoxon(diff).pvalue)
+    return _paired(_per_seed(method_rows), _per_seed(ok[ok.method == BASELINE_METHOD]))
 
 
 def leaderboard(runs):
@@ -126,7 +161,10 @@ def leaderboard(runs):
             mrows = ok[ok.method == method]
             row = dict(zip(GROUP, group_key, strict=True))
             row.update(
-                method=method, n_runs=len(all_rows), n_failed=int((all_rows.status != "ok").sum())
+                method=method,
+                n_runs=len(all_rows),
+                n_failed=int(all_rows.status.isin(FAILED).sum()),
+                n_skipped=int((all_rows.status == "skipped").sum()),
             )
             row["reference"] = bool(all_rows.reference.any())
             r3 = mrows.rmse_3d.to_numpy()
@@ -177,43 +215,165 @@ def leaderboard(runs):
     ).reset_index(drop=True)
 
 
+def _cluster_bootstrap_median_ci(values, seeds, gen):
+    """95 % interval of the median over outages, resampling whole seeds (clusters)."""
+    unique, cluster = np.unique(seeds, return_inverse=True)
+    if len(unique) == 1:
+        return _bootstrap_median_ci(values, gen)
+    members = [values[cluster == c] for c in range(len(unique))]
+    draws = gen.integers(len(unique), size=(BOOTSTRAP_RESAMPLES, len(unique)))
+    medians = [np.median(np.concatenate([members[c] for c in row])) for row in draws]
+    lo, hi = np.percentile(medians, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def _improvement(value, bar):
+    """100 (1 - value / bar), %: NaN without a bar."""
+    return np.nan if bar is None or not bar > 0 else 100.0 * (1.0 - value / bar)
+
+
+def _seed_means(rows, metric=OUTAGE_RANK_METRIC):
+    return rows.groupby("seed")[metric].mean()
+
+
+def outage_leaderboard(runs, outages):
+    """One row per (outage-protocol scenario group, outage length, method): medians of the
+    per-outage metrics over every outage of that length, the rank metric's cluster-bootstrap
+    interval, paired statistics against ``ekf`` and the oracle, and the improvement of the
+    median over ``ekf`` (the honest bar) and over pure INS (``raw-ins``, the literature's)."""
+    rows = []
+    metric = OUTAGE_RANK_METRIC
+    for group_key, group in runs[runs.protocol == "outage"].groupby(GROUP, sort=True):
+        sid = group_key[0]
+        mine_all = outages[outages.scenario_id == sid]
+        for length, by_length in mine_all.groupby("outage_s", sort=True):
+            by_outage = by_length.set_index(["seed", "outage"])
+            ekf = by_length[by_length.method == BASELINE_METHOD]
+            floor = by_length[by_length.method == FLOOR_METHOD]
+            medians = by_length.groupby("method")[metric].median()
+            for method, all_rows in group.groupby("method", sort=False):
+                o = by_length[by_length.method == method]
+                row = dict(zip(GROUP, group_key, strict=True))
+                row.update(
+                    outage_s=length, method=method, n_runs=len(all_rows),
+                    n_failed=int(all_rows.status.isin(FAILED).sum()),
+                    n_skipped=int((all_rows.status == "skipped").sum()),
+                    reference=bool(all_rows.reference.any()), n_outages=len(o),
+                    skip_reason=next(iter(all_rows.error[all_rows.status == "skipped"]), ""),
+                )  # fmt: skip
+                row.update({f"{m}_median": o[m].median() for m in OUTAGE_METRICS})
+                lo = hi = win = p = p_floor = np.nan
+                n_below = 0
+                if len(o):
+                    gen = np.random.default_rng(zlib.crc32(f"{sid}/{length:g}/{method}".encode()))
+                    lo, hi = _cluster_bootstrap_median_ci(o[metric].to_numpy(),
+                                                          o.seed.to_numpy(), gen)  # fmt: skip
+                    mine = by_outage[by_outage.method == method][metric]
+                    if method != BASELINE_METHOD and len(ekf):
+                        win = _paired(mine, by_outage[by_outage.method == BASELINE_METHOD][metric])[
+                            0
+                        ]
+                        p = _paired(_seed_means(o), _seed_means(ekf))[1]
+                    if method != FLOOR_METHOD and len(floor):
+                        below = _paired(mine, by_outage[by_outage.method == FLOOR_METHOD][metric])[
+                            0
+                        ]
+                        n_below = int(round(below * len(o)))
+                        p_floor = _paired(_seed_means(o), _seed_means(floor), "less")[1]
+                here = medians.get(method, np.nan)
+                row.update(
+                    **{f"{metric}_ci95_lo": lo, f"{metric}_ci95_hi": hi},
+                    win_rate_vs_ekf=win,
+                    p_value_vs_ekf=p,
+                    improvement_vs_ekf_pct=_improvement(here, medians.get(BASELINE_METHOD)),
+                    improvement_vs_raw_pct=_improvement(here, medians.get(PURE_INS_METHOD)),
+                    below_floor=n_below,
+                    below_floor_p=p_floor,
+                    predict_s_median=all_rows.predict_s.median(),
+                    params=int(all_rows.n_params.max()),
+                )  # fmt: skip
+                rows.append(row)
+    board = pd.DataFrame(rows)
+    if board.empty:
+        return board
+    rankable = (
+        ~board.leaky.astype(bool)
+        & ~board.reference
+        & (board.n_failed == 0)
+        & board[f"{metric}_median"].notna()
+    )
+    board["rank"] = pd.array([pd.NA] * len(board), dtype="Int64")
+    ranks = (
+        board[rankable]
+        .groupby(["scenario_id", "outage_s"])[f"{metric}_median"]
+        .rank(method="first")
+    )
+    board.loc[rankable, "rank"] = ranks.astype(int).to_numpy()
+    return board.sort_values(
+        ["scenario_id", "outage_s", "rank", f"{metric}_median"], na_position="last"
+    ).reset_index(drop=True)
+
+
 def _write_csv(df, path):
     with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False, float_format="%.6g")
 
 
 def write_tables(out_dir, specs):
-    """Write runs.csv and leaderboard.csv into out_dir; returns (runs, board)."""
-    runs = collect_runs(out_dir, specs)
-    board = leaderboard(runs)
+    """Write runs.csv, outages.csv (outage protocol) and leaderboard.csv into out_dir; returns
+    (runs, board). The leaderboard holds the paper protocol's rows (one per scenario group and
+    method, ``outage_s`` empty) and the outage protocol's (one per outage length too)."""
+    runs, outages = collect_runs(out_dir, specs)
+    paper = runs[runs.protocol != "outage"]
+    boards = [outage_leaderboard(runs, outages)]
+    if len(paper):
+        boards.insert(0, leaderboard(paper))
+    board = pd.concat([b for b in boards if len(b)], ignore_index=True)
     _write_csv(runs, out_dir / "runs.csv")
+    if len(outages):
+        _write_csv(outages, out_dir / "outages.csv")
     _write_csv(board, out_dir / "leaderboard.csv")
     return runs, board
 
 
 def format_board(board):
-    """A short ranked table per scenario group, for the terminal."""
+    """A short ranked table per scenario group (and outage length), for the terminal."""
     lines = []
     for _, group in board.groupby("scenario_id", sort=True):
         first = group.iloc[0]
-        tag = "  LEAKY split: not ranked" if first.leaky else ""
-        lines.append(f"\n{first.family}/{first.grade}/{first.split}, {first.duration_s:g} s{tag}")
-        lines.append(f"  {'rank':>4}  {'method':<18}{'rmse_3d median [95% CI] (m)':>38}"
-                     f"{'vs raw %':>10}{'win vs ekf':>11}  flags")  # fmt: skip
-        for _, r in group.iterrows():
-            flags = []
-            if r.reference:
-                flags.append("reference")
-            if below_floor_flag(r):
-                flags.append(f"under the inertial floor (p = {r.below_floor_p:.2g})")
-            if r.n_failed:
-                flags.append(f"{r.n_failed} failed, not ranked")
-            rank = "" if pd.isna(r["rank"]) else str(int(r["rank"]))
-            ci = f"{r.rmse_3d_median:.4g} [{r.rmse_3d_ci95_lo:.4g}, {r.rmse_3d_ci95_hi:.4g}]"
-            win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
-            lines.append(f"  {rank:>4}  {r.method:<18}{ci:>38}{r.improvement_vs_raw_pct:>10.1f}"
-                         f"{win:>11}  {', '.join(flags)}")  # fmt: skip
+        tag = "  LEAKY: not ranked" if first.leaky else ""
+        outage = first.protocol == "outage"
+        blocks = group.groupby("outage_s", sort=True) if outage else [(None, group)]
+        for length, block in blocks:
+            what = f"{length:g} s outages in " if outage else ""
+            lines.append(f"\n{what}{first.family}/{first.grade}/{first.split}, "
+                         f"{first.duration_s:g} s{tag}")  # fmt: skip
+            metric = "end_h" if outage else "rmse_3d"
+            bar = "vs ekf %" if outage else "vs raw %"
+            lines.append(f"  {'rank':>4}  {'method':<18}{metric + ' median [95% CI] (m)':>38}"
+                         f"{bar:>10}{'win vs ekf':>11}  flags")  # fmt: skip
+            for _, r in block.iterrows():
+                lines.append(_board_line(r, metric, "improvement_vs_ekf_pct" if outage
+                                         else "improvement_vs_raw_pct"))  # fmt: skip
     return "\n".join(lines)
+
+
+def _board_line(r, metric, improvement):
+    flags = []
+    if r.reference:
+        flags.append("reference")
+    if below_floor_flag(r):
+        flags.append(f"under the inertial floor (p = {r.below_floor_p:.2g})")
+    if r.n_failed:
+        flags.append(f"{r.n_failed} failed, not ranked")
+    if r.get("n_skipped", 0) == r.n_runs:
+        flags.append("skipped: " + str(r.get("skip_reason", "")))
+    rank = "" if pd.isna(r["rank"]) else str(int(r["rank"]))
+    med, lo, hi = (r[f"{metric}_median"], r[f"{metric}_ci95_lo"], r[f"{metric}_ci95_hi"])
+    ci = f"{med:.4g} [{lo:.4g}, {hi:.4g}]"
+    win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
+    return (f"  {rank:>4}  {r.method:<18}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
+            f"{', '.join(flags)}")  # fmt: skip
 
 
 def below_floor_flag(row):

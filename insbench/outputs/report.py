@@ -54,8 +54,10 @@ class _Track:
             self.truth = z["truth_enu"]
             self.train_idx = z["train_idx"]
             self.test_idx = z["test_idx"]
+            self.outages = z["outages"] if "outages" in z.files else np.zeros((0, 2))
             methods = {k[len("enu__") :]: z[k] for k in z.files if k.startswith("enu__")}
-            self.estimates = drawn_estimates(len(self.t), self.test_idx, z["ins_enu"], methods)
+            self.estimates = drawn_estimates(len(self.t), self.test_idx, z["ins_enu"], methods,
+                                             raw_is_free_ins=not len(self.outages))  # fmt: skip
 
     @property
     def temporal(self):
@@ -68,6 +70,18 @@ class _Track:
             return None
         est = at_scored(*self.estimates[name], self.test_idx)
         return np.linalg.norm(est - self.truth[self.test_idx], axis=1)
+
+    def outage_errors(self, name, length):
+        """Horizontal error curves (one per outage of this length) of a method, in the ENU
+        plane of the origin (the tables use the local level at the truth; for an outage's
+        few kilometres the two agree to far below the figure's resolution)."""
+        if name not in self.estimates:
+            return []
+        est = at_scored(*self.estimates[name], self.test_idx)
+        err = np.linalg.norm((est - self.truth[self.test_idx])[:, :2], axis=1)
+        which = np.searchsorted(self.outages[:, 1], self.t[self.test_idx] - 1e-9)
+        lengths = np.diff(self.outages, axis=1)[:, 0]
+        return [err[which == k] for k in np.flatnonzero(np.isclose(lengths, length))]
 
     def rmse_3d(self, name):
         est = at_scored(*self.estimates[name], self.test_idx)
@@ -219,6 +233,34 @@ def error_growth_figure(tracks):
     ax.set_title("error growth over the scored span (band: 10-90 % of seeds)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def outage_error_figure(tracks, lengths):
+    """Horizontal error against time into the outage, one panel per outage length: median and
+    10-90 % band over every outage of that length of every seed, per method, log scale."""
+    fig = _new_figure(4.2 * len(lengths) + 2.5, 4.6)
+    axes = np.atleast_1d(fig.subplots(1, len(lengths), squeeze=False)[0])
+    names = drawing_order({m for tr in tracks for m in tr.estimates})
+    for ax, length in zip(axes, lengths, strict=True):
+        for m in names:
+            curves = [c for tr in tracks for c in tr.outage_errors(m, length)]
+            if not curves:
+                continue
+            lo, med, hi = np.percentile(np.array(curves), [10, 50, 90], axis=0)
+            into = np.arange(1, len(med) + 1) * (length / len(med))
+            color, _ = method_style(m)
+            _line(ax, into, med, m, label=f"{m} ({len(curves)} outages)")
+            ax.fill_between(into, lo, hi, color=color, alpha=0.12, linewidth=0)
+        ax.set_yscale("log")
+        ax.set_title(f"{length:g} s outages")
+        ax.set_xlabel("time into the outage (s)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("horizontal position error (m)")
+    handles, labels = axes[-1].get_legend_handles_labels()
+    fig.legend(handles, [lab.split(" (")[0] for lab in labels], loc="outside right center",
+               fontsize="small")  # fmt: skip
+    fig.suptitle("error growth inside GNSS outages (median, band: 10-90 % of outages)")
     return fig
 
 
@@ -488,6 +530,89 @@ def _scenario_section(out_dir, sid, group, runs):
     return "\n\n".join(parts)
 
 
+def outage_table(group):
+    """The markdown leaderboard of one outage length (rows as in leaderboard.csv)."""
+    header = ["rank", "method", "end horizontal median [95 % CI] (m)", "max horiz. (m)",
+              "RMS horiz. (m)", "end 3-D (m)", "drift % of distance", "vs ekf %",
+              "vs pure INS %", "win vs ekf", "p vs ekf", "NEES", "outages", "flags"]  # fmt: skip
+    rows = []
+    for r in group.itertuples():
+        if r.n_skipped == r.n_runs:
+            rows.append(["", f"`{r.method}`", *["-"] * 11, f"skipped: {r.skip_reason}"])
+            continue
+        rows.append([
+            _fmt(r.rank, ".0f"),
+            f"`{r.method}`",
+            f"{_fmt_m(r.end_h_median)} [{_fmt_m(r.end_h_ci95_lo)}, {_fmt_m(r.end_h_ci95_hi)}]",
+            _fmt_m(r.max_h_median),
+            _fmt_m(r.rms_h_median),
+            _fmt_m(r.end_3d_median),
+            _fmt(r.drift_pct_median, ".2g"),
+            _fmt(r.improvement_vs_ekf_pct, ".0f"),
+            _fmt(r.improvement_vs_raw_pct, ".0f"),
+            _fmt(r.win_rate_vs_ekf, ".2f"),
+            _fmt(r.p_value_vs_ekf, ".2g"),
+            _fmt(r.nees_mean_median, ".3g"),
+            f"{int(r.n_outages)}",
+            _outage_flags(r),
+        ])  # fmt: skip
+    return _md_table(header, rows)
+
+
+def _outage_flags(r):
+    flags = []
+    if r.reference:
+        flags.append("reference (not ranked)")
+    if r.leaky:
+        flags.append("leaky (not ranked)")
+    if below_floor_flag(r):
+        flags.append(f"**under the inertial floor** at {int(r.below_floor)} of "
+                     f"{int(r.n_outages)} outage ends (p = {r.below_floor_p:.2g}): a motion "
+                     "prior or information beyond the IMU")  # fmt: skip
+    if r.n_failed:
+        flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
+    return ", ".join(flags)
+
+
+def literature_table(group):
+    """The bridging papers' form: max and end-of-outage horizontal error (medians, m) per
+    outage length (columns) and method (rows)."""
+    lengths = sorted(group.outage_s.unique())
+    names = drawing_order(set(group.method))
+    cells = group.set_index(["method", "outage_s"])
+    rows = []
+    for m in names:
+        row = [f"`{m}`"]
+        for length in lengths:
+            r = cells.loc[(m, length)]
+            row.append("-" if pd.isna(r.max_h_median)
+                       else f"{_fmt_m(r.max_h_median)} / {_fmt_m(r.end_h_median)}")  # fmt: skip
+        rows.append(row)
+    return _md_table(["method", *(f"{x:g} s: max / end (m)" for x in lengths)], rows)
+
+
+def _outage_section(out_dir, sid, group, runs):
+    """Markdown of one outage-protocol scenario group; writes its figure."""
+    first = group.iloc[0]
+    head = (f"## outages: {first.family} / {first.grade} / {first.split} training, "
+            f"{first.duration_s:g} s runs")  # fmt: skip
+    parts = [head + (" - LEAKY training reading, not ranked" if first.leaky else ""),
+             f"Scenario `{sid}`."]  # fmt: skip
+    for length, by_length in group.groupby("outage_s", sort=True):
+        parts += [f"### {length:g} s outages", outage_table(by_length)]
+    parts += ["### In the literature's form", literature_table(group)]
+    tracks = _load_tracks(out_dir, sid)
+    if tracks:
+        rel = Path("figures") / f"{sid}__outage_error.png"
+        lengths = sorted(group.outage_s.unique())
+        _save(outage_error_figure(tracks, lengths), out_dir / rel)
+        caption = f"Error inside the outages over {_seeds(len(tracks))}"
+        parts += ["### Figures", f"![{caption}]({rel.as_posix()})\n\n*{caption}.*"]
+    else:
+        parts.append(f"No positions under `tracks/{sid}/`: figures skipped.")
+    return "\n\n".join(parts)
+
+
 def _header(out_dir, manifest):
     if manifest is None:
         return (
@@ -525,11 +650,20 @@ Consistency: for methods that return a covariance, the median over seeds of the 
 NEES over the scored epochs (3 if the covariance is honest, larger if over-confident) and of
 the share of epochs whose NEES lies in the 95 % band of a 3-dof chi-square (0.95 expected).
 `win vs ekf` is the share of seeds on which a method's `rmse_3d` is below the EKF's; `p vs ekf`
-is the Wilcoxon signed-rank p-value."""
+is the Wilcoxon signed-rank p-value.
+
+Outage protocol: per outage length, errors are the horizontal (and 3-D) position error at the
+outage end, its maximum and RMS over the outage, and the end error over the distance travelled
+in it; medians over every outage of that length. The 95 % interval resamples seeds (a seed's
+outages share one IMU unit and one filter, so they are not independent); `win vs ekf` counts
+outages, `p vs ekf` compares per-seed means (Wilcoxon signed-rank). `vs ekf %` and
+`vs pure INS %` are the median's improvement over EKF coasting (the honest bar) and over
+`raw-ins`, the INS re-initialised from the aided state and mechanized without sensor-error
+correction (the literature's bar). Rank is by the median end error."""
 
 
 def _failures(runs):
-    bad = runs[runs.status != "ok"]
+    bad = runs[~runs.status.isin(["ok", "skipped"])]
     if bad.empty:
         return ""
     rows = [
@@ -568,7 +702,10 @@ def write_report(out_dir):
     if runs is None:
         parts.append("No runs.csv in this folder: per-seed distributions skipped.")
     for sid, group in board.groupby("scenario_id", sort=True):
-        parts.append(_scenario_section(out_dir, sid, group, runs))
+        if group.protocol.iloc[0] == "outage":
+            parts.append(_outage_section(out_dir, sid, group, runs))
+        else:
+            parts.append(_scenario_section(out_dir, sid, group, runs))
     if runs is not None:
         parts.append(_failures(runs))
     report = out_dir / "report.md"

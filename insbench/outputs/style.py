@@ -19,6 +19,8 @@ _STYLES = {
     "last-fix": ("#17becf", "-."),
     "ekf": ("#555555", "--"),
     "ekf-sf": ("#8a8a8a", "-."),
+    "ekf-nhc": ("#ff7f0e", "-"),
+    "const-vel": ("#2ca02c", ":"),
     "ridge": ("#a6761d", "--"),
     "convnet-shallow": ("blue", "-"),
     "convnet-medium": ("green", "-"),
@@ -34,12 +36,17 @@ def method_style(name):
     return _NEUTRAL[zlib.crc32(name.encode()) % len(_NEUTRAL)]
 
 
-def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu):
+def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu, raw_is_free_ins=True):
     """{name: (epoch indices, ENU (K, 3))} of the curves drawn per method.
 
-    raw-ins is the free INS itself, so it is drawn from the free-INS positions over the whole
-    run (whether or not it was scored); every other method at the scored epochs it estimated.
+    In the paper protocol raw-ins is the free INS itself, so it is drawn from the free-INS
+    positions over the whole run (whether or not it was scored); every other method (and, in
+    the outage protocol, ``raw_is_free_ins = False``, raw-ins too) at the scored epochs it
+    estimated.
     """
+    if not raw_is_free_ins:
+        return {name: (np.asarray(test_idx), np.asarray(enu, dtype=float))
+                for name, enu in method_enu.items()}  # fmt: skip
     out = {RAW_INS: (np.arange(n_epochs), np.asarray(ins_enu, dtype=float))}
     out.update(
         (name, (np.asarray(test_idx), np.asarray(enu, dtype=float)))

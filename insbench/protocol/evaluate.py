@@ -78,10 +78,14 @@ def evaluate(run, methods, n_threads=1, params=None):
             est = method.predict(test)
             t2, c2 = time.perf_counter(), time.process_time()
             metrics = score(est.enu, truth, raw_rmse, origin_lla=origin, cov=est.cov)
-            per_outage = (
-                score_outages(est.enu, truth, run.outage_of, distance, origin_lla=origin,
-                              cov=est.cov) if outage else []
-            )  # fmt: skip
+            per_outage = []
+            if outage:
+                scores = score_outages(est.enu, truth, run.outage_of, distance,
+                                       origin_lla=origin, cov=est.cov)  # fmt: skip
+                per_outage = [
+                    {"start_s": float(t_s), "length_s": float(t_e - t_s), **m}
+                    for (t_s, t_e), m in zip(run.outages, scores, strict=True)
+                ]
             results[name] = MethodResult(
                 name,
                 "ok",

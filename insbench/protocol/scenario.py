@@ -178,6 +178,12 @@ class Scenario:
         return int(round(self.imu_rate_hz / self.position_rate_hz))
 
     @property
+    def reading(self):
+        """How the training data relate to the scored epochs: the paper protocol's split, or
+        the outage protocol's training reading ('cross' or 'within')."""
+        return self.train if self.protocol == "outage" else self.split
+
+    @property
     def leaky(self):
         """True where training data interleave with the scored epochs: the paper protocol's
         interleaved split, the outage protocol's 'within' reading."""

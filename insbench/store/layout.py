@@ -33,7 +33,7 @@ def digest(obj, n):
 def scenario_id(scenario):
     """Readable, unique folder name of a scenario."""
     sc = scenario
-    return f"{sc.protocol}-{sc.family}-{sc.grade}-{sc.split}-{digest(sc.to_dict(), 6)}"
+    return f"{sc.protocol}-{sc.family}-{sc.grade}-{sc.reading}-{digest(sc.to_dict(), 6)}"
 
 
 def result_key(spec, method):
