@@ -132,17 +132,29 @@ def _send_positions(cols, run, results):
     train = run.train_idx[run.fixes.available[run.train_idx]]
     cols.points("world/gnss", t[train], run.fixes.enu[train], _rgba(GNSS_COLOR), 2.5)
     ok = {m: r.enu for m, r in results.items() if r.status == "ok"}
-    estimates = drawn_estimates(len(t), run.test_idx, run.ins.enu, ok)
+    outage = run.scenario.protocol == "outage"
+    estimates = drawn_estimates(len(t), run.test_idx, run.ins.enu, ok, raw_is_free_ins=not outage)
     for name, (idx, enu) in estimates.items():
         color = _rgba(method_style(name)[0])
         cols.path(f"world/methods/{rr.escape_entity_path_part(name)}", t[idx], enu, color, 1.5)
     names = list(estimates)
+    if not names:
+        return
     err = np.stack([at_scored(*estimates[m], run.test_idx) for m in names], axis=2)
     err -= truth[run.test_idx][:, :, None]  # (M scored epochs, 3 axes, methods)
+    t_err = t[run.test_idx]
+    if outage:
+        # A NaN at the first aided epoch after each outage: no line across the aided gap.
+        after = np.setdiff1d(run.test_idx[np.r_[np.diff(run.test_idx) > 1, True]] + 1,
+                             [len(t)])  # fmt: skip
+        t_err = np.r_[t_err, t[after]]
+        err = np.concatenate([err, np.full((len(after), *err.shape[1:]), np.nan)])
+        order = np.argsort(t_err, kind="stable")
+        t_err, err = t_err[order], err[order]
     colors = [_rgba(method_style(m)[0]) for m in names]
     for axis, values in zip(AXES, np.moveaxis(err, 1, 0), strict=True):
-        cols.series(f"errors/{axis}", t[run.test_idx], values, names, colors)
-    cols.series("errors/norm", t[run.test_idx], np.linalg.norm(err, axis=1), names, colors)
+        cols.series(f"errors/{axis}", t_err, values, names, colors)
+    cols.series("errors/norm", t_err, np.linalg.norm(err, axis=1), names, colors)
 
 
 def _send_split(cols, run):
@@ -155,22 +167,20 @@ def _send_split(cols, run):
     cols.series(
         "split/scored", t[keep], scored[keep], ["scored epoch"], [_rgba("#444444")], step=True
     )
-    k0 = run.test_idx[0]
-    cols.points(
-        "world/boundary",
-        t[k0 : k0 + 1],
-        run.epoch_truth_enu[k0 : k0 + 1],
-        _rgba("black"),
-        6.0,
-        labels=["scored span starts"],
-    )
-    cols.timed(
-        "events",
-        t[k0 : k0 + 1],
-        rr.TextLog.columns(
-            text=[f"scored span starts at t = {t[k0]:g} s ({run.scenario.split} split)"]
-        ),
-    )
+    if run.scenario.protocol == "outage":
+        # The epoch before each outage's first: the last fix, where the coasting starts.
+        first = run.test_idx[np.r_[True, np.diff(run.test_idx) > 1]]
+        starts = first - 1
+        labels = [f"outage {k}: {e - s:g} s" for k, (s, e) in enumerate(run.outages)]
+        texts = [f"outage {k}: no GNSS for {e - s:g} s, t = {s:g} .. {e:g} s"
+                 for k, (s, e) in enumerate(run.outages)]  # fmt: skip
+    else:
+        starts = run.test_idx[:1]
+        labels = ["scored span starts"]
+        texts = [f"scored span starts at t = {t[starts[0]]:g} s ({run.scenario.split} split)"]
+    cols.points("world/boundary", t[starts], run.epoch_truth_enu[starts], _rgba("black"), 6.0,
+                labels=labels)  # fmt: skip
+    cols.timed("events", t[starts], rr.TextLog.columns(text=texts))
 
 
 def _send_properties(rec, run, results, spec, suite):
@@ -185,7 +195,7 @@ def _send_properties(rec, run, results, spec, suite):
             protocol=sc.protocol,
             family=sc.family,
             grade=sc.grade,
-            split=sc.split,
+            split=sc.reading,
             leaky=bool(sc.leaky),
             duration_s=float(sc.duration_s),
             train_fraction=float(sc.train_fraction),
@@ -193,6 +203,8 @@ def _send_properties(rec, run, results, spec, suite):
             gnss_sigma_v_m=float(sc.gnss_sigma_v_m),
             terms=list(sc.terms),
             t_first_scored_s=float(run.epoch_t[run.test_idx[0]]),
+            outage_start_s=run.outages[:, 0].tolist(),
+            outage_length_s=np.diff(run.outages, axis=1)[:, 0].tolist(),
         ),
     )
     names = list(results)
