@@ -195,10 +195,12 @@ def test_per_outage_metrics_and_pure_ins():
     first = np.r_[True, np.diff(run.test_idx) > 1]
     np.testing.assert_array_equal(last[first], run.fixes.enu[run.test_idx[first] - 1])
     assert np.isfinite(res["ekf"].outage_metrics[0]["nees_mean"])
-    # At the first epoch of an outage, pure INS and const-vel are one IMU step from the EKF.
-    for name in ("raw-ins", "const-vel"):
+    # Both start from the EKF's state: one second into an outage, pure INS differs from it by
+    # the uncorrected sensor errors (millimetres), const-vel by the vehicle's acceleration
+    # (at most a / 2 for the land family's 3 m/s^2).
+    for name, bound in (("raw-ins", 0.05), ("const-vel", 1.5)):
         gap = np.linalg.norm(res[name].enu[first] - res["ekf"].enu[first], axis=1)
-        assert gap.max() < 0.05, name
+        assert gap.max() < bound, name
 
 
 def test_ekf_nhc_is_skipped_on_aircraft_not_failed(tmp_path):
