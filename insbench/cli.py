@@ -6,6 +6,8 @@ import os
 import sys
 from dataclasses import fields
 
+import numpy as np
+
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
 from .validation import InputError, require_count, require_writable_dir
@@ -65,6 +67,7 @@ def _cmd_run(args):
                 "reference": r.reference,
                 "n_params": r.n_params,
                 **r.metrics,
+                **({"outages": r.outage_metrics} if r.outage_metrics else {}),
                 **r.timing,
                 **({"error": r.error} if r.error else {}),
             }
@@ -73,22 +76,33 @@ def _cmd_run(args):
         print(json.dumps(out, indent=2))
     else:
         print(_run_table(scenario, args.seed, results))
-    return 0 if all(r.status == "ok" for r in results.values()) else 1
+    return 0 if all(r.status in ("ok", "skipped") for r in results.values()) else 1
 
 
 def _run_table(scenario, seed, results):
     head = (
-        f"{scenario.family}/{scenario.grade}, {scenario.duration_s:g} s, split "
-        f"{scenario.split}{' (LEAKY)' if scenario.leaky else ''}, seed {seed}"
+        f"{scenario.protocol} protocol, {scenario.family}/{scenario.grade}, "
+        f"{scenario.duration_s:g} s, {scenario.reading}{' (LEAKY)' if scenario.leaky else ''}, "
+        f"seed {seed}"
     )
-    cols = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "rmse_3d", "improvement_vs_raw_pct")
-    heads = ("rmse E m", "rmse N m", "rmse U m", "avg3 m", "rmse 3D m", "vs raw %")
+    if scenario.protocol == "outage":
+        lengths = sorted(set(scenario.outage_s))
+        heads = [f"{x:g} s" for x in lengths]
+        head += "\nmedian horizontal error at the outage end (m), per outage length"
+    else:
+        cols = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "rmse_3d", "improvement_vs_raw_pct")
+        heads = ("rmse E m", "rmse N m", "rmse U m", "avg3 m", "rmse 3D m", "vs raw %")
     lines = [head, f"{'method':<18}" + "".join(f"{c:>12}" for c in heads) + f"{'fit s':>9}"]
     for name, r in results.items():
         if r.status != "ok":
-            lines.append(f"{name:<18}FAILED: {r.error.strip().splitlines()[-1]}")
+            lines.append(f"{name:<18}{r.status.upper()}: {r.error.strip().splitlines()[-1]}")
             continue
-        row = "".join(f"{r.metrics[c]:>12.4g}" for c in cols)
+        if scenario.protocol == "outage":
+            ends = [[o["end_h"] for o in r.outage_metrics if o["length_s"] == x] for x in lengths]
+            values = [np.median(e) if e else np.nan for e in ends]
+        else:
+            values = [r.metrics[c] for c in cols]
+        row = "".join(f"{v:>12.4g}" for v in values)
         tag = " (reference)" if r.reference else ""
         lines.append(f"{name:<18}{row}{r.timing['fit_s']:>9.2f}{tag}")
     return "\n".join(lines)

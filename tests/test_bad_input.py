@@ -12,13 +12,14 @@ SUITE = """[suite]
 name = "bad"
 seeds = {seeds}
 [[scenario]]
+{extra}
 duration_s = {duration}
 gnss_sigma_h_m = {sigma}
 methods = ["raw-ins", "ridge"]
 [methods.ridge]
 window = {window}
 """
-GOOD = {"seeds": 1, "duration": 60, "sigma": 1.5, "window": 32}
+GOOD = {"seeds": 1, "duration": 60, "sigma": 1.5, "window": 32, "extra": ""}
 
 RUN_CASES = [
     (["--duration-s", "1e12"], "duration_s = 1000000000000.0 at imu_rate_hz = 100.0"),
@@ -39,6 +40,23 @@ RUN_CASES = [
     (["--family", "boat"], "family = 'boat': allowed values are"),
     (["--grade", "navy"], "grade = 'navy': allowed values are"),
     (["--method", "ekf,nope"], "method = 'nope': not registered"),
+    (["--protocol", "outage", "--outage-s", "10,0"], "outage_s = 0.0: must be a finite number > 0"),
+    (
+        ["--protocol", "outage", "--outage-s", "-30"],
+        "outage_s = -30.0: must be a finite number > 0",
+    ),
+    (["--protocol", "outage", "--outage-s", "10,x"], "argument --outage-s: '10,x': not a comma"),
+    (["--protocol", "outage", "--outage-s", "10.5"], "outage_s = 10.5: must be a whole number of"),
+    (
+        ["--protocol", "outage", "--convergence-s", "4000"],
+        "convergence_s = 4000: must be shorter than duration_s = 3600",
+    ),
+    (
+        ["--protocol", "outage", "--duration-s", "350"],
+        "duration_s = 350: too short to hold one outage; convergence_s + outage_jitter_s",
+    ),
+    (["--protocol", "outage", "--aided-gap-s", "0"], "aided_gap_s = 0.0: must lie in [1.0, inf]"),
+    (["--protocol", "ferry"], "protocol = 'ferry': allowed values are 'paper', 'outage'"),
 ]
 
 SUITE_ARGS = [
@@ -65,6 +83,18 @@ SUITE_FILES = [
     ({"window": 0}, "methods.ridge: window = 0: must be a whole number in [1, 4096]"),
     ({"window": 10**9}, "methods.ridge: window = 1000000000: must be a whole number in [1, 4096]"),
     ({"window": "true"}, "methods.ridge: window = True: must be a whole number"),
+    (
+        {"extra": "protocol = 'outage'\noutage_s = [30, -10]"},
+        "scenario[0]: outage_s = -10.0: must be a finite number > 0",
+    ),
+    (
+        {"extra": "protocol = 'outage'\noutage_s = 'long'"},
+        "scenario[0].outage_s = 'long': must be a list of numbers",
+    ),
+    (
+        {"extra": "protocol = 'outage'\nn_train_runs = 0"},
+        "scenario[0]: n_train_runs = 0: must be a whole number in [1, 64]",
+    ),
 ]
 
 

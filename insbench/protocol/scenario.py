@@ -122,7 +122,10 @@ class Scenario:
                     f"({epoch:g} s at {self.position_rate_hz:g} Hz)"
                 )
         object.__setattr__(self, "outage_s", tuple(float(x) for x in lengths))
-        require_range("convergence_s", self.convergence_s, 0.0, self.duration_s, closed=False)
+        convergence = require_range("convergence_s", self.convergence_s, 0.0, np.inf)
+        if convergence >= self.duration_s:
+            raise InputError(f"convergence_s = {convergence:g}: must be shorter than duration_s "
+                             f"= {self.duration_s:g}")  # fmt: skip
         require_range("aided_gap_s", self.aided_gap_s, epoch, np.inf)
         require_range("outage_jitter_s", self.outage_jitter_s, 0.0, np.inf)
         object.__setattr__(self, "n_train_runs", require_count(
