@@ -92,7 +92,7 @@ SUITE_FILES = [
         "scenario[0].outage_s = 'long': must be a list of numbers",
     ),
     (
-        {"extra": "protocol = 'outage'\nn_train_runs = 0"},
+        {"extra": "protocol = 'outage'\nn_train_runs = 0", "duration": 3600},
         "scenario[0]: n_train_runs = 0: must be a whole number in [1, 64]",
     ),
 ]
