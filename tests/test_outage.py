@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 import insbench as ib
 from insbench.harness.config import ConfigError, parse_suite
 from insbench.harness.runner import run_suite
+from insbench.nav.rotation import rotate_array
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.protocol.evaluate import evaluate
 from insbench.protocol.scenario import training_runs
@@ -300,3 +301,13 @@ def test_outage_leaderboard_ranks_per_length_with_paired_statistics():
     lo, hi = board.loc["good", ["end_h_ci95_lo", "end_h_ci95_hi"]]
     assert lo <= board.loc["good", "end_h_median"] <= hi
     assert board.loc["good", "n_outages"] == 12 and board.loc["good", "below_floor"] == 0
+
+
+def test_land_family_satisfies_the_non_holonomic_constraint_exactly():
+    """No side slip, no vertical body velocity: the constraint ekf-nhc applies holds to
+    rounding on the simulated road (so here it is as strong as it can ever be)."""
+    for seed in range(3):
+        traj = ib.make_trajectory("land", 1800.0, 100.0, seed)
+        vel_b = rotate_array(traj.quat_nb, traj.vel_enu, inverse=True)
+        assert np.abs(vel_b[:, 1:]).max() < 1e-9
+        assert vel_b[:, 0].max() > 8.0  # it does drive
