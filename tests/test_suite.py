@@ -227,13 +227,20 @@ def test_list_shows_methods_with_parameter_counts():
 
 
 def test_packaged_suites_are_valid():
-    for name in ("smoke", "paper", "full"):
+    for name in ("smoke", "paper", "outage", "full"):
         suite = load_suite(name)
         assert suite.expand()
     full = load_suite("full")
     assert {sc.grade for sc, _ in full.scenarios} == {"paper", "industrial", "tactical"}
     assert {sc.family for sc, _ in full.scenarios} == {"land", "air", "paper"}
-    assert np.all([len(m) == 9 for _, m in full.scenarios])
+    paper = [m for sc, m in full.scenarios if sc.protocol == "paper"]
+    outage = [(sc, m) for sc, m in full.scenarios if sc.protocol == "outage"]
+    assert np.all([len(m) == 9 for m in paper]) and len(paper) == 10
+    # suite full holds suite outage's grid.
+    grid = {
+        (sc.family, sc.grade, sc.outage_s, frozenset(m)) for sc, m in load_suite("outage").scenarios
+    }
+    assert {(sc.family, sc.grade, sc.outage_s, frozenset(m)) for sc, m in outage} == grid
     # The repository's suites/ is the package insbench.suites (setuptools package-dir).
     packaged = Path(str(resources.files("insbench.suites"))).resolve()
     assert packaged == (Path(__file__).resolve().parent.parent / "suites")
