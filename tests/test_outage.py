@@ -90,7 +90,7 @@ def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
     run = ib.build_run(SHORT, 3)
     withheld = run.fixes.enu[run.test_idx]  # the fixes the outages withhold
     truth = run.truth_enu
-    seen = []
+    seen, predicted = [], []
 
     class Spy(ib.Method):
         name = "spy"
@@ -101,7 +101,7 @@ def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
             return self
 
         def predict(self, test):
-            seen.append(test)
+            predicted.append(test)
             return ib.Estimate(enu=np.zeros((len(test.t), 3)))
 
     for train_reading in ("cross", "within"):
@@ -109,8 +109,12 @@ def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
         spy = ib.build_run(sc, 3)
         ib.register_method("spy", Spy)
         seen.clear()
+        predicted.clear()
         assert evaluate(spy, ["spy"])["spy"].status == "ok"
-        train, test = seen[:-1], seen[-1]
+        train, (test, audit) = seen, predicted
+        # The causality audit's episode stops at the first outage: fixes up to its start.
+        assert audit.fixes.t.max() <= run.outages[0, 0] and audit.imu.t[-1] <= run.outages[0, 1]
+        assert len(audit.outages) == 1 and len(audit.t) == run.outage_lengths[0]
         assert len(train) == (2 if train_reading == "cross" else 1)
         assert test.reference_traj is None and test.privileged is None
         assert test.imu.errors is None
@@ -275,7 +279,7 @@ def _outage_rows(values):
         ],
         as_index=False,
     ).size()
-    runs = runs.assign(status="ok", error="", predict_s=0.1, n_params=0)
+    runs = runs.assign(status="ok", error="", predict_s=0.1, n_params=0, causal_change_m=0.0)
     return runs, outages
 
 
@@ -287,7 +291,7 @@ def test_outage_leaderboard_ranks_per_length_with_paired_statistics():
         "raw-ins": {s: [20.0 + s, 24.0 + s] for s in seeds},
         "good": {s: [5.0 + s, 6.0 + s] for s in seeds},
     })  # fmt: skip
-    board = outage_leaderboard(runs, outages).set_index("method")
+    board = outage_leaderboard(runs, outages, {"o": (60.0,)}).set_index("method")
     assert board.loc["good", "rank"] == 1 and board.loc["ekf", "rank"] == 2
     assert pd.isna(board.loc["oracle", "rank"])
     assert board.loc["good", "win_rate_vs_ekf"] == 1.0
@@ -301,6 +305,48 @@ def test_outage_leaderboard_ranks_per_length_with_paired_statistics():
     lo, hi = board.loc["good", ["end_h_ci95_lo", "end_h_ci95_hi"]]
     assert lo <= board.loc["good", "end_h_median"] <= hi
     assert board.loc["good", "n_outages"] == 12 and board.loc["good", "below_floor"] == 0
+    assert board.loc["good", "floor_pairs"] == 12
+    # A length without a finished outage still gets its rows; one seed gives no interval.
+    runs1, outages1 = _outage_rows({"ekf": {0: [3.0, 4.0]}, "oracle": {0: [1.0, 1.0]}})
+    board1 = outage_leaderboard(runs1, outages1, {"o": (60.0, 300.0)})
+    assert set(board1.outage_s) == {60.0, 300.0}
+    assert board1[board1.outage_s == 300.0].n_outages.eq(0).all()
+    assert board1[board1.outage_s == 60.0].end_h_ci95_lo.isna().all()
+
+
+class Interpolator(ib.Method):
+    """Interpolates the fixes before and after each outage: no IMU, and not causal."""
+
+    name = "interpolator"
+    protocols = ("outage",)
+
+    def predict(self, test):
+        ok = test.fixes.available
+        return ib.Estimate(enu=np.stack([np.interp(test.t, test.fixes.t[ok], test.fixes.enu[ok, i])
+                                         for i in range(3)], axis=1))  # fmt: skip
+
+
+def test_a_method_that_reads_later_fixes_is_caught_and_not_ranked(tmp_path, monkeypatch):
+    monkeypatch.setitem(ib.protocol.registry._registered, "interpolator", Interpolator)
+    run = ib.build_run(SHORT, 0)
+    res = evaluate(run, ["interpolator", "ekf", "const-vel", "last-fix", "oracle"])
+    assert res["interpolator"].metrics["causal_change_m"] > 1.0
+    for name in ("ekf", "const-vel", "last-fix"):
+        assert res[name].metrics["causal_change_m"] <= 1e-6, name
+    assert "causal_change_m" not in res["oracle"].metrics  # reference rows are not audited
+    # The smoother is far better than any filter: exactly why it must not be ranked.
+    assert res["interpolator"].outage_metrics[-1]["end_h"] < res["ekf"].outage_metrics[-1]["end_h"]
+    suite = parse_suite({
+        "suite": {"name": "c", "seeds": 2},
+        "scenario": [{"protocol": "outage", "family": "land", "grade": "tactical",
+                      "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [60],
+                      "aided_gap_s": 60.0, "methods": ["ekf", "interpolator"]}],
+    })  # fmt: skip
+    outcome = run_suite(suite, tmp_path, jobs=1, progress=False)
+    board = pd.read_csv(outcome.out_dir / "leaderboard.csv").set_index("method")
+    assert board.loc["interpolator", "n_noncausal"] == 2
+    assert pd.isna(board.loc["interpolator", "rank"]) and board.loc["ekf", "rank"] == 1
+    assert "**not causal**" in (outcome.out_dir / "report.md").read_text()
 
 
 def test_land_family_satisfies_the_non_holonomic_constraint_exactly():

@@ -125,9 +125,11 @@ def _stored_results(out_dir, spec, names):
             res = read_result(out_dir, spec, m)
             if res and res["status"] == "ok" and f"enu__{m}" in tracks.files:
                 out[m] = MethodResult(
-                    m, "ok", res["metrics"], res["outage_metrics"], res["timing"],
+                    m, "ok", res["metrics"], res.get("outage_metrics", []), res["timing"],
                     res["n_params"], res["reference"], res["info"], tracks[f"enu__{m}"],
                 )  # fmt: skip
+            elif res and res["status"] == "skipped":
+                out[m] = MethodResult(m, "skipped", error=res["error"])
     return out
 
 

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import wilcoxon
 
+from ..protocol.evaluate import CAUSAL_TOLERANCE_M
 from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
@@ -81,6 +82,7 @@ def collect_runs(out_dir, specs):
             }
             row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
             row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
+            row["causal_change_m"] = res["metrics"].get("causal_change_m", np.nan)
             row.update({k: res.get("info", {}).get(k, np.nan) for k in INFO})
             row["error"] = ((res.get("error") or "").strip().splitlines() or [""])[-1]
             rows.append(row)
@@ -216,10 +218,11 @@ def leaderboard(runs):
 
 
 def _cluster_bootstrap_median_ci(values, seeds, gen):
-    """95 % interval of the median over outages, resampling whole seeds (clusters)."""
+    """95 % interval of the median over outages, resampling whole seeds (clusters); NaN with
+    one seed, where resampling its outages would pretend they are independent."""
     unique, cluster = np.unique(seeds, return_inverse=True)
     if len(unique) == 1:
-        return _bootstrap_median_ci(values, gen)
+        return np.nan, np.nan
     members = [values[cluster == c] for c in range(len(unique))]
     draws = gen.integers(len(unique), size=(BOOTSTRAP_RESAMPLES, len(unique)))
     medians = [np.median(np.concatenate([members[c] for c in row])) for row in draws]
@@ -227,68 +230,88 @@ def _cluster_bootstrap_median_ci(values, seeds, gen):
     return float(lo), float(hi)
 
 
-def _improvement(value, bar):
-    """100 (1 - value / bar), %: NaN without a bar."""
-    return np.nan if bar is None or not bar > 0 else 100.0 * (1.0 - value / bar)
+def _improvement(mine, bar):
+    """100 (1 - median / median of the bar) over the outages both have, %: NaN without."""
+    shared = mine.index.intersection(bar.index)
+    if len(shared) == 0 or not np.median(bar[shared]) > 0:
+        return np.nan
+    return 100.0 * (1.0 - np.median(mine[shared]) / np.median(bar[shared]))
 
 
-def _seed_means(rows, metric=OUTAGE_RANK_METRIC):
-    return rows.groupby("seed")[metric].mean()
+def _seed_means(series):
+    """Per-seed means of a per-outage series indexed by (seed, outage)."""
+    return series.groupby(level="seed").mean()
 
 
-def outage_leaderboard(runs, outages):
-    """One row per (outage-protocol scenario group, outage length, method): medians of the
-    per-outage metrics over every outage of that length, the rank metric's cluster-bootstrap
-    interval, paired statistics against ``ekf`` and the oracle, and the improvement of the
-    median over ``ekf`` (the honest bar) and over pure INS (``raw-ins``, the literature's)."""
+def outage_leaderboard(runs, outages, lengths):
+    """One row per (outage-protocol scenario group, outage length, method).
+
+    Parameters
+    ----------
+    runs, outages : DataFrame
+        As ``collect_runs`` returns them.
+    lengths : dict
+        {scenario_id: the outage lengths of the scenario}: a length gets its rows even where
+        no method has a finished outage of it.
+
+    Returns
+    -------
+    DataFrame
+        Medians of the per-outage metrics over every outage of the length, the rank metric's
+        cluster-bootstrap interval, paired statistics against ``ekf`` and the oracle, the
+        improvement of the median over ``ekf`` (the honest bar) and over pure INS
+        (``raw-ins``, the literature's), the causality audit; ranked per outage length.
+    """
     rows = []
     metric = OUTAGE_RANK_METRIC
     for group_key, group in runs[runs.protocol == "outage"].groupby(GROUP, sort=True):
         sid = group_key[0]
         mine_all = outages[outages.scenario_id == sid]
-        for length, by_length in mine_all.groupby("outage_s", sort=True):
+        for length in sorted(set(lengths[sid])):
+            by_length = mine_all[np.isclose(mine_all.outage_s, length)]
             by_outage = by_length.set_index(["seed", "outage"])
-            ekf = by_length[by_length.method == BASELINE_METHOD]
-            floor = by_length[by_length.method == FLOOR_METHOD]
-            medians = by_length.groupby("method")[metric].median()
+
+            def series(name, col=metric, table=by_outage):
+                return table[table.method == name][col]
+
             for method, all_rows in group.groupby("method", sort=False):
-                o = by_length[by_length.method == method]
+                mine = series(method)
                 row = dict(zip(GROUP, group_key, strict=True))
                 row.update(
                     outage_s=length, method=method, n_runs=len(all_rows),
                     n_failed=int(all_rows.status.isin(FAILED).sum()),
                     n_skipped=int((all_rows.status == "skipped").sum()),
-                    reference=bool(all_rows.reference.any()), n_outages=len(o),
+                    n_noncausal=int((all_rows.causal_change_m > CAUSAL_TOLERANCE_M).sum()),
+                    reference=bool(all_rows.reference.any()), n_outages=len(mine),
                     skip_reason=next(iter(all_rows.error[all_rows.status == "skipped"]), ""),
                 )  # fmt: skip
-                row.update({f"{m}_median": o[m].median() for m in OUTAGE_METRICS})
+                row.update({f"{m}_median": series(method, m).median() for m in OUTAGE_METRICS})
                 lo = hi = win = p = p_floor = np.nan
-                n_below = 0
-                if len(o):
+                n_below = n_floor = 0
+                if len(mine):
                     gen = np.random.default_rng(zlib.crc32(f"{sid}/{length:g}/{method}".encode()))
-                    lo, hi = _cluster_bootstrap_median_ci(o[metric].to_numpy(),
-                                                          o.seed.to_numpy(), gen)  # fmt: skip
-                    mine = by_outage[by_outage.method == method][metric]
+                    lo, hi = _cluster_bootstrap_median_ci(
+                        mine.to_numpy(), mine.index.get_level_values("seed").to_numpy(), gen
+                    )
+                    ekf, floor = series(BASELINE_METHOD), series(FLOOR_METHOD)
                     if method != BASELINE_METHOD and len(ekf):
-                        win = _paired(mine, by_outage[by_outage.method == BASELINE_METHOD][metric])[
-                            0
-                        ]
-                        p = _paired(_seed_means(o), _seed_means(ekf))[1]
+                        win = _paired(mine, ekf)[0]
+                        p = _paired(_seed_means(mine), _seed_means(ekf))[1]
                     if method != FLOOR_METHOD and len(floor):
-                        below = _paired(mine, by_outage[by_outage.method == FLOOR_METHOD][metric])[
-                            0
-                        ]
-                        n_below = int(round(below * len(o)))
-                        p_floor = _paired(_seed_means(o), _seed_means(floor), "less")[1]
-                here = medians.get(method, np.nan)
+                        shared = mine.index.intersection(floor.index)
+                        n_floor = len(shared)
+                        n_below = int((mine[shared] < floor[shared]).sum())
+                        p_floor = _paired(_seed_means(mine), _seed_means(floor), "less")[1]
                 row.update(
                     **{f"{metric}_ci95_lo": lo, f"{metric}_ci95_hi": hi},
                     win_rate_vs_ekf=win,
                     p_value_vs_ekf=p,
-                    improvement_vs_ekf_pct=_improvement(here, medians.get(BASELINE_METHOD)),
-                    improvement_vs_raw_pct=_improvement(here, medians.get(PURE_INS_METHOD)),
+                    improvement_vs_ekf_pct=_improvement(mine, series(BASELINE_METHOD)),
+                    improvement_vs_raw_pct=_improvement(mine, series(PURE_INS_METHOD)),
                     below_floor=n_below,
+                    floor_pairs=n_floor,
                     below_floor_p=p_floor,
+                    causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
                     params=int(all_rows.n_params.max()),
                 )  # fmt: skip
@@ -300,6 +323,7 @@ def outage_leaderboard(runs, outages):
         ~board.leaky.astype(bool)
         & ~board.reference
         & (board.n_failed == 0)
+        & (board.n_noncausal == 0)
         & board[f"{metric}_median"].notna()
     )
     board["rank"] = pd.array([pd.NA] * len(board), dtype="Int64")
@@ -325,10 +349,11 @@ def write_tables(out_dir, specs):
     method, ``outage_s`` empty) and the outage protocol's (one per outage length too)."""
     runs, outages = collect_runs(out_dir, specs)
     paper = runs[runs.protocol != "outage"]
-    boards = [outage_leaderboard(runs, outages)]
-    if len(paper):
-        boards.insert(0, leaderboard(paper))
-    board = pd.concat([b for b in boards if len(b)], ignore_index=True)
+    lengths = {s.scenario_id: s.scenario.outage_s for s in specs}
+    boards = [leaderboard(paper) if len(paper) else None,
+              outage_leaderboard(runs, outages, lengths)]  # fmt: skip
+    boards = [b for b in boards if b is not None and len(b)]
+    board = pd.concat(boards, ignore_index=True) if boards else pd.DataFrame(columns=GROUP)
     _write_csv(runs, out_dir / "runs.csv")
     if len(outages):
         _write_csv(outages, out_dir / "outages.csv")

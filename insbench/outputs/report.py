@@ -567,8 +567,12 @@ def _outage_flags(r):
         flags.append("leaky (not ranked)")
     if below_floor_flag(r):
         flags.append(f"**under the inertial floor** at {int(r.below_floor)} of "
-                     f"{int(r.n_outages)} outage ends (p = {r.below_floor_p:.2g}): a motion "
+                     f"{int(r.floor_pairs)} outage ends (p = {r.below_floor_p:.2g}): a motion "
                      "prior or information beyond the IMU")  # fmt: skip
+    if r.n_noncausal:
+        flags.append(f"**not causal** in {int(r.n_noncausal)} of {int(r.n_runs)} runs (its "
+                     f"estimates moved by up to {r.causal_change_m_max:.3g} m when later data "
+                     "were withheld): not ranked")  # fmt: skip
     if r.n_failed:
         flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
     return ", ".join(flags)
@@ -659,7 +663,10 @@ outages share one IMU unit and one filter, so they are not independent); `win vs
 outages, `p vs ekf` compares per-seed means (Wilcoxon signed-rank). `vs ekf %` and
 `vs pure INS %` are the median's improvement over EKF coasting (the honest bar) and over
 `raw-ins`, the INS re-initialised from the aided state and mechanized without sensor-error
-correction (the literature's bar). Rank is by the median end error."""
+correction (the literature's bar). Rank is by the median end error. Every honest method is
+audited for causality on the first outage of each run (its estimates there may not change
+when the fixes after the outage start and the IMU after its end are withheld); a method that
+fails the audit is flagged and not ranked."""
 
 
 def _failures(runs):

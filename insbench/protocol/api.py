@@ -75,8 +75,10 @@ class Episode:
         'ground' (a road vehicle: motion constraints apply) or 'air'.
     fixes : GnssFixes or None
         Every aiding position a method may use: at the epochs t (training episode), at the
-        training epochs before the scored span (paper test episode), or outside the outages
-        (outage test episode). Never a fix inside an outage.
+        training epochs (paper test episode: before the scored span, or between its epochs in
+        the interleaved split), or outside the outages (outage test episode: a causal method
+        uses only those before each outage; the harness audits it). Never a fix inside an
+        outage.
     outages : (n, 2) s or None
         Outage protocol: the (start, end] intervals without fixes; t are their epochs.
     reference_traj : NavSolution or None

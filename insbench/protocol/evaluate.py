@@ -1,4 +1,12 @@
-"""Run methods on one realised run and score them: the only place truth meets an estimate."""
+"""Run methods on one realised run and score them: the only place truth meets an estimate.
+
+In the outage protocol a method must be causal: its estimate inside an outage may use the
+fixes before the outage and the IMU up to the estimated epoch, nothing later (a bridging
+method runs in real time). Every honest method is audited on the run's first outage: it
+predicts again from the episode as it stood at that outage's end (``Run.causal_view``), and
+``causal_change_m``, the largest change of its estimates there, goes into its metrics; the
+leaderboard does not rank a method whose estimates changed (CAUSAL_TOLERANCE_M).
+"""
 
 import time
 import traceback
@@ -26,6 +34,9 @@ class MethodResult:
     info: dict = field(default_factory=dict)
     enu: np.ndarray | None = None
     error: str = ""
+
+
+CAUSAL_TOLERANCE_M = 1e-6  # the same computation on less data: equal to rounding
 
 
 def model_seed(root):
@@ -83,9 +94,14 @@ def evaluate(run, methods, n_threads=1, params=None):
                 scores = score_outages(est.enu, truth, run.outage_of, distance,
                                        origin_lla=origin, cov=est.cov)  # fmt: skip
                 per_outage = [
-                    {"start_s": float(t_s), "length_s": float(t_e - t_s), **m}
-                    for (t_s, t_e), m in zip(run.outages, scores, strict=True)
-                ]
+                    {"start_s": float(t_s), "length_s": float(length), **m}
+                    for (t_s, _), length, m in zip(run.outages, run.outage_lengths, scores,
+                                                   strict=True)
+                ]  # fmt: skip
+                # Across the aided gaps these two compare unrelated outages: per outage only.
+                metrics |= {"drift_pct": float("nan"), "final_error": float("nan")}
+                if not method.reference:
+                    metrics["causal_change_m"] = _causal_change(method, run, test, est)
             results[name] = MethodResult(
                 name,
                 "ok",
@@ -112,6 +128,14 @@ def evaluate(run, methods, n_threads=1, params=None):
                 error=traceback.format_exc(),
             )
     return results
+
+
+def _causal_change(method, run, test, est):
+    """Largest change, m, of a method's estimates in the first outage when it predicts from
+    the episode as it stood at that outage's end."""
+    first = test.outage_index == 0
+    again = method.predict(run.causal_view(test, 0))
+    return float(np.max(np.abs(np.asarray(again.enu, dtype=float) - est.enu[first])))
 
 
 MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file

@@ -44,6 +44,13 @@ SPLITS = ("temporal", "interleaved")
 TRAIN_READINGS = ("cross", "within")
 DEFAULT_DURATION_S = {"paper": 3000.0, "outage": 3600.0}
 MAX_TRAIN_RUNS = 64
+# Fields only one protocol reads: left out of the other's records and keys, so a change to one
+# protocol's defaults re-keys none of the other's results.
+PROTOCOL_FIELDS = {
+    "paper": ("train_fraction", "split"),
+    "outage": ("convergence_s", "outage_s", "aided_gap_s", "outage_jitter_s", "train",
+               "n_train_runs"),
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -143,7 +150,8 @@ class Scenario:
         """Outages (n, 2) of a run as (start, end) times, s: the fixes of the epochs in
         (start, end] are withheld. Starts are on the epoch grid, drawn from the 'outages'
         stream of the run's seed tree; the first after ``convergence_s``, each next one at
-        least ``aided_gap_s`` after the previous end."""
+        least ``aided_gap_s`` after the previous end, the lengths ``outage_s`` in turn until the
+        next one no longer fits."""
         epoch = 1.0 / self.position_rate_hz
         gen = rng(root, "outages")
         out, earliest = [], self.convergence_s
@@ -195,11 +203,10 @@ class Scenario:
         return self.split == "interleaved"
 
     def to_dict(self):
-        """The fields as JSON-ready values (``terms`` as a list)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)} | {
-            "terms": list(self.terms),
-            "outage_s": list(self.outage_s),
-        }
+        """The fields its protocol reads, as JSON-ready values (lists for tuples)."""
+        other = {f for p, names in PROTOCOL_FIELDS.items() if p != self.protocol for f in names}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in other}
+        return out | {k: list(v) for k, v in out.items() if isinstance(v, tuple)}
 
 
 @dataclass(frozen=True)
@@ -238,6 +245,11 @@ class Run:
     def outage_of(self):
         """Index (M,) of the outage each scored epoch lies in (outage protocol)."""
         return outage_index(self.epoch_t[self.test_idx], self.outages)
+
+    @property
+    def outage_lengths(self):
+        """The nominal length of each outage (n,), s: ``outage_s`` in turn."""
+        return np.resize(np.asarray(self.scenario.outage_s), len(self.outages))
 
     def outage_distance(self):
         """Distance travelled in each outage (n,), m, along the truth at the IMU rate."""
@@ -290,6 +302,20 @@ class Run:
                        privileged=privileged, **common)  # fmt: skip
         return train, test
 
+    def causal_view(self, test, k):
+        """The test episode of the outage protocol as it stood at the end of outage k: fixes up
+        to its start, IMU and free INS up to its end, its epochs, the outages up to it. A
+        causal method estimates those epochs exactly as it did from the whole episode."""
+        t_s, t_e = self.outages[k]
+        fixes = test.fixes.subset(test.fixes.t <= t_s + 1e-9)
+        ins = test.ins.select(test.ins.t <= t_e + 1e-9)
+        privileged = test.privileged and replace(
+            test.privileged, outage_states=test.privileged.outage_states[: k + 1]
+        )
+        return replace(test, t=test.t[test.outage_index == k], ins=ins, fixes=fixes,
+                       imu=test.imu.span(-np.inf, t_e), outages=self.outages[: k + 1],
+                       privileged=privileged)  # fmt: skip
+
     def _sample(self, t):
         return int(np.searchsorted(self.traj.t, t - 1e-9))
 
@@ -309,7 +335,7 @@ def _known(run, leaky):
 
 def _inside(t, outages):
     """Mask of the times t (N,) inside an outage (start, end]."""
-    k = np.searchsorted(outages[:, 1], t - 1e-9)  # the first outage ending at or after t
+    k = outage_index(t, outages)  # the first outage ending at or after t
     inside = np.zeros(len(t), dtype=bool)
     ok = k < len(outages)
     inside[ok] = t[ok] > outages[k[ok], 0] + 1e-9
