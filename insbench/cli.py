@@ -118,7 +118,9 @@ def _cmd_list(args):
         print("methods (name, learned parameters at default settings):")
         for name in available_methods():
             m = make_method(name)
-            print(f"  {name:<18}{m.n_params:>12,}{'  reference' if m.reference else ''}")
+            tags = ["reference"] if m.reference else []
+            tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
+            print(f"  {name:<18}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
     if args.grades or show_all:
         print("grades:")
         for g in GRADES.values():
@@ -266,8 +268,10 @@ def build_parser():
     p = sub.add_parser(
         "run",
         help="one run: methods on one scenario and seed",
-        description="Simulate one run of the paper protocol and score the given methods on "
-        "its scored span. The free INS (raw-ins) of the same run gives improvement_vs_raw_pct.",
+        description="Simulate one run and score the given methods on it: the paper protocol's "
+        "scored span (the free INS of the same run gives improvement_vs_raw_pct), or, with "
+        "--protocol outage, every GNSS outage of an aided run (the table shows the median "
+        "horizontal error at the outage end per outage length).",
     )
     p.add_argument("--method", required=True, help="method name, or several separated by commas")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
