@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import rerun as rr
 from scipy.spatial import cKDTree
+from test_protocol import _arrays  # every array reachable from an episode
 
 import insbench as ib
 from insbench.harness.config import ConfigError, parse_suite
@@ -135,16 +136,6 @@ def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
             assert not np.any((ref_t[:, None] > run.outages[:, 0] + 1e-9)
                               & (ref_t[:, None] <= run.outages[:, 1]))  # fmt: skip
     ib.protocol.registry._registered.pop("spy")
-
-
-def _arrays(obj, name="episode"):
-    if isinstance(obj, np.ndarray):
-        yield name, obj
-    elif dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            yield from _arrays(getattr(obj, f.name), f"{name}.{f.name}")
-        if hasattr(obj, "enu") and "enu" not in {f.name for f in dataclasses.fields(obj)}:
-            yield f"{name}.enu", obj.enu
 
 
 def test_cross_training_runs_share_no_seed_with_scored_runs():

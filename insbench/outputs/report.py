@@ -347,17 +347,24 @@ def _md_table(header, rows):
 
 
 def _flags(r):
+    """The flags of a leaderboard row, of either protocol."""
+    outage = r.protocol == "outage"
     flags = []
     if r.reference:
         flags.append("reference (not ranked)")
     if r.leaky:
         flags.append("leaky (not ranked)")
     if below_floor_flag(r):
+        where = (f"at {int(r.below_floor)} of {int(r.floor_pairs)} outage ends" if outage
+                 else f"in {int(r.below_floor)} of {int(r.n_runs)} runs")  # fmt: skip
         flags.append(
-            f"**under the inertial floor** in {int(r.below_floor)} of {int(r.n_runs)} runs "
-            f"(p = {r.below_floor_p:.2g}): the method uses a motion prior or information "
-            "beyond the IMU"
+            f"**under the inertial floor** {where} (p = {r.below_floor_p:.2g}): the method uses "
+            "a motion prior or information beyond the IMU"
         )
+    if outage and r.n_noncausal:
+        flags.append(f"**not causal** in {int(r.n_noncausal)} of {int(r.n_runs)} runs (its "
+                     f"estimates moved by up to {r.causal_change_m_max:.3g} m when later data "
+                     "were withheld): not ranked")  # fmt: skip
     if r.n_failed:
         flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
     return ", ".join(flags)
@@ -554,28 +561,9 @@ def outage_table(group):
             _fmt(r.p_value_vs_ekf, ".2g"),
             _fmt(r.nees_mean_median, ".3g"),
             f"{int(r.n_outages)}",
-            _outage_flags(r),
+            _flags(r),
         ])  # fmt: skip
     return _md_table(header, rows)
-
-
-def _outage_flags(r):
-    flags = []
-    if r.reference:
-        flags.append("reference (not ranked)")
-    if r.leaky:
-        flags.append("leaky (not ranked)")
-    if below_floor_flag(r):
-        flags.append(f"**under the inertial floor** at {int(r.below_floor)} of "
-                     f"{int(r.floor_pairs)} outage ends (p = {r.below_floor_p:.2g}): a motion "
-                     "prior or information beyond the IMU")  # fmt: skip
-    if r.n_noncausal:
-        flags.append(f"**not causal** in {int(r.n_noncausal)} of {int(r.n_runs)} runs (its "
-                     f"estimates moved by up to {r.causal_change_m_max:.3g} m when later data "
-                     "were withheld): not ranked")  # fmt: skip
-    if r.n_failed:
-        flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
-    return ", ".join(flags)
 
 
 def literature_table(group):
