@@ -493,8 +493,8 @@ class Ekf(ib.Method):
                 lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
                 kf.x[:] = 0.0
             if is_nhc[k]:
-                z, h = self._constraint(vel, quat, n)
-                kf.x, kf.P = update(kf.x, kf.P, z, self._constraint_r, h)
+                z, r, h = self._constraint(episode, n_k, vel, quat, n)
+                kf.x, kf.P = update(kf.x, kf.P, z, r, h)
                 lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
                 kf.x[:] = 0.0
             if is_out[k]:
@@ -551,8 +551,15 @@ class Ekf(ib.Method):
         return lla - d_lla, vel - dx[VEL], np.array(quat_normalize(q)), sensor
 
     def _constraint_samples(self, episode, last):
-        """Sample counts (up to last) at which a motion constraint updates: none for ekf."""
+        """Sample counts (up to last) at which a motion constraint or another
+        pseudo-measurement updates: none for ekf."""
         return np.zeros(0, dtype=int)
+
+    def _constraint(self, episode, n_k, vel, quat, n):
+        """The pseudo-measurement after n_k IMU samples of the episode, at the nominal
+        velocity vel (3,) and attitude quat (4,): its innovation z (predicted minus measured),
+        covariance R and H (rows, n). Subclasses with ``_constraint_samples`` define it."""
+        raise NotImplementedError
 
     @staticmethod
     def _samples_to(imu, t, what):
@@ -598,7 +605,6 @@ class EkfNhc(Ekf):
         super().__init__(cov_rate_hz, gnss_sigma_floor_m, accel_bias_rw, gyro_bias_rw)
         self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
         self.nhc_sigma_mps = require_positive("nhc_sigma_mps", nhc_sigma_mps)
-        self._constraint_r = np.eye(2) * self.nhc_sigma_mps**2
 
     def _constraint_samples(self, episode, last):
         if episode.vehicle != "ground":
@@ -609,13 +615,18 @@ class EkfNhc(Ekf):
         stride = max(1, int(round(episode.imu.rate_hz / self.nhc_rate_hz)))
         return np.arange(stride, last + 1, stride)
 
-    @staticmethod
-    def _constraint(vel, quat, n):
-        """Pseudo-measurement and its H (2, n): z = C_bn_hat v_hat [y, z rows] (the constraint's
-        true value is 0), with C_nb_hat = (I + [psi x]) C_nb, so to first order
-        z = C_bn (dv + [v x] psi) + noise."""
-        c_bn = _dcm(*quat).T[1:]
-        h = np.zeros((2, n))
-        h[:, VEL] = c_bn
-        h[:, ATT] = c_bn @ _skew(*vel)
-        return c_bn @ vel, h
+    def _constraint(self, episode, n_k, vel, quat, n):
+        # The constraint's measured value is zero lateral and vertical body velocity.
+        v_b, h = body_velocity(vel, quat, n, rows=slice(1, 3))
+        return v_b, np.eye(2) * self.nhc_sigma_mps**2, h
+
+
+def body_velocity(vel, quat, n, rows=slice(0, 3)):
+    """The nominal body-frame velocity v^b = C_bn_hat v_hat (the given rows of x forward,
+    y left, z up) and its H (rows, n) in the error state. With
+    C_nb_hat = (I + [psi x]) C_nb, to first order v^b_hat - v^b = C_bn (dv + [v x] psi)."""
+    c_bn = _dcm(*quat).T[rows]
+    h = np.zeros((len(c_bn), n))
+    h[:, VEL] = c_bn
+    h[:, ATT] = c_bn @ _skew(*vel)
+    return c_bn @ vel, h

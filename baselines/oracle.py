@@ -2,9 +2,12 @@
 
 It restarts the INS from the true state at the start of the scored span (paper protocol) or of
 each outage (outage protocol) and removes from the IMU every error known at that instant: the
-drawn bias, scale factor and misalignment, and the bias drift as predicted from its realised
-state there. Only what no one could know then (white noise, the drift's later innovations)
-drives its error. It reads privileged information by design, so it is a reference row, never
+drawn bias, scale factor and misalignment, the bias drift as predicted from its realised state
+there, and, where a scenario turns them on, the deterministic unmodelled terms (temperature
+coefficients at the reported temperature, g-sensitivity, scale-factor nonlinearity). Only what
+no one could know then (white noise, the drift's later innovations, and the unmodelled
+vibration, which is motion the sensor felt: it leaves it as it leaves the white noise) drives
+its error. It reads privileged information by design, so it is a reference row, never
 ranked. A method under it on a span without aiding uses a motion prior or information beyond
 the IMU (holding the last fix is such a prior): a fact to read, not an accusation.
 """

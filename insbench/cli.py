@@ -120,7 +120,7 @@ def _cmd_list(args):
             m = make_method(name)
             tags = ["reference"] if m.reference else []
             tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
-            print(f"  {name:<18}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
+            print(f"  {name:<22}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
     if args.grades or show_all:
         print("grades:")
         for g in GRADES.values():
@@ -170,6 +170,9 @@ def _cmd_suite(args):
         f"\n{outcome.jobs_run} runs computed, {outcome.jobs_skipped} reused, "
         f"{len(outcome.failed)} method results failed, {outcome.wall_s:.1f} s"
     )
+    if any(outcome.models.values()):
+        print(f"models: {outcome.models['trained']} trained, {outcome.models['reused']} reused "
+              f"(kept in {outcome.out_dir / 'models'})")  # fmt: skip
     for reason, n in sorted(outcome.recomputed.items()):
         print(f"{n} results recomputed: {reason}")
     print(f"leaderboard: {outcome.out_dir / 'leaderboard.csv'}")

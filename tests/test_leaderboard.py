@@ -12,7 +12,8 @@ def _runs(values, failed=()):
     for method, per_seed in values.items():
         for seed, rmse in enumerate(per_seed):
             row = dict(scenario_id="s", protocol="paper", family="paper", grade="paper",
-                       split="temporal", leaky=False, duration_s=100.0, seed=seed, method=method,
+                       unmodelled="none", split="temporal", leaky=False, duration_s=100.0,
+                       seed=seed, method=method,
                        status="failed" if (method, seed) in failed else "ok",
                        reference=method == "oracle", n_params=0)  # fmt: skip
             row.update({m: rmse for m in METRICS})

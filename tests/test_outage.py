@@ -249,7 +249,8 @@ def _outage_rows(values):
         for seed, ends in per_seed.items():
             for k, e in enumerate(ends):
                 rows.append(dict(scenario_id="o", protocol="outage", family="land",
-                                 grade="tactical", split="cross", leaky=False, duration_s=3600.0,
+                                 grade="tactical", unmodelled="none", split="cross",
+                                 leaky=False, duration_s=3600.0,
                                  seed=seed, method=method, reference=method == "oracle",
                                  outage=k, start_s=100.0 * k, outage_s=60.0, end_h=e,
                                  end_3d=e, max_h=e, rms_h=e / 2, rms_3d=e / 2, drift_pct=1.0,
@@ -261,6 +262,7 @@ def _outage_rows(values):
             "protocol",
             "family",
             "grade",
+            "unmodelled",
             "split",
             "leaky",
             "duration_s",

@@ -15,7 +15,8 @@ import insbench as ib
 from insbench.harness.config import load_suite, parse_suite
 from insbench.harness.runner import run_suite
 from insbench.protocol.metrics import METRICS
-from insbench.store.layout import result_path
+from insbench.sim.grades import UNMODELLED_TERMS
+from insbench.store.layout import result_path, scenario_id
 
 BOARD_COLUMNS = (
     "protocol family grade split leaky method n_runs n_failed rmse_e rmse_n rmse_u rmse_avg3 "
@@ -43,14 +44,19 @@ def smoke(tmp_path_factory):
 def test_smoke_leaderboard(smoke):
     run_dir, stdout = smoke
     suite = load_suite("smoke")
-    methods = set(suite.scenarios[0][1])
     board = pd.read_csv(run_dir / "leaderboard.csv")
     assert set(BOARD_COLUMNS) <= set(board.columns)
     runs = pd.read_csv(run_dir / "runs.csv")
-    assert len(runs) == len(suite.expand()) * len(methods)
+    assert len(runs) == sum(len(spec.methods) for spec in suite.expand())
     assert (runs.status == "ok").all()
-    for _, group in board.groupby("scenario_id"):
-        assert set(group.method) == methods
+    methods_of = {scenario_id(sc): set(ms) for sc, ms in suite.scenarios}
+    outage = board[board.protocol == "outage"]
+    assert len(outage) and set(outage.method) == methods_of[outage.scenario_id.iloc[0]]
+    for _, by_length in outage.groupby("outage_s"):
+        honest = by_length[~by_length.reference]
+        assert sorted(honest["rank"].astype(int)) == list(range(1, len(honest) + 1))
+    for sid, group in board[board.protocol == "paper"].groupby("scenario_id"):
+        assert set(group.method) == methods_of[sid]
         honest = group[~group.leaky & ~group.reference]
         if group.leaky.iloc[0]:
             assert group["rank"].isna().all()
@@ -74,13 +80,17 @@ def test_smoke_leaderboard(smoke):
 
 
 def test_smoke_manifest(smoke):
-    run_dir, _ = smoke
+    run_dir, stdout = smoke
     manifest = json.loads((run_dir / "manifest.json").read_text())
+    # Eight learned outage methods, one model each for the scenario, reused by the other seed.
+    assert manifest["execution"]["models"] == {"trained": 8, "reused": 8}
+    assert "models: 8 trained, 8 reused" in stdout
+    assert len(list((run_dir / "models").rglob("*.pt"))) == 8
     assert manifest["seeds"] == [0, 1]
     assert manifest["versions"]["numpy"] and manifest["machine"]["cpu_count"] >= 1
     t = manifest["timings"]
-    assert t["simulation_s"] > 0 and t["methods"]["ekf"]["runs"] == 4
-    assert manifest["execution"]["jobs_run"] == 4
+    assert t["simulation_s"] > 0 and t["methods"]["ekf"]["runs"] == 6
+    assert manifest["execution"]["jobs_run"] == 6
 
 
 def test_diagnostics_reach_the_result_files(smoke):
@@ -109,7 +119,7 @@ def test_resume_recomputes_only_the_missing_result(smoke):
     )
     assert out.returncode == 0, out.stderr
     manifest = json.loads((run_dir / "manifest.json").read_text())
-    assert manifest["execution"]["jobs_run"] == 1 and manifest["execution"]["jobs_skipped"] == 3
+    assert manifest["execution"]["jobs_run"] == 1 and manifest["execution"]["jobs_skipped"] == 5
     assert list(manifest["timings"]["methods"]) == ["ekf"]
     assert victim.exists()
     assert {p: p.stat().st_mtime_ns for p in others} == mtimes
@@ -236,11 +246,14 @@ def test_packaged_suites_are_valid():
     paper = [m for sc, m in full.scenarios if sc.protocol == "paper"]
     outage = [(sc, m) for sc, m in full.scenarios if sc.protocol == "outage"]
     assert np.all([len(m) == 9 for m in paper]) and len(paper) == 10
+
     # suite full holds suite outage's grid.
-    grid = {
-        (sc.family, sc.grade, sc.outage_s, frozenset(m)) for sc, m in load_suite("outage").scenarios
-    }
-    assert {(sc.family, sc.grade, sc.outage_s, frozenset(m)) for sc, m in outage} == grid
+    def cells(scenarios):
+        return {(sc.family, sc.grade, sc.unmodelled, sc.outage_s, frozenset(m))
+                for sc, m in scenarios}  # fmt: skip
+
+    assert cells(outage) == cells(load_suite("outage").scenarios)
+    assert len(outage) == 12 and {sc.unmodelled for sc, _ in outage} >= {(), UNMODELLED_TERMS}
     # The repository's suites/ is the package insbench.suites (setuptools package-dir).
     packaged = Path(str(resources.files("insbench.suites"))).resolve()
     assert packaged == (Path(__file__).resolve().parent.parent / "suites")

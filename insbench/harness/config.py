@@ -11,6 +11,7 @@ A suite::
     [[scenario]]                # lists expand as a cartesian product
     family = "paper"
     split = ["temporal", "interleaved"]
+    unmodelled = [[], "all"]    # a list field: a list of lists expands ("all": every term)
     methods = ["raw-ins", "ekf"]
     [methods.convnet-deep]      # constructor parameters of a method
     max_epochs = 60
@@ -44,7 +45,9 @@ class ConfigError(InputError):
 
 # How a suite file spells each Scenario field: "strings" and "numbers" are lists that a list of
 # lists expands.
-_LISTS = {"terms": "strings", "outage_s": "numbers"}
+_LISTS = {"terms": "strings", "outage_s": "numbers", "unmodelled": "strings"}
+# A string a list field takes in place of a list (the Scenario expands it): "all" the terms.
+_SHORTHANDS = {"unmodelled": ("all",)}
 _SCENARIO_TYPES = {
     f.name: _LISTS.get(f.name, str if f.type in ("str", str) else int if f.type is int else float)
     for f in fields(Scenario)
@@ -174,15 +177,17 @@ def _scenario_grid(where, table):
     for key, value in table.items():
         if key == "methods":
             continue
-        kind = _SCENARIO_TYPES[key]
-        # a list expands, except for a list-valued field (a list of lists expands)
-        expands = isinstance(value, list) and (
-            kind not in _LISTS.values() or value and isinstance(value[0], list)
-        )
+        kind, shorthands = _SCENARIO_TYPES[key], _SHORTHANDS.get(key, ())
+        # a list expands, except for a list-valued field (a list of lists, or of shorthands,
+        # expands)
+        listed = isinstance(value, list)
+        nested = listed and bool(value) and (isinstance(value[0], list) or value[0] in shorthands)
+        expands = listed and (kind not in _LISTS.values() or nested)
         values = value if expands else [value]
         if not values:
             _fail(f"{where}.{key}", value, "an empty list expands to no scenario")
-        axes[key] = [_check_type(f"{where}.{key}", v, kind) for v in values]
+        axes[key] = [v if isinstance(v, str) and v in shorthands
+                     else _check_type(f"{where}.{key}", v, kind) for v in values]  # fmt: skip
     out = []
     for combo in itertools.product(*axes.values()):
         kwargs = dict(zip(axes, combo, strict=True))

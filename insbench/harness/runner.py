@@ -31,6 +31,7 @@ from ..store.layout import (
     result_path,
     tracks_path,
 )
+from ..store.models import ModelStore
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
 
@@ -50,6 +51,7 @@ class Outcome:
     wall_s: float
     record_errors: list  # (scenario_id, seed, traceback) of recordings that could not be written
     recomputed: dict  # {reason: number of stored results recomputed for it}
+    models: dict  # {"trained": n, "reused": m}: cross-trained models of this invocation
 
 
 def results_dir(suite, out_root="results"):
@@ -153,7 +155,8 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=Non
         t0 = time.perf_counter()
         run = build_run(spec.scenario, spec.seed, spec.salt)
         t1 = time.perf_counter()
-        results = evaluate(run, methods, n_threads=n_threads, params=spec.params)
+        results = evaluate(run, methods, n_threads=n_threads, params=spec.params,
+                           models=ModelStore(out_dir))  # fmt: skip
         t2 = time.perf_counter()
         for m, r in results.items():
             write_json(result_path(out_dir, spec, m), _result_record(spec, r))
@@ -305,8 +308,10 @@ def run_suite(
     bar.close()
     t_runs = time.perf_counter()
     write_tables(out_dir, specs)
+    models = Counter(r["model"] for s in summaries for r in s["methods"].values() if "model" in r)
     outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
-                      time.perf_counter() - t_start, record_errors, dict(recomputed))  # fmt: skip
+                      time.perf_counter() - t_start, record_errors, dict(recomputed),
+                      {k: models[k] for k in ("trained", "reused")})  # fmt: skip
     write_json(
         out_dir / "manifest.json",
         _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, t_runs - t_start),
@@ -338,6 +343,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
             "jobs_run": outcome.jobs_run,
             "jobs_skipped": outcome.jobs_skipped,
             "recomputed": outcome.recomputed,
+            "models": outcome.models,
             "failed": [list(f) for f in outcome.failed],
             "recording_errors": outcome.record_errors,
         },

@@ -61,7 +61,7 @@ class TimePool(nn.Module):
         return x[:, : steps * POOL].reshape(batch, steps, POOL, channels).amax(dim=2)
 
 
-def build_network(depth, window):
+def build_network(depth, window, n_in=N_AXES, n_out=N_AXES):
     """The Table 2 network of a depth for windows of W epochs.
 
     Parameters
@@ -69,13 +69,17 @@ def build_network(depth, window):
     depth : {"shallow", "medium", "deep"}
     window : int
         Window length W, epochs; at least ``2 ** (number of pools)`` (4, 4, 16).
+    n_in, n_out : int
+        Input channels and outputs: 3 and 3 for the paper's ENU windows and positions; the
+        outage protocol's IMU windows have more channels, and its Gaussian heads output a
+        mean and a log-variance per axis.
 
     Returns
     -------
     torch.nn.Sequential
-        Maps (batch, W, 3) standardised ENU windows (oldest epoch first) to (batch, 3)
-        standardised positions. Convolutions use same padding, so only the pools shorten
-        the time axis (by floor division).
+        Maps (batch, W, n_in) standardised windows (oldest epoch first) to (batch, n_out)
+        standardised outputs. Convolutions use same padding, so only the pools shorten the
+        time axis (by floor division).
     """
     arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
     n_pools = len(arch.conv_blocks)
@@ -83,7 +87,7 @@ def build_network(depth, window):
         "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
         maximum=MAX_WINDOW,
     )  # fmt: skip
-    layers, channels, length = [], N_AXES, window
+    layers, channels, length = [], n_in, window
     for block in arch.conv_blocks:
         for filters in block:
             layers += [TimeConv(channels, filters), nn.ReLU()]
@@ -95,15 +99,15 @@ def build_network(depth, window):
     for units in arch.fc:
         layers += [nn.Linear(width, units), nn.ReLU()]
         width = units
-    layers.append(nn.Linear(width, N_AXES))
+    layers.append(nn.Linear(width, n_out))
     return nn.Sequential(*layers)
 
 
-def count_parameters(depth, window):
-    """Learned parameters of ``build_network(depth, window)``, counted without allocating
-    them (the network is built on the meta device)."""
+def count_parameters(depth, window, n_in=N_AXES, n_out=N_AXES):
+    """Learned parameters of ``build_network(depth, window, n_in, n_out)``, counted without
+    allocating them (the network is built on the meta device)."""
     with torch.device("meta"):
-        net = build_network(depth, window)
+        net = build_network(depth, window, n_in, n_out)
     return sum(p.numel() for p in net.parameters())
 
 
@@ -120,19 +124,35 @@ def torch_threads(n_threads):
 
 
 def to_tensor(x):
-    """Windows (M, W, 3) or targets (M, 3) -> contiguous float32 tensor of the same shape
+    """Windows (M, W, C) or targets (M, k) -> contiguous float32 tensor of the same shape
     (windows are already channels-last)."""
     return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
 
 
-def _mean_loss(net, x, y):
-    """Mean squared error of net on (x, y) in inference batches."""
+LOG_VAR_RANGE = (-12.0, 8.0)  # standardised units: sigma from 0.25 % to 55 target sigmas
+
+
+def gaussian_nll(out, y):
+    """Mean Gaussian negative log-likelihood, constant dropped, of targets y (batch, k) under
+    the outputs (batch, 2 k): k means, then k log-variances (clamped to LOG_VAR_RANGE so one
+    confident outlier cannot send the loss to infinity). Kendall & Gal (2017), eq. (5);
+    the loss TLIO trains its displacement covariance with."""
+    k = y.shape[1]
+    log_var = out[:, k:].clamp(*LOG_VAR_RANGE)
+    return 0.5 * (log_var + (y - out[:, :k]) ** 2 * torch.exp(-log_var)).mean()
+
+
+LOSSES = {"mse": nn.functional.mse_loss, "nll": gaussian_nll}
+
+
+def _mean_loss(net, x, y, loss):
+    """Mean loss of net on (x, y), evaluated in inference batches."""
     total = 0.0
     with torch.inference_mode():
         for start in range(0, len(x), INFERENCE_BATCH):
             sl = slice(start, start + INFERENCE_BATCH)
-            total += nn.functional.mse_loss(net(x[sl]), y[sl], reduction="sum").item()
-    return total / (len(x) * N_AXES)
+            total += loss(net(x[sl]), y[sl]).item() * len(y[sl])
+    return total / len(x)
 
 
 def make_optimiser(net, learning_rate):
@@ -142,18 +162,18 @@ def make_optimiser(net, learning_rate):
     return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
 
 
-def train_epoch(net, optimiser, x, y, order, batch_size):
-    """One pass of minibatch steps over tensors x (M, W, 3), y (M, 3) in the given order
+def train_epoch(net, optimiser, x, y, order, batch_size, loss=nn.functional.mse_loss):
+    """One pass of minibatch steps over tensors x (M, W, C), y (M, k) in the given order
     (M,) of sample indices; returns the mean training loss of the pass and leaves net in
     eval mode."""
     net.train()
     total = 0.0
     for batch in torch.from_numpy(np.asarray(order)).split(batch_size):
         optimiser.zero_grad(set_to_none=True)
-        loss = nn.functional.mse_loss(net(x[batch]), y[batch])
-        loss.backward()
+        loss_value = loss(net(x[batch]), y[batch])
+        loss_value.backward()
         optimiser.step()
-        total += loss.item() * len(batch)
+        total += loss_value.item() * len(batch)
     net.eval()
     return total / len(order)
 
@@ -169,6 +189,7 @@ def train_network(
     learning_rate=1e-3,
     val_fraction=0.2,
     seed=0,
+    loss="mse",
 ):
     """Fit net to standardised windows and targets with Adam and early stopping.
 
@@ -180,10 +201,11 @@ def train_network(
     Parameters
     ----------
     net : torch.nn.Module
-        float32 network mapping (batch, W, 3) to (batch, 3); trained in place.
-    x : (M, W, 3) array
+        float32 network mapping (batch, W, C) to (batch, k) ("mse") or (batch, 2 k) ("nll");
+        trained in place.
+    x : (M, W, C) array
         Standardised windows, in time order.
-    y : (M, 3) array
+    y : (M, k) array
         Standardised targets.
     max_epochs, patience : int
         Passes over the training part at most; passes without improvement before stopping.
@@ -195,14 +217,17 @@ def train_network(
         Share of the samples, taken from the end, used for validation (at least one).
     seed : int
         Seed of the shuffling.
+    loss : {"mse", "nll"}
+        Mean squared error (the paper's) or the Gaussian negative log-likelihood of a mean
+        and log-variance head (``gaussian_nll``).
 
     Returns
     -------
     dict
         ``train_wall_s`` and ``train_cpu_s`` (wall and process CPU time of the loop, s),
         ``epochs_run``, ``best_epoch`` (1-based), ``initial_val_loss`` (before the first
-        step), ``best_val_loss`` (MSE of standardised targets), ``val_loss`` and ``train_loss`` (per
-        epoch; the training loss is the mean over the pass's steps),
+        step), ``best_val_loss`` (the loss on standardised targets), ``val_loss`` and
+        ``train_loss`` (per epoch; the training loss is the mean over the pass's steps),
         ``n_train`` and ``n_val`` (windows).
     """
     n = len(x)
@@ -212,20 +237,21 @@ def train_network(
             f"training episode: {n} window(s) with a fix; need at least 2 to hold out a "
             f"validation tail of val_fraction = {val_fraction}"
         )
+    loss_fn = LOSSES[require_choice("loss", loss, tuple(LOSSES))]
     x, y = to_tensor(x), to_tensor(y)
     x_fit, y_fit, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
     shuffle = np.random.default_rng(seed)
     optimiser = make_optimiser(net, learning_rate)
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    initial = _mean_loss(net, x_val, y_val)
+    initial = _mean_loss(net, x_val, y_val, loss_fn)
     # The untrained weights are no candidate: the best *trained* epoch is restored, so a run
     # never scores a random initialisation (validation worse than at the start shows in
     # best_val_loss > initial_val_loss instead).
     best, best_state, best_epoch, history, train_loss = np.inf, None, 0, [], []
     for epoch in range(1, max_epochs + 1):
         order = shuffle.permutation(len(x_fit))
-        train_loss.append(train_epoch(net, optimiser, x_fit, y_fit, order, batch_size))
-        history.append(_mean_loss(net, x_val, y_val))
+        train_loss.append(train_epoch(net, optimiser, x_fit, y_fit, order, batch_size, loss_fn))
+        history.append(_mean_loss(net, x_val, y_val, loss_fn))
         if history[-1] < best:
             best, best_epoch = history[-1], epoch
             best_state = copy.deepcopy(net.state_dict())
@@ -247,7 +273,7 @@ def train_network(
 
 
 def predict_network(net, x):
-    """Outputs (M, 3) float64 of net for standardised windows x (M, W, 3), and the
+    """Outputs (M, k) float64 of net for standardised windows x (M, W, C), and the
     inference time per window, ms (wall, batches of INFERENCE_BATCH)."""
     x = to_tensor(x)
     net.eval()

@@ -107,20 +107,22 @@ def training_set(episode, window, features="absolute"):
 
 
 class Normaliser:
-    """Per-axis standardisation of windows and targets, fitted on training data only.
+    """Per-channel standardisation of windows and targets, fitted on training data only.
 
     Attributes (after ``fit``)
     --------------------------
-    input_mean_, input_std_ : (3,) m
-        Mean and standard deviation of every sample of every training window, per ENU axis
-        (one scale per input channel, as a convolution over time expects).
-    target_mean_, target_std_ : (3,) m
+    input_mean_, input_std_ : (C,)
+        Mean and standard deviation of every sample of every training window, per input
+        channel (one scale per channel, as a convolution over time expects): per ENU axis, m,
+        for the paper's windows.
+    target_mean_, target_std_ : (k,)
         The same for the training targets.
     """
 
     def fit(self, windows, targets):
-        """Fit on training windows (M, W, 3) and targets (M, 3), m; returns self."""
-        samples = np.asarray(windows, dtype=np.float64).reshape(-1, 3)
+        """Fit on training windows (M, W, C) and targets (M, k); returns self."""
+        windows = np.asarray(windows, dtype=np.float64)
+        samples = windows.reshape(-1, windows.shape[-1])
         self.input_mean_, self.input_std_ = samples.mean(axis=0), _safe_std(samples)
         targets = np.asarray(targets, dtype=np.float64)
         self.target_mean_, self.target_std_ = targets.mean(axis=0), _safe_std(targets)
@@ -131,11 +133,11 @@ class Normaliser:
         return (windows - self.input_mean_) / self.input_std_
 
     def targets(self, targets):
-        """Standardised targets (M, 3), dimensionless."""
+        """Standardised targets (M, k), dimensionless."""
         return (targets - self.target_mean_) / self.target_std_
 
     def inverse_targets(self, scaled):
-        """Targets (M, 3) m from standardised ones."""
+        """Targets (M, k), in their units, from standardised ones."""
         return np.asarray(scaled, dtype=np.float64) * self.target_std_ + self.target_mean_
 
 

@@ -29,7 +29,8 @@ from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
 
-GROUP = ["scenario_id", "protocol", "family", "grade", "split", "leaky", "duration_s"]
+GROUP = ["scenario_id", "protocol", "family", "grade", "unmodelled", "split", "leaky",
+         "duration_s"]  # fmt: skip
 TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
 # Trainer records of learned methods (Estimate.info): the paper's Table 5 "CPU utilization",
 # measured.
@@ -45,6 +46,7 @@ BOOTSTRAP_RESAMPLES = 2000
 FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
 PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
+CONSTRAINED_METHOD = "ekf-nhc"  # the motion-constrained bar of ground vehicles
 OUTAGE_RANK_METRIC = "end_h"
 FAILED = ("failed", "missing", "stale")  # statuses that unrank a method; "skipped" does not
 
@@ -56,6 +58,7 @@ def _group_columns(spec):
         "protocol": sc.protocol,
         "family": sc.family,
         "grade": sc.grade,
+        "unmodelled": "+".join(sc.unmodelled) or "none",
         "split": sc.reading,
         "leaky": sc.leaky,
         "duration_s": sc.duration_s,
@@ -286,7 +289,7 @@ def outage_leaderboard(runs, outages, lengths):
                     skip_reason=next(iter(all_rows.error[all_rows.status == "skipped"]), ""),
                 )  # fmt: skip
                 row.update({f"{m}_median": series(method, m).median() for m in OUTAGE_METRICS})
-                lo = hi = win = p = p_floor = np.nan
+                lo = hi = win = p = p_nhc = p_floor = np.nan
                 n_below = n_floor = 0
                 if len(mine):
                     gen = np.random.default_rng(zlib.crc32(f"{sid}/{length:g}/{method}".encode()))
@@ -297,6 +300,9 @@ def outage_leaderboard(runs, outages, lengths):
                     if method != BASELINE_METHOD and len(ekf):
                         win = _paired(mine, ekf)[0]
                         p = _paired(_seed_means(mine), _seed_means(ekf))[1]
+                    nhc = series(CONSTRAINED_METHOD)
+                    if method != CONSTRAINED_METHOD and len(nhc):
+                        p_nhc = _paired(_seed_means(mine), _seed_means(nhc))[1]
                     if method != FLOOR_METHOD and len(floor):
                         shared = mine.index.intersection(floor.index)
                         n_floor = len(shared)
@@ -307,12 +313,15 @@ def outage_leaderboard(runs, outages, lengths):
                     win_rate_vs_ekf=win,
                     p_value_vs_ekf=p,
                     improvement_vs_ekf_pct=_improvement(mine, series(BASELINE_METHOD)),
+                    improvement_vs_ekf_nhc_pct=_improvement(mine, series(CONSTRAINED_METHOD)),
+                    p_value_vs_ekf_nhc=p_nhc,
                     improvement_vs_raw_pct=_improvement(mine, series(PURE_INS_METHOD)),
                     below_floor=n_below,
                     floor_pairs=n_floor,
                     below_floor_p=p_floor,
                     causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
+                    train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
                     params=int(all_rows.n_params.max()),
                 )  # fmt: skip
                 rows.append(row)
@@ -371,11 +380,12 @@ def format_board(board):
         blocks = group.groupby("outage_s", sort=True) if outage else [(None, group)]
         for length, block in blocks:
             what = f"{length:g} s outages in " if outage else ""
-            lines.append(f"\n{what}{first.family}/{first.grade}/{first.split}, "
+            where = f"{first.family}/{first.grade}{unmodelled_tag(first)}/{first.split}"
+            lines.append(f"\n{what}{where}, "
                          f"{first.duration_s:g} s{tag}")  # fmt: skip
             metric = "end_h" if outage else "rmse_3d"
             bar = "vs ekf %" if outage else "vs raw %"
-            lines.append(f"  {'rank':>4}  {'method':<18}{metric + ' median [95% CI] (m)':>38}"
+            lines.append(f"  {'rank':>4}  {'method':<22}{metric + ' median [95% CI] (m)':>38}"
                          f"{bar:>10}{'win vs ekf':>11}  flags")  # fmt: skip
             for _, r in block.iterrows():
                 lines.append(_board_line(r, metric, "improvement_vs_ekf_pct" if outage
@@ -397,8 +407,14 @@ def _board_line(r, metric, improvement):
     med, lo, hi = (r[f"{metric}_median"], r[f"{metric}_ci95_lo"], r[f"{metric}_ci95_hi"])
     ci = f"{med:.4g} [{lo:.4g}, {hi:.4g}]"
     win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
-    return (f"  {rank:>4}  {r.method:<18}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
+    return (f"  {rank:>4}  {r.method:<22}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
             f"{', '.join(flags)}")  # fmt: skip
+
+
+def unmodelled_tag(row):
+    """' + unmodelled errors' where a scenario group has them on, else nothing."""
+    on = row.get("unmodelled", "none")
+    return "" if pd.isna(on) or on == "none" else f" + unmodelled ({on.replace('+', ', ')})"
 
 
 def below_floor_flag(row):

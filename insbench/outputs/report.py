@@ -26,7 +26,7 @@ from ..learned.architectures import ARCHITECTURES
 from ..protocol.metrics import rmse_3d
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
-from .leaderboard import below_floor_flag
+from .leaderboard import below_floor_flag, unmodelled_tag
 from .style import REFERENCE_COLOR, at_scored, drawing_order, drawn_estimates, method_style
 
 CONVNETS = tuple(f"convnet-{depth}" for depth in ARCHITECTURES)
@@ -324,6 +324,57 @@ def depth_figure(board):
     return fig
 
 
+LEARNED_FAMILIES = {"-ekf": "learned velocity in the EKF", "-coast": "learned coasting error"}
+DEPTH_AXIS = ("ridge", *ARCHITECTURES)  # the linear control, then the Table 2 depths
+BARS = ("ekf", "ekf-nhc", "const-vel", "oracle")
+
+
+def outage_depth_figure(group):
+    """End-of-outage horizontal error (median, 95 % interval) against the regressor (ridge,
+    shallow, medium, deep) of each learned family, one panel per outage length, with the
+    bars (ekf, ekf-nhc, const-vel) and the oracle as horizontal lines. None without learned
+    rows."""
+    rows = group.set_index(["method", "outage_s"])
+    names = set(group.method)
+    families = {suffix: label for suffix, label in LEARNED_FAMILIES.items()
+                if any(_learned_name(d, suffix) in names for d in DEPTH_AXIS)}  # fmt: skip
+    if not families:
+        return None
+    lengths = sorted(group.outage_s.unique())
+    fig = _new_figure(3.6 * len(lengths) + 2.5, 4.2)
+    axes = np.atleast_1d(fig.subplots(1, len(lengths), squeeze=False)[0])
+    x = np.arange(len(DEPTH_AXIS))
+    for ax, length in zip(axes, lengths, strict=True):
+        for k, (suffix, label) in enumerate(families.items()):
+            cells = [rows.loc[(_learned_name(d, suffix), length)]
+                     if (_learned_name(d, suffix), length) in rows.index else None
+                     for d in DEPTH_AXIS]  # fmt: skip
+            med = np.array([np.nan if c is None else c.end_h_median for c in cells])
+            lo = np.array([np.nan if c is None else c.end_h_ci95_lo for c in cells])
+            hi = np.array([np.nan if c is None else c.end_h_ci95_hi for c in cells])
+            shift = 0.08 * (k - 0.5 * (len(families) - 1))
+            ax.errorbar(x + shift, med, yerr=[med - lo, hi - med], marker="o", capsize=3,
+                        label=label, color=("#1f77b4", "#9467bd")[k % 2])  # fmt: skip
+        for m in BARS:
+            if (m, length) in rows.index and np.isfinite(rows.loc[(m, length)].end_h_median):
+                color, style = method_style(m)
+                ax.axhline(rows.loc[(m, length)].end_h_median, color=color, linestyle=style,
+                           label=m)  # fmt: skip
+        ax.set_xticks(x, DEPTH_AXIS)
+        ax.set_yscale("log")
+        ax.set_title(f"{length:g} s outages")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("end-of-outage horizontal error, median (m)")
+    handles, labels = axes[-1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right center", fontsize="small")
+    fig.suptitle("learned methods by regressor depth (median and 95 % interval over seeds)")
+    return fig
+
+
+def _learned_name(depth, suffix):
+    return f"ridge{suffix}" if depth == "ridge" else f"convnet-{depth}{suffix}"
+
+
 def _seeds(n):
     return f"{n} seed" if n == 1 else f"{n} seeds"
 
@@ -514,7 +565,8 @@ def _scenario_section(out_dir, sid, group, runs):
     """Markdown of one scenario group; writes its figures."""
     first = group.iloc[0]
     leaky = bool(first.leaky)
-    head = f"## {first.family} / {first.grade} / {first.split}, {first.duration_s:g} s"
+    head = (f"## {first.family} / {first.grade}{unmodelled_tag(first)} / {first.split}, "
+            f"{first.duration_s:g} s")  # fmt: skip
     parts = [head + (" - LEAKY split, not ranked" if leaky else ""), f"Scenario `{sid}`."]
     parts += ["### Leaderboard", leaderboard_table(group)]
     consistency = consistency_lines(group)
@@ -541,11 +593,12 @@ def outage_table(group):
     """The markdown leaderboard of one outage length (rows as in leaderboard.csv)."""
     header = ["rank", "method", "end horizontal median [95 % CI] (m)", "max horiz. (m)",
               "RMS horiz. (m)", "end 3-D (m)", "drift % of distance", "vs ekf %",
-              "vs pure INS %", "win vs ekf", "p vs ekf", "NEES", "outages", "flags"]  # fmt: skip
+              "vs ekf-nhc %", "vs pure INS %", "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES",
+              "outages", "training (s)", "flags"]  # fmt: skip
     rows = []
     for r in group.itertuples():
         if r.n_skipped == r.n_runs:
-            rows.append(["", f"`{r.method}`", *["-"] * 11, f"skipped: {r.skip_reason}"])
+            rows.append(["", f"`{r.method}`", *["-"] * 14, f"skipped: {r.skip_reason}"])
             continue
         rows.append([
             _fmt(r.rank, ".0f"),
@@ -556,11 +609,14 @@ def outage_table(group):
             _fmt_m(r.end_3d_median),
             _fmt(r.drift_pct_median, ".2g"),
             _fmt(r.improvement_vs_ekf_pct, ".0f"),
+            _fmt(r.improvement_vs_ekf_nhc_pct, ".0f"),
             _fmt(r.improvement_vs_raw_pct, ".0f"),
             _fmt(r.win_rate_vs_ekf, ".2f"),
             _fmt(r.p_value_vs_ekf, ".2g"),
+            _fmt(r.p_value_vs_ekf_nhc, ".2g"),
             _fmt(r.nees_mean_median, ".3g"),
             f"{int(r.n_outages)}",
+            _fmt(r.train_s_median, ".0f"),
             _flags(r),
         ])  # fmt: skip
     return _md_table(header, rows)
@@ -586,7 +642,8 @@ def literature_table(group):
 def _outage_section(out_dir, sid, group, runs):
     """Markdown of one outage-protocol scenario group; writes its figure."""
     first = group.iloc[0]
-    head = (f"## outages: {first.family} / {first.grade} / {first.split} training, "
+    grade = f"{first.grade}{unmodelled_tag(first)}"
+    head = (f"## outages: {first.family} / {grade} / {first.split} training, "
             f"{first.duration_s:g} s runs")  # fmt: skip
     parts = [head + (" - LEAKY training reading, not ranked" if first.leaky else ""),
              f"Scenario `{sid}`."]  # fmt: skip
@@ -600,6 +657,12 @@ def _outage_section(out_dir, sid, group, runs):
         _save(outage_error_figure(tracks, lengths), out_dir / rel)
         caption = f"Error inside the outages over {_seeds(len(tracks))}"
         parts += ["### Figures", f"![{caption}]({rel.as_posix()})\n\n*{caption}.*"]
+        depth = outage_depth_figure(group)
+        if depth is not None:
+            rel = Path("figures") / f"{sid}__outage_depth.png"
+            _save(depth, out_dir / rel)
+            caption = "End-of-outage error against the regressor's depth, beside the bars"
+            parts.append(f"![{caption}]({rel.as_posix()})\n\n*{caption}.*")
     else:
         parts.append(f"No positions under `tracks/{sid}/`: figures skipped.")
     return "\n\n".join(parts)
@@ -625,6 +688,10 @@ def _header(out_dir, manifest):
         f"- this invocation: {ex['jobs_run']} runs computed, {ex['jobs_skipped']} reused, "
         f"{len(ex['failed'])} method results failed, {tm['wall_s']:.1f} s wall",
     ]
+    models = ex.get("models") or {}
+    if any(models.values()):
+        lines.append(f"- cross-trained models: {models['trained']} trained, {models['reused']} "
+                     "reused from `models/`")  # fmt: skip
     return "\n".join(line for line in lines if line)
 
 

@@ -25,6 +25,15 @@ _STYLES = {
     "convnet-shallow": ("blue", "-"),
     "convnet-medium": ("green", "-"),
     "convnet-deep": ("magenta", "-"),
+    # The outage protocol's learned families: the depths' colours, a line style per family.
+    "ridge-ekf": ("#a6761d", "-"),
+    "convnet-shallow-ekf": ("blue", "--"),
+    "convnet-medium-ekf": ("green", "--"),
+    "convnet-deep-ekf": ("magenta", "--"),
+    "ridge-coast": ("#a6761d", ":"),
+    "convnet-shallow-coast": ("blue", ":"),
+    "convnet-medium-coast": ("green", ":"),
+    "convnet-deep-coast": ("magenta", ":"),
 }
 _NEUTRAL = (("#6b6b47", "-."), ("#7a5c58", ":"), ("#4f5d6b", "--"), ("#9c8f7a", "-"))
 

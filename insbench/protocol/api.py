@@ -41,6 +41,17 @@ def outage_index(t, outages):
     return np.searchsorted(np.asarray(outages)[:, 1], np.asarray(t) - 1e-9)
 
 
+def in_outage(t, outages):
+    """Mask of the times t (N,) inside an outage (start, end]."""
+    t = np.asarray(t, dtype=float)
+    outages = np.asarray(outages, dtype=float).reshape(-1, 2)
+    k = outage_index(t, outages)  # the first outage ending at or after t
+    inside = np.zeros(len(t), dtype=bool)
+    ok = k < len(outages)
+    inside[ok] = t[ok] > outages[k[ok], 0] + 1e-9
+    return inside
+
+
 @dataclass(frozen=True)
 class Privileged:
     """What a reference method may read that no honest method can: the true state at the

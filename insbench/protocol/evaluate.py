@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sim.seeding import rng
+from ..sim.seeding import rng, training_root
 from .api import NotApplicable
 from .metrics import rmse_3d, score, score_outages
 from .registry import make_method
@@ -44,7 +44,7 @@ def model_seed(root):
     return int(rng(root, "model_init").integers(2**31 - 1))
 
 
-def evaluate(run, methods, n_threads=1, params=None):
+def evaluate(run, methods, n_threads=1, params=None, models=None):
     """Fit and score each named method on run.
 
     Parameters
@@ -56,6 +56,10 @@ def evaluate(run, methods, n_threads=1, params=None):
         Threads a learned method may use.
     params : dict, optional
         Per-method constructor parameters, {name: {param: value}}.
+    models : insbench.store.models.ModelStore, optional
+        Where cross-trained models are kept: a learned method of the outage protocol's cross
+        reading loads its model from there, or trains and stores it (``timing["model"]`` says
+        which). Its seed then comes from the training seeds, not the scored run's.
 
     Returns
     -------
@@ -71,8 +75,16 @@ def evaluate(run, methods, n_threads=1, params=None):
     # the leaderboard compares with pure INS per outage instead.
     raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - truth)
     distance = run.outage_distance() if outage else None
-    seed = model_seed(run.root)
+    cross = outage and run.scenario.train == "cross"
+    # A cross-trained model must not depend on the scored seed: its seed is the training set's.
+    seed = model_seed(training_root(0, run.salt) if cross else run.root)
     episodes = {}  # read-only, so one set serves every method of its kind
+
+    def episodes_of(reference, training):
+        if (reference, training) not in episodes:
+            episodes[reference, training] = run.episodes(reference=reference, training=training)
+        return episodes[reference, training]
+
     results = {}
     for name in methods:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -80,11 +92,17 @@ def evaluate(run, methods, n_threads=1, params=None):
             method = make_method(
                 name, random_state=seed, n_threads=n_threads, **params.get(name, {})
             )
-            kind = (bool(method.reference), bool(method.learns))
-            if kind not in episodes:
-                episodes[kind] = run.episodes(reference=kind[0], training=kind[1])
-            train, test = episodes[kind]
-            method.fit(train)
+            reference, learns = bool(method.reference), bool(method.learns)
+            timing = {}
+            if learns and cross and models is not None and hasattr(method, "model_state"):
+                test = episodes_of(reference, False)[1]
+                timing["model"] = models.fit_or_load(
+                    method, run.scenario, run.salt,
+                    lambda: method.fit(episodes_of(reference, True)[0]),  # noqa: B023 -- called now
+                )  # fmt: skip
+            else:
+                train, test = episodes_of(reference, learns)
+                method.fit(train)
             t1, c1 = time.perf_counter(), time.process_time()
             est = method.predict(test)
             t2, c2 = time.perf_counter(), time.process_time()
@@ -112,6 +130,7 @@ def evaluate(run, methods, n_threads=1, params=None):
                     "fit_cpu_s": c1 - c0,
                     "predict_s": t2 - t1,
                     "predict_cpu_s": c2 - c1,
+                    **timing,
                 },
                 int(method.n_params),
                 bool(method.reference),

@@ -24,7 +24,13 @@ import numpy as np
 
 from ..nav.strapdown import NavSolution, mechanize
 from ..sim.gnss import GnssFixes, make_fixes
-from ..sim.grades import check_terms, get_grade
+from ..sim.grades import (
+    GROUND_ONLY_TERMS,
+    SIDE_SLIP_DEG_PER_MPS2,
+    check_terms,
+    check_unmodelled,
+    get_grade,
+)
 from ..sim.imu import ImuData, corrupt, ideal_imu
 from ..sim.seeding import rng, root_seed, training_root
 from ..sim.trajectory import FAMILIES, Trajectory, make_trajectory
@@ -37,7 +43,7 @@ from ..validation import (
     require_range,
     run_memory_bytes,
 )
-from .api import Episode, Privileged, outage_index
+from .api import Episode, Privileged, in_outage, outage_index
 
 PROTOCOLS = ("paper", "outage")
 SPLITS = ("temporal", "interleaved")
@@ -57,8 +63,10 @@ PROTOCOL_FIELDS = {
 class Scenario:
     """What a run simulates; every field has the seed paper's value as its default (the
     outage fields the field's usual values), and the sensor errors are every term the grade's
-    datasheet defines (Table 3's, for the paper). ``train_fraction`` and ``split`` belong to
-    the paper protocol; ``convergence_s`` to ``n_train_runs`` to the outage protocol."""
+    datasheet defines (Table 3's, for the paper). ``unmodelled`` opts in to errors outside the
+    filters' model (``grades.UNMODELLED_TERMS``, or 'all'; none by default), read by both
+    protocols. ``train_fraction`` and ``split`` belong to the paper protocol;
+    ``convergence_s`` to ``n_train_runs`` to the outage protocol."""
 
     protocol: str = "paper"
     family: str = "paper"
@@ -71,6 +79,7 @@ class Scenario:
     gnss_sigma_h_m: float = 1.5
     gnss_sigma_v_m: float = 3.0
     terms: tuple | None = None  # None: every term the grade defines
+    unmodelled: tuple = ()  # unmodelled error terms, in UNMODELLED_TERMS order
     convergence_s: float = 300.0
     outage_s: tuple = (10.0, 30.0, 60.0, 120.0, 300.0)
     aided_gap_s: float = 120.0
@@ -93,6 +102,15 @@ class Scenario:
         require_range("gnss_sigma_h_m", self.gnss_sigma_h_m, 0.0, 1e3)
         require_range("gnss_sigma_v_m", self.gnss_sigma_v_m, 0.0, 1e3)
         object.__setattr__(self, "terms", check_terms(grade, self.terms))
+        object.__setattr__(self, "unmodelled", check_unmodelled(self.unmodelled))
+        vehicle = FAMILIES[self.family].vehicle
+        for term in self.unmodelled:
+            if term in GROUND_ONLY_TERMS and vehicle != "ground":
+                raise InputError(
+                    f"unmodelled = {term!r}: family {self.family!r} is not a ground vehicle "
+                    f"({vehicle}); {', '.join(GROUND_ONLY_TERMS)} model a vehicle on wheels "
+                    "(road vibration, tyre side slip) and apply to ground families only"
+                )
         require_memory(
             f"duration_s = {self.duration_s} at imu_rate_hz = {self.imu_rate_hz} "
             f"({self.n_samples:.3g} IMU samples)",
@@ -205,6 +223,9 @@ class Scenario:
     def to_dict(self):
         """The fields its protocol reads, as JSON-ready values (lists for tuples)."""
         other = {f for p, names in PROTOCOL_FIELDS.items() if p != self.protocol for f in names}
+        # Without unmodelled terms the field is left out, so the ids of results from before it
+        # existed stay unchanged.
+        other |= set() if self.unmodelled else {"unmodelled"}
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in other}
         return out | {k: list(v) for k, v in out.items() if isinstance(v, tuple)}
 
@@ -280,7 +301,7 @@ class Run:
                 return (), test
             if sc.train == "cross":
                 return training_runs(sc, self.salt), test
-            aided = ~_inside(self.traj.t, self.outages)
+            aided = ~in_outage(self.traj.t, self.outages)
             within = Episode(t[self.train_idx], self.ins, imu, fixes=aided_fixes,
                              reference_traj=self.traj.select(aided), **common)  # fmt: skip
             return (within,), test
@@ -333,24 +354,17 @@ def _known(run, leaky):
     )
 
 
-def _inside(t, outages):
-    """Mask of the times t (N,) inside an outage (start, end]."""
-    k = outage_index(t, outages)  # the first outage ending at or after t
-    inside = np.zeros(len(t), dtype=bool)
-    ok = k < len(outages)
-    inside[ok] = t[ok] > outages[k[ok], 0] + 1e-9
-    return inside
-
-
 def _simulate(scenario, root):
     """Trajectory, measured IMU, position epochs, fixes and free INS of one seed tree."""
     sc = scenario
     grade = get_grade(sc.grade)
+    slip = SIDE_SLIP_DEG_PER_MPS2 if "side_slip" in sc.unmodelled else 0.0
     # Table 3's warm-up: the IMU is powered and left still before the vehicle moves.
-    traj = make_trajectory(
-        sc.family, sc.duration_s, sc.imu_rate_hz, root, stationary_s=grade.warmup_s
-    )
-    meas = corrupt(ideal_imu(traj), grade, root, terms=sc.terms)
+    traj = make_trajectory(sc.family, sc.duration_s, sc.imu_rate_hz, root,
+                           stationary_s=grade.warmup_s, side_slip_deg_per_mps2=slip)  # fmt: skip
+    speed = np.linalg.norm(traj.vel_enu[1:], axis=1)  # at the IMU samples, traj.t[1:]
+    meas = corrupt(ideal_imu(traj), grade, root, terms=sc.terms, unmodelled=sc.unmodelled,
+                   speed_mps=speed)  # fmt: skip
     epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     nav = mechanize(meas, traj.initial_state(), traj.origin_lla)
     fixes = make_fixes(traj.t[epochs], traj.enu[epochs], root, sc.gnss_sigma_h_m, sc.gnss_sigma_v_m)
@@ -369,7 +383,7 @@ def build_run(scenario, seed, salt=None):
     traj, meas, epochs, fixes, ins = _simulate(sc, root)
     if sc.protocol == "outage":
         outages = sc.outage_intervals(root)
-        scored = _inside(traj.t[epochs], outages)
+        scored = in_outage(traj.t[epochs], outages)
         train_idx, test_idx = np.flatnonzero(~scored), np.flatnonzero(scored)
         fixes = replace(fixes, available=fixes.available & ~scored)
     else:

@@ -3,6 +3,11 @@
 A grade is what a user knows of an IMU: its datasheet (or the seed paper's Table 3). Datasheet
 units (deg/h, ug, deg/s/rtHz, %) are converted to SI in ``_grade`` and nowhere else; the
 error model (insbench.sim.imu) draws one unit's constants from these magnitudes.
+
+The errors the filters do not model (``UNMODELLED_TERMS``: temperature, g-sensitivity,
+scale-factor nonlinearity, vibration, side slip) have their own table, ``UNMODELLED``, converted
+in ``_unmodelled``; they are kept out of ``Grade`` (its ``terms``, ``active``), because the
+grade is what a method is told and a filter's datasheet model does not hold them.
 """
 
 from dataclasses import dataclass, replace
@@ -18,6 +23,10 @@ HOUR = 3600.0
 PAPER_TERMS = ("scale_factor", "bias", "noise")
 EXTRA_TERMS = ("bias_instability", "rate_random_walk", "misalignment", "quantization")
 TERMS = PAPER_TERMS + EXTRA_TERMS
+# Opt-in errors outside the filters' model (Scenario.unmodelled), in canonical order.
+UNMODELLED_TERMS = ("temperature", "g_sensitivity", "sf_nonlinearity", "vibration", "side_slip")
+# Terms of a vehicle on wheels: road vibration, and a car's side slip in turns.
+GROUND_ONLY_TERMS = ("vibration", "side_slip")
 # The SensorSpec field that holds each term's magnitude.
 TERM_FIELD = {
     "scale_factor": "scale_factor",
@@ -215,6 +224,163 @@ def get_grade(grade):
     if isinstance(grade, Grade):
         return grade
     return GRADES[require_choice("grade", grade, tuple(GRADES))]
+
+
+@dataclass(frozen=True)
+class UnmodelledSpec:
+    """Magnitudes of the unmodelled errors of one grade, SI units (insbench.sim.imu has the
+    equations): temperature coefficients per axis (random sign), the standard deviation of
+    each element of the gyro g-sensitivity matrix, the quadratic nonlinearity coefficient per
+    axis (random sign), and the vibration RMS per axis at standstill and added per
+    ``VIBRATION_REF_SPEED_MPS`` of speed."""
+
+    gyro_bias_tempco: float  # rad/s per degC
+    accel_bias_tempco: float  # m/s^2 per degC
+    gyro_sf_tempco: float  # fraction per degC
+    accel_sf_tempco: float  # fraction per degC
+    gyro_g_sensitivity: float  # rad/s per m/s^2
+    gyro_sf_nonlinearity: float  # k2, 1/(rad/s)
+    accel_sf_nonlinearity: float  # k2, 1/(m/s^2)
+    gyro_vibration_idle: float  # rad/s RMS
+    gyro_vibration_speed: float  # rad/s RMS added at VIBRATION_REF_SPEED_MPS
+    accel_vibration_idle: float  # m/s^2 RMS
+    accel_vibration_speed: float  # m/s^2 RMS added at VIBRATION_REF_SPEED_MPS
+    source: str
+
+
+# The run's environment, the same for every grade (its values: docs/conventions.md).
+REFERENCE_TEMPERATURE_C = 25.0  # where a datasheet's bias and scale factor hold
+AMBIENT_C = (5.0, 35.0)  # uniform range of the temperature at power-on
+WARMUP_RISE_C = (8.0, 20.0)  # uniform range of the self-heating rise after power-on
+WARMUP_TAU_S = (300.0, 900.0)  # uniform range of its exponential time constant
+WANDER_C = 0.5  # standard deviation of the slow Gauss-Markov wander of the temperature
+WANDER_CORR_S = 600.0  # its correlation time
+VIBRATION_BAND_HZ = (5.0, 30.0)  # pass band of the road vibration (engine, wheels, body modes)
+VIBRATION_REF_SPEED_MPS = 20.0
+# Body yaw leads the velocity heading by this much per m/s^2 of lateral acceleration.
+SIDE_SLIP_DEG_PER_MPS2 = 0.4
+
+
+def _unmodelled(
+    source,
+    *,
+    gyro_bias_tc_deg_h_c,
+    accel_bias_tc_ug_c,
+    gyro_sf_tc_ppm_c,
+    accel_sf_tc_ppm_c,
+    gyro_g_sens_deg_h_g,
+    gyro_nonlin_pct_fs,
+    gyro_fs_deg_s,
+    accel_nonlin_pct_fs,
+    accel_fs_g,
+    gyro_vibration_deg_s=(0.05, 0.3),
+    accel_vibration_mps2=(0.05, 0.5),
+):
+    """An UnmodelledSpec from datasheet units; the one place they are converted to SI.
+
+    The nonlinearity is a datasheet's: the largest deviation from the best straight line over
+    the full scale +-FS, as a fraction of FS. Of y = k2 x^2 on [-FS, FS] the best straight line
+    in that (minimax) sense is flat, y = k2 FS^2 / 2 (y is even, so the slope is 0; the offset
+    halves the range [0, k2 FS^2]), and the deviation is k2 FS^2 / 2. Setting it equal to
+    nonlin * FS gives k2 = 2 nonlin / FS, per unit of x (1/(rad/s) for gyros, 1/(m/s^2) for
+    accelerometers).
+    """
+    ug = 1e-6 * G0
+    gyro_fs, accel_fs = gyro_fs_deg_s * DEG, accel_fs_g * G0
+    return UnmodelledSpec(
+        gyro_bias_tempco=gyro_bias_tc_deg_h_c * DEG / HOUR,
+        accel_bias_tempco=accel_bias_tc_ug_c * ug,
+        gyro_sf_tempco=gyro_sf_tc_ppm_c * 1e-6,
+        accel_sf_tempco=accel_sf_tc_ppm_c * 1e-6,
+        gyro_g_sensitivity=gyro_g_sens_deg_h_g * DEG / HOUR / G0,
+        gyro_sf_nonlinearity=2.0 * gyro_nonlin_pct_fs / 100.0 / gyro_fs,
+        accel_sf_nonlinearity=2.0 * accel_nonlin_pct_fs / 100.0 / accel_fs,
+        gyro_vibration_idle=gyro_vibration_deg_s[0] * DEG,
+        gyro_vibration_speed=gyro_vibration_deg_s[1] * DEG,
+        accel_vibration_idle=accel_vibration_mps2[0],
+        accel_vibration_speed=accel_vibration_mps2[1],
+        source=source,
+    )
+
+
+# Class values of the datasheets named (typical figures, not one part's guaranteed limits);
+# the vibration is the vehicle's, not the sensor's, so it is the same for every grade.
+# Sources and reasoning: docs/conventions.md, "Unmodelled sensor errors".
+_CONSUMER_UNMODELLED = _unmodelled(
+    "Consumer MEMS class (TDK ICM-42688, Bosch BMI088 datasheets: ZRO and offset drift over "
+    "temperature, sensitivity tempco, g-sensitivity, nonlinearity at +-2000 deg/s, +-8 g)",
+    gyro_bias_tc_deg_h_c=18.0,
+    accel_bias_tc_ug_c=150.0,
+    gyro_sf_tc_ppm_c=100.0,
+    accel_sf_tc_ppm_c=100.0,
+    gyro_g_sens_deg_h_g=360.0,
+    gyro_nonlin_pct_fs=0.1,
+    gyro_fs_deg_s=2000.0,
+    accel_nonlin_pct_fs=0.5,
+    accel_fs_g=8.0,
+)
+UNMODELLED = {
+    # Table 3 gives none of these; its unit (5 % scale factor, 100 deg/h bias) is consumer MEMS.
+    "paper": replace(_CONSUMER_UNMODELLED, source="Consumer MEMS values (Table 3 gives none)"),
+    "paper-hr": replace(_CONSUMER_UNMODELLED, source="Consumer MEMS values (Table 3 gives none)"),
+    "consumer": _CONSUMER_UNMODELLED,
+    "industrial": _unmodelled(
+        "Industrial MEMS class (Analog Devices ADIS16465 datasheet: bias and sensitivity "
+        "temperature coefficients, linear-acceleration effect, nonlinearity at +-125 deg/s, "
+        "+-8 g)",
+        gyro_bias_tc_deg_h_c=5.0,
+        accel_bias_tc_ug_c=10.0,
+        gyro_sf_tc_ppm_c=10.0,
+        accel_sf_tc_ppm_c=10.0,
+        gyro_g_sens_deg_h_g=7.0,
+        gyro_nonlin_pct_fs=0.1,
+        gyro_fs_deg_s=125.0,
+        accel_nonlin_pct_fs=0.1,
+        accel_fs_g=8.0,
+    ),
+    "tactical": _unmodelled(
+        "Tactical IMU class (Honeywell HG1700 / HG4930 class: residuals after the unit's own "
+        "temperature compensation, 150 ppm gyro and 500 ppm accel scale-factor linearity at "
+        "+-1000 deg/s, +-50 g)",
+        gyro_bias_tc_deg_h_c=0.05,
+        accel_bias_tc_ug_c=2.0,
+        gyro_sf_tc_ppm_c=1.0,
+        accel_sf_tc_ppm_c=2.0,
+        gyro_g_sens_deg_h_g=0.5,
+        gyro_nonlin_pct_fs=0.015,
+        gyro_fs_deg_s=1000.0,
+        accel_nonlin_pct_fs=0.05,
+        accel_fs_g=50.0,
+    ),
+}
+
+
+def unmodelled_spec(grade):
+    """The unmodelled-error magnitudes of a grade (a custom Grade: those of its name)."""
+    if grade.name not in UNMODELLED:
+        raise InputError(
+            f"grade = {grade.name!r}: no unmodelled-error magnitudes; grades with them are "
+            f"{', '.join(map(repr, UNMODELLED))}"
+        )
+    return UNMODELLED[grade.name]
+
+
+def check_unmodelled(unmodelled):
+    """The unmodelled terms as a tuple in ``UNMODELLED_TERMS`` order: each known, none twice;
+    the string 'all' means every term."""
+    if isinstance(unmodelled, str):
+        if unmodelled != "all":
+            raise InputError(
+                f"unmodelled = {unmodelled!r}: must be a list of terms or 'all'; allowed terms "
+                f"are {', '.join(map(repr, UNMODELLED_TERMS))}"
+            )
+        return UNMODELLED_TERMS
+    unmodelled = tuple(unmodelled)
+    for term in unmodelled:
+        require_choice("unmodelled", term, UNMODELLED_TERMS)
+    if len(set(unmodelled)) != len(unmodelled):
+        raise InputError(f"unmodelled = {list(unmodelled)!r}: lists a term twice")
+    return tuple(term for term in UNMODELLED_TERMS if term in unmodelled)
 
 
 def check_terms(grade, terms=None):

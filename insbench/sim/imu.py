@@ -1,4 +1,5 @@
-"""IMU data and the error model of the seed paper's eqs. (5)-(6).
+"""IMU data and the error model: the seed paper's eqs. (5)-(6) and, opt in, the errors the
+filters do not model.
 
 ``ideal_imu`` gives the error-free measurements of a trajectory; ``corrupt`` applies
 
@@ -8,17 +9,59 @@ per sensor triad, where SF and b are the paper's scale factor and bias, eta the 
 density N at sample rate f, M the misalignment, b_GM the Gauss-Markov bias instability, b_RW
 the random-walk bias, and the output is quantized. The magnitudes come from a grade
 (insbench.sim.grades); by default every term the grade's datasheet defines is simulated.
+
+The unmodelled terms (``unmodelled``, opt in; magnitudes in ``grades.UNMODELLED``) extend it to
+
+    x        = true + v(t)
+    measured = (I + diag(SF + k_SF (T - T_ref)) + M) x + k2 * x^2 + b + k_b (T - T_ref)
+               + [gyros only] G_g f + b_GM(t) + b_RW(t) + eta,        then quantization,
+
+with * and ^2 per axis (IEEE Std 952-1997 and 1293-2018 model equations; Groves 2013, sec. 4.4):
+
+- temperature: T(t) = T_0 + dT (1 - exp(-t / tau)) + w(t), the sensor's temperature, which the
+  IMU reports (``ImuData.temperature``): ambient T_0, self-heating rise dT with time constant
+  tau from power-on, w a slow Gauss-Markov wander; T_ref = 25 degC is where the datasheet's
+  bias and scale factor hold. k_b and k_SF, the bias and scale-factor temperature
+  coefficients, are the table's magnitude per axis with a random sign.
+- g_sensitivity: G_g (3, 3), rad/s per m/s^2, each element ~ N(0, sigma_g): a gyro bias
+  proportional to the specific force f the gyros feel (the accelerometers' x).
+- sf_nonlinearity: k2 per axis, 2 nonlin / FS with a random sign (``grades._unmodelled``
+  derives it from the datasheet's % of full scale).
+- vibration (ground vehicles): v(t), band-limited (5-30 Hz) zero-mean random angular rate and
+  specific force whose RMS grows with speed. It enters as motion, before the sensor's
+  response, so the nonlinearity rectifies it into a bias, k2 E[v^2] (vibration rectification)
+  and G_g turns it into gyro noise.
+- side_slip (ground vehicles) is a property of the trajectory, not of the sensor
+  (``make_trajectory(side_slip_deg_per_mps2=...)``).
 """
 
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.signal import lfilter
+from scipy.signal import butter, lfilter, sosfilt
 
 from ..nav.strapdown import inverse_kernel
-from ..validation import read_only, require_array, require_positive
-from .grades import check_terms, get_grade
+from ..validation import InputError, read_only, require_array, require_positive
+from .grades import (
+    AMBIENT_C,
+    REFERENCE_TEMPERATURE_C,
+    VIBRATION_BAND_HZ,
+    VIBRATION_REF_SPEED_MPS,
+    WANDER_C,
+    WANDER_CORR_S,
+    WARMUP_RISE_C,
+    WARMUP_TAU_S,
+    check_terms,
+    check_unmodelled,
+    get_grade,
+    unmodelled_spec,
+)
 from .seeding import rng
+
+# The unmodelled terms of the sensor; side_slip belongs to the trajectory.
+SENSOR_UNMODELLED = ("temperature", "g_sensitivity", "sf_nonlinearity", "vibration")
+_MAX_ITERATIONS = 50  # of the nonlinearity's inversion; it converges in under 10
+_EPS = np.finfo(float).eps
 
 
 @dataclass(frozen=True)
@@ -50,7 +93,8 @@ class BiasDrift:
 @dataclass(frozen=True)
 class ImuErrors:
     """The errors drawn for one IMU (SI units; zero where a term is off): the constants and,
-    where a bias-instability or rate-random-walk term is on, the realised bias drift."""
+    where a bias-instability or rate-random-walk term is on, the realised bias drift; then the
+    unmodelled terms that are on (None where off) and the realised vibration."""
 
     grade: str
     terms: tuple
@@ -62,6 +106,18 @@ class ImuErrors:
     accel_misalignment: np.ndarray  # (3, 3) rad, zero diagonal
     gyro_drift: BiasDrift | None = None  # rad/s
     accel_drift: BiasDrift | None = None  # m/s^2
+    unmodelled: tuple = ()  # the sensor's unmodelled terms that are on
+    reference_temperature_c: float | None = None  # T_ref, degC
+    gyro_bias_tempco: np.ndarray | None = None  # (3,) rad/s per degC
+    accel_bias_tempco: np.ndarray | None = None  # (3,) m/s^2 per degC
+    gyro_sf_tempco: np.ndarray | None = None  # (3,) fraction per degC
+    accel_sf_tempco: np.ndarray | None = None  # (3,) fraction per degC
+    gyro_g_sensitivity: np.ndarray | None = None  # (3, 3) rad/s per m/s^2
+    gyro_sf_nonlinearity: np.ndarray | None = None  # (3,) k2, 1/(rad/s)
+    accel_sf_nonlinearity: np.ndarray | None = None  # (3,) k2, 1/(m/s^2)
+    vibration_t: np.ndarray | None = None  # (N,) s, the sample times of the vibration
+    gyro_vibration: np.ndarray | None = None  # (N, 3) rad/s
+    accel_vibration: np.ndarray | None = None  # (N, 3) m/s^2
 
 
 @dataclass(frozen=True)
@@ -70,7 +126,8 @@ class ImuData:
 
     Sample k is the mean over (t[k] - 1/rate_hz, t[k]]: ``gyro`` the angular rate omega_ib^b,
     rad/s, ``accel`` the specific force f^b, m/s^2. ``errors`` holds the constants ``corrupt``
-    drew (None for ideal data).
+    drew (None for ideal data). ``temperature`` (N,), degC, is the sensor temperature the IMU
+    reports with each sample (None unless the unmodelled temperature term is simulated).
     """
 
     t: np.ndarray
@@ -78,6 +135,7 @@ class ImuData:
     accel: np.ndarray
     rate_hz: float
     errors: ImuErrors | None = field(default=None, compare=False)
+    temperature: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "rate_hz", require_positive("rate_hz", self.rate_hz))
@@ -86,6 +144,9 @@ class ImuData:
         for name in ("gyro", "accel"):
             arr = require_array(f"ImuData.{name}", getattr(self, name), (len(t), 3))
             object.__setattr__(self, name, read_only(arr))
+        if self.temperature is not None:
+            arr = require_array("ImuData.temperature", self.temperature, (len(t),))
+            object.__setattr__(self, "temperature", read_only(arr))
 
     def __len__(self):
         return len(self.t)
@@ -94,7 +155,9 @@ class ImuData:
         """The samples of the intervals inside (t_start, t_end], with the same errors."""
         dt = 1.0 / self.rate_hz
         keep = (self.t - dt >= t_start - 1e-9 * dt) & (self.t <= t_end + 1e-9 * dt)
-        return replace(self, t=self.t[keep], gyro=self.gyro[keep], accel=self.accel[keep])
+        temperature = None if self.temperature is None else self.temperature[keep]
+        return replace(self, t=self.t[keep], gyro=self.gyro[keep], accel=self.accel[keep],
+                       temperature=temperature)  # fmt: skip
 
 
 def ideal_imu(traj):
@@ -120,25 +183,103 @@ def _misalignment(gen, sigma):
     return m
 
 
-def _gauss_markov(gen, n, spec, dt):
-    """First-order Gauss-Markov bias, stationary from the first sample (3 axes)."""
-    phi = np.exp(-dt / spec.bias_corr_time_s)
-    drive = gen.normal(0.0, spec.bias_instability * np.sqrt(1.0 - phi * phi), size=(n, 3))
-    drive[0] = gen.normal(0.0, spec.bias_instability, size=3)
+def _gauss_markov(gen, shape, sigma, tau_s, dt):
+    """First-order Gauss-Markov process of shape (n, ...) along its first axis, of stationary
+    standard deviation sigma and correlation time tau_s, stationary from the first sample."""
+    phi = np.exp(-dt / tau_s)
+    drive = gen.normal(0.0, sigma * np.sqrt(1.0 - phi * phi), size=shape)
+    drive[0] = gen.normal(0.0, sigma, size=shape[1:])
     return lfilter([1.0], [1.0, -phi], drive, axis=0)
 
 
-def _triad(t, true, spec, sf, bias, mis, terms, gen, dt):
-    """Measured samples of one triad and its realised bias drift (None without drift terms)."""
+def _vibration(gen, speed, idle, per_speed, rate_hz):
+    """Road vibration (N, 3) as the IMU samples it, of RMS per axis idle + per_speed * speed /
+    VIBRATION_REF_SPEED_MPS at each sample's speed (N,), m/s.
+
+    White noise through a band-pass of VIBRATION_BAND_HZ (2nd-order Butterworth) at an internal
+    rate of at least 4x its upper edge, scaled to unit RMS, then the mean of the internal
+    samples in each sample interval: a sample is an interval mean, so the upper band is
+    attenuated in the samples (at 100 Hz, 30 Hz keeps 89 % of its amplitude in this two-point
+    mean, 86 % in the exact one); the RMS is the vibration's, before that mean.
+    """
+    n = len(speed)
+    sub = max(1, int(np.ceil(4.0 * VIBRATION_BAND_HZ[1] / rate_hz)))
+    fs = sub * rate_hz
+    sos = butter(2, VIBRATION_BAND_HZ, btype="bandpass", fs=fs, output="sos")
+    # Unit RMS: the energy of the impulse response, which has decayed long before 10 s.
+    impulse = np.zeros(int(10.0 * fs))
+    impulse[0] = 1.0
+    gain = np.sqrt(np.sum(sosfilt(sos, impulse) ** 2))
+    burn = int(np.ceil(2.0 * fs))  # dropped: the filter forgets its zero initial state
+    unit = sosfilt(sos, gen.normal(size=(burn + n * sub, 3)), axis=0)[burn:] / gain
+    rms = idle + per_speed * speed / VIBRATION_REF_SPEED_MPS
+    return unit.reshape(n, sub, 3).mean(axis=1) * rms[:, None]
+
+
+def _draw_unmodelled(imu, grade, seed, unmodelled, speed_mps):
+    """The temperature (N,) or None, and the ImuErrors fields of the unmodelled terms that are
+    on, from the run's 'unmodelled' stream."""
+    spec = unmodelled_spec(grade)
+    gen = rng(seed, "unmodelled")
+    n, dt = len(imu), 1.0 / imu.rate_hz
+    # Every constant, then the temperature wander, is drawn whatever the terms (the vibration,
+    # the only other series, last), so turning a term on leaves the others' draws unchanged.
+    ambient, rise, tau = (gen.uniform(*r) for r in (AMBIENT_C, WARMUP_RISE_C, WARMUP_TAU_S))
+    tempco = {name: _signed(gen, getattr(spec, name)) for name in (
+        "gyro_bias_tempco", "accel_bias_tempco", "gyro_sf_tempco", "accel_sf_tempco")}  # fmt: skip
+    g_sensitivity = gen.normal(0.0, spec.gyro_g_sensitivity, size=(3, 3))
+    nonlinearity = {name: _signed(gen, getattr(spec, name))
+                    for name in ("gyro_sf_nonlinearity", "accel_sf_nonlinearity")}  # fmt: skip
+    wander = _gauss_markov(gen, (n,), WANDER_C, WANDER_CORR_S, dt)
+    temperature, out = None, {"unmodelled": unmodelled}
+    if "temperature" in unmodelled:
+        temperature = ambient + rise * -np.expm1(-imu.t / tau) + wander
+        out |= tempco | {"reference_temperature_c": REFERENCE_TEMPERATURE_C}
+    if "g_sensitivity" in unmodelled:
+        out["gyro_g_sensitivity"] = g_sensitivity
+    if "sf_nonlinearity" in unmodelled:
+        out |= nonlinearity
+    if "vibration" in unmodelled:
+        if speed_mps is None:
+            raise InputError("unmodelled = 'vibration': needs speed_mps, the vehicle speed at "
+                             "the sample times, m/s")  # fmt: skip
+        speed = require_array("speed_mps", speed_mps, (n,))
+        out["vibration_t"] = read_only(imu.t)
+        for triad in ("gyro", "accel"):
+            idle, per_speed = (getattr(spec, f"{triad}_vibration_{k}") for k in ("idle", "speed"))
+            out[f"{triad}_vibration"] = read_only(
+                _vibration(gen, speed, idle, per_speed, imu.rate_hz)
+            )
+    return temperature, out
+
+
+def _response(errors, triad, x, dtemp):
+    """The unmodelled part of one triad's response to x (N, 3), None if none is on: the
+    scale-factor and bias temperature terms at dtemp = T - T_ref (N,) and the nonlinearity."""
+    parts = []
+    if dtemp is not None:
+        sf_tempco, bias_tempco = (getattr(errors, f"{triad}_{k}_tempco") for k in ("sf", "bias"))
+        parts += [x * (sf_tempco * dtemp[:, None]), bias_tempco * dtemp[:, None]]
+    k2 = getattr(errors, f"{triad}_sf_nonlinearity")
+    if k2 is not None:
+        parts.append(k2 * x * x)
+    return sum(parts) if parts else None
+
+
+def _triad(t, true, spec, sf, bias, mis, terms, gen, dt, unmodelled=None):
+    """Measured samples of one triad and its realised bias drift (None without drift terms);
+    ``unmodelled`` (N, 3) is added to the deterministic response (None: nothing to add)."""
     n = len(true)
     out = true @ (np.eye(3) + np.diag(sf) + mis).T + bias
+    if unmodelled is not None:
+        out += unmodelled
     if "noise" in terms:
         out += gen.normal(0.0, spec.noise_density / np.sqrt(dt), size=(n, 3))
     drift = None
     if {"bias_instability", "rate_random_walk"} & set(terms):
         gm = rw = np.zeros((n, 3))
         if "bias_instability" in terms:
-            gm = _gauss_markov(gen, n, spec, dt)
+            gm = _gauss_markov(gen, (n, 3), spec.bias_instability, spec.bias_corr_time_s, dt)
         if "rate_random_walk" in terms:
             rw = np.cumsum(gen.normal(0.0, spec.random_walk * np.sqrt(dt), size=(n, 3)), axis=0)
         out += gm + rw
@@ -148,8 +289,9 @@ def _triad(t, true, spec, sf, bias, mis, terms, gen, dt):
     return out, drift
 
 
-def corrupt(imu, grade="paper", seed=0, terms=None):
-    """Apply a grade's sensor errors, eqs. (5)-(6), to ideal IMU data.
+def corrupt(imu, grade="paper", seed=0, terms=None, unmodelled=(), speed_mps=None):
+    """Apply a grade's sensor errors, eqs. (5)-(6), and the unmodelled terms asked for to ideal
+    IMU data.
 
     Parameters
     ----------
@@ -163,11 +305,17 @@ def corrupt(imu, grade="paper", seed=0, terms=None):
         Error terms to apply, of 'scale_factor', 'bias', 'noise' (the paper's) and
         'bias_instability', 'rate_random_walk', 'misalignment', 'quantization'; default every
         term the grade defines (``Grade.terms``).
+    unmodelled : sequence of str or 'all'
+        Unmodelled terms to apply (``grades.UNMODELLED_TERMS``; 'side_slip' is the
+        trajectory's and ignored here), drawn from the 'unmodelled' stream; default none.
+    speed_mps : (N,) array, optional
+        Vehicle speed at the sample times, m/s: sets the vibration's RMS (needed for it).
 
     Returns
     -------
     ImuData
-        Measured samples; ``.errors`` holds the drawn constants and bias drift.
+        Measured samples; ``.errors`` holds the drawn constants, bias drift and unmodelled
+        terms; ``.temperature`` the reported temperature if that term is on.
     """
     g = get_grade(grade)
     terms = check_terms(g, terms)
@@ -190,40 +338,108 @@ def corrupt(imu, grade="paper", seed=0, terms=None):
         gyro_m * on["misalignment"],
         accel_m * on["misalignment"],
     )
+    sensed = tuple(u for u in check_unmodelled(unmodelled) if u in SENSOR_UNMODELLED)
+    temperature, gyro_x, accel_x, gyro_extra, accel_extra = None, imu.gyro, imu.accel, None, None
+    if sensed:
+        temperature, drawn = _draw_unmodelled(imu, g, seed, sensed, speed_mps)
+        errors = replace(errors, **drawn)
+        if errors.gyro_vibration is not None:
+            gyro_x, accel_x = imu.gyro + errors.gyro_vibration, imu.accel + errors.accel_vibration
+        dtemp = None if temperature is None else temperature - REFERENCE_TEMPERATURE_C
+        gyro_extra = _response(errors, "gyro", gyro_x, dtemp)
+        accel_extra = _response(errors, "accel", accel_x, dtemp)
+        if errors.gyro_g_sensitivity is not None:
+            g_bias = accel_x @ errors.gyro_g_sensitivity.T
+            gyro_extra = g_bias if gyro_extra is None else gyro_extra + g_bias
     noise = rng(seed, "imu_noise")
     dt = 1.0 / imu.rate_hz
     gyro, gyro_drift = _triad(
-        imu.t, imu.gyro, g.gyro, errors.gyro_scale_factor, errors.gyro_bias,
-        errors.gyro_misalignment, terms, noise, dt,
+        imu.t, gyro_x, g.gyro, errors.gyro_scale_factor, errors.gyro_bias,
+        errors.gyro_misalignment, terms, noise, dt, gyro_extra,
     )  # fmt: skip
     accel, accel_drift = _triad(
-        imu.t, imu.accel, g.accel, errors.accel_scale_factor, errors.accel_bias,
-        errors.accel_misalignment, terms, noise, dt,
+        imu.t, accel_x, g.accel, errors.accel_scale_factor, errors.accel_bias,
+        errors.accel_misalignment, terms, noise, dt, accel_extra,
     )  # fmt: skip
     errors = replace(errors, gyro_drift=gyro_drift, accel_drift=accel_drift)
-    return ImuData(imu.t, gyro, accel, imu.rate_hz, errors)
+    return ImuData(imu.t, gyro, accel, imu.rate_hz, errors, temperature)
 
 
-def compensate(meas, errors, t_known=None):
+def _invert(a, y, sf_shift, k2):
+    """x (N, 3) with (a + diag(sf_shift[k])) x[k] + k2 * x[k]^2 = y[k] for every sample k.
+
+    a (3, 3) is constant; sf_shift (N, 3), the temperature's scale-factor change, makes it vary
+    per sample (a per-sample 3x3 inverse, N x 9 floats); k2 (3,) is solved by the fixed-point
+    iteration x <- A^-1 (y - k2 * x^2), which contracts by |2 k2 x| (< 1e-2 for every grade's
+    k2 over the family's motion) per step, to machine precision. None means a term is off.
+    """
+    if sf_shift is None:
+
+        def solve(rhs):
+            return np.linalg.solve(a, rhs.T).T
+    else:
+        per_sample = np.broadcast_to(a, (len(y), 3, 3)).copy()
+        per_sample[:, np.arange(3), np.arange(3)] += sf_shift
+        inverse = np.linalg.inv(per_sample)
+
+        def solve(rhs):
+            return np.einsum("nij,nj->ni", inverse, rhs)
+
+    x = solve(y)
+    if k2 is None:
+        return x
+    for _ in range(_MAX_ITERATIONS):
+        x_next = solve(y - k2 * x * x)
+        change = np.max(np.abs(x_next - x), initial=0.0)
+        converged = change <= 4.0 * _EPS * np.max(np.abs(x_next), initial=0.0)
+        x = x_next
+        if converged:
+            return x
+    raise InputError(f"sf_nonlinearity: k2 = {k2.tolist()} does not invert in {_MAX_ITERATIONS} "
+                     "fixed-point steps; |2 k2 x| must stay well below 1")  # fmt: skip
+
+
+def compensate(meas, errors, t_known=None, remove_vibration=False):
     """Remove the errors known at time t_known from measured samples.
 
     Inverts ``(I + diag(SF) + M) true + b`` for the constants. With ``t_known``, the bias drift
     (bias instability, rate random walk) is removed as it is known at that instant: realised
-    up to t_known, predicted from its state there afterwards (``BiasDrift.known_at``). What is
-    left is what no one could know at t_known: the white noise, the drift's innovations after
-    t_known, the quantization.
+    up to t_known, predicted from its state there afterwards (``BiasDrift.known_at``). The
+    deterministic unmodelled terms are removed exactly: the temperature's bias and scale factor
+    at ``meas.temperature``, the gyros' g-sensitivity at the compensated specific force, the
+    nonlinearity by a fixed-point iteration. What is left is what no one could know at
+    t_known: the white noise, the drift's innovations after t_known, the quantization, and the
+    vibration, which is motion the sensor really felt; ``remove_vibration`` (for tests of the
+    model) subtracts its realisation too.
     """
+    dtemp = None
+    if errors.reference_temperature_c is not None:
+        if meas.temperature is None:
+            raise InputError("meas.temperature = None: the errors hold temperature "
+                             "coefficients, so the samples' temperature is needed")  # fmt: skip
+        dtemp = meas.temperature - errors.reference_temperature_c
 
-    def undo(x, sf, b, m, drift):
+    def undo(x, triad, drift, force=None):
+        def e(name):
+            return getattr(errors, f"{triad}_{name}")
+
         if drift is not None and t_known is not None:
             x = x - drift.known_at(meas.t, t_known)
-        return np.linalg.solve(np.eye(3) + np.diag(sf) + m, (x - b).T).T
+        x = x - e("bias")
+        sf_shift = None
+        if dtemp is not None:
+            x = x - e("bias_tempco") * dtemp[:, None]
+            sf_shift = e("sf_tempco") * dtemp[:, None]
+        if force is not None:
+            x = x - force @ errors.gyro_g_sensitivity.T
+        a = np.eye(3) + np.diag(e("scale_factor")) + e("misalignment")
+        return _invert(a, x, sf_shift, e("sf_nonlinearity"))
 
-    return replace(
-        meas,
-        gyro=undo(meas.gyro, errors.gyro_scale_factor, errors.gyro_bias,
-                  errors.gyro_misalignment, errors.gyro_drift),
-        accel=undo(meas.accel, errors.accel_scale_factor, errors.accel_bias,
-                   errors.accel_misalignment, errors.accel_drift),
-        errors=None,
-    )  # fmt: skip
+    # The accelerometers first: the gyros' g-sensitivity acts on the specific force they felt.
+    accel = undo(meas.accel, "accel", errors.accel_drift)
+    force = None if errors.gyro_g_sensitivity is None else accel
+    gyro = undo(meas.gyro, "gyro", errors.gyro_drift, force)
+    if remove_vibration and errors.gyro_vibration is not None:
+        k = np.searchsorted(errors.vibration_t, meas.t - 0.5 / meas.rate_hz)
+        gyro, accel = gyro - errors.gyro_vibration[k], accel - errors.accel_vibration[k]
+    return replace(meas, gyro=gyro, accel=accel, errors=None)

@@ -6,6 +6,10 @@ speed changes, stops, climbs and descents. Each manoeuvre is a quintic smooth st
 second derivative at both ends, so velocity is C2 and specific force and body rates are
 continuous. Positions are the integral of velocity by the strapdown's own position step
 (``strapdown.integrate_position``), so an error-free IMU reproduces them exactly.
+
+A ground vehicle's body may slip sideways (``side_slip_deg_per_mps2``, opt in): its yaw then
+leads the heading of its velocity into the turn, so the velocity has a lateral body component
+and the non-holonomic constraint is an approximation.
 """
 
 from dataclasses import dataclass
@@ -218,6 +222,7 @@ def make_trajectory(
     seed=0,
     origin_lla=DEFAULT_ORIGIN_LLA,
     stationary_s=5.0,
+    side_slip_deg_per_mps2=0.0,
 ):
     """Draw a reference trajectory.
 
@@ -237,6 +242,17 @@ def make_trajectory(
         Start position and ENU origin: latitude rad in (-pi/2, pi/2), longitude rad, height m.
     stationary_s : float
         Standstill at the start for the IMU warm-up (Table 3: 5 s); unused by 'air'.
+    side_slip_deg_per_mps2 : float
+        Ground vehicles: body side slip per lateral acceleration, deg per m/s^2, in [0, 5]
+        (0: none, the body points along its velocity). The body yaw is the velocity heading
+        plus k a_lat, a_lat = v_h psi_dot the lateral (centripetal) acceleration, v_h the
+        horizontal speed and psi_dot the heading rate: the nose points into the turn and the
+        velocity at the IMU points outward of the body's x axis, as a car's side-slip angle
+        at the centre of gravity does in a steady turn above its tangent speed (of the order
+        of 10 m/s for a passenger car: there the rear tyres' slip angle, which carries the
+        lateral force, outgrows the kinematic Ackermann geometry; Gillespie 1992, ch. 6).
+        The plan's speed and heading rate are C2, so the yaw stays C2 and the body rates C1;
+        positions and velocities are unchanged.
 
     Returns
     -------
@@ -245,8 +261,12 @@ def make_trajectory(
     require_choice("family", family, tuple(FAMILIES))
     origin = _validate_origin(origin_lla)
     stationary_s = require_range("stationary_s", stationary_s, 0.0, np.inf)
+    slip = require_range("side_slip_deg_per_mps2", side_slip_deg_per_mps2, 0.0, 5.0)
     t = _time_grid(duration_s, rate_hz)
     fam = FAMILIES[family]
+    if slip and fam.vehicle != "ground":
+        raise InputError(f"side_slip_deg_per_mps2 = {slip!r}: family {family!r} is an aircraft; "
+                         "side slip on tyres applies to ground vehicles only")  # fmt: skip
     gen = rng(seed, "trajectory")
     yaw0 = gen.uniform(-np.pi, np.pi)
     speed, yaw_rate, gamma = _plan(fam, t, stationary_s, gen)
@@ -258,7 +278,11 @@ def make_trajectory(
     # Coordinated turn: bank so that lift balances the centripetal force; a left turn
     # (positive yaw rate) lowers the left wing, which is negative roll about x forward.
     roll = -np.arctan(speed * yaw_rate / GAMMA_E) if fam.coordinated else np.zeros_like(t)
-    euler = np.stack([roll, -gamma, yaw], axis=1)
+    body_yaw = yaw
+    if slip:
+        lateral_accel = speed * np.cos(gamma) * yaw_rate
+        body_yaw = np.angle(np.exp(1j * (yaw + np.deg2rad(slip) * lateral_accel)))
+    euler = np.stack([roll, -gamma, body_yaw], axis=1)
     lla0 = origin + np.array([0.0, 0.0, fam.start_height_m])
     return _make(t, lla0, vel_enu, euler, origin, family=family, seed=int(seed))
 

@@ -1,0 +1,218 @@
+"""convnet-{shallow,medium,deep}-coast and ridge-coast: the ``ekf`` coasting through an outage,
+corrected by a learned prediction of the position error it has accumulated since the outage
+started (the outage-bridging literature's reading: a network that maps the INS solution
+during an outage to its error, trained on outages cut into recorded runs).
+
+Input at an outage epoch: the last ``window`` epochs of the coasting solution up to it (the
+start state repeats before the outage), per epoch the position relative to the outage start
+(3, ENU m), the velocity (3, ENU m/s), the time since the start (s), and the mean measured
+angular rate and specific force (6, body axes) and temperature (degC; 0 where the IMU reports
+none) over the epoch: 14 channels. The temperature is there because a temperature-driven bias
+is what the filter's constant-bias model gets wrong in a way a regressor could learn. Output: the
+coasting filter's ENU position error there (m) and its variance; the estimate is the coasting
+position minus the predicted error, its covariance the predicted variance.
+
+Training outages: in each cross-training run, outages of ``horizon_s`` (the longest the
+protocol scores) after ``convergence_s``, each after at least 120 s of aiding with a start
+jitter of up to 60 s, in ``placements`` independent placements; the ``ekf`` runs through them
+with their fixes withheld, and the training run's reference trajectory gives the error every
+``sample_s`` s of each outage. An error at time tau into a long outage is the error at tau of
+any shorter one from the same start, so one horizon trains every length.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+
+from insbench.baselines.ekf import Ekf
+
+from ..nav import lla_to_enu
+from ..protocol.api import Estimate, in_outage
+from ..validation import require_count, require_positive, require_range
+from .gaussian import OutageLearner
+
+N_CHANNELS = 14
+_GAP_S, _JITTER_S = 120.0, 60.0  # the outage protocol's defaults (docs/protocol.md)
+
+
+def coasting(episode, outages):
+    """The ``ekf`` aided outside ``outages`` and coasting through them: its ENU positions
+    (R, 3) m and velocities (R, 3) m/s at the rows: each outage's start, then its epochs of
+    episode.t, outage after outage; and the row index (n + 1,) where each outage's rows begin.
+    """
+    rows, first = [], [0]
+    for start, end in outages:
+        inside = episode.t[(episode.t > start + 1e-9) & (episode.t <= end + 1e-9)]
+        rows += [start, *inside]
+        first.append(len(rows))
+    out = Ekf().run_filter(episode, np.asarray(rows))
+    return lla_to_enu(out.lla, episode.origin_lla), out.vel_enu, np.asarray(rows), first
+
+
+def coast_windows(episode, enu, vel, rows, first, window):
+    """Input windows (M, window, 14) at every outage epoch (the rows but each outage's start),
+    in row order, from the coasting solution of ``coasting``."""
+    imu = episode.imu
+    n = np.searchsorted(imu.t, rows + 1e-9)  # samples up to each row's time
+    temperature = np.zeros(len(imu)) if imu.temperature is None else imu.temperature
+    sums = [np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+            for x in (imu.gyro, imu.accel, temperature[:, None])]  # fmt: skip
+    out = []
+    for j in range(len(first) - 1):
+        a, b = first[j], first[j + 1]
+        # Each row's IMU mean covers the samples since the previous row; the start row's the
+        # same number of samples before it.
+        lo = np.concatenate([[2 * n[a] - n[a + 1] if b > a + 1 else n[a] - 1], n[a : b - 1]])
+        lo = np.clip(lo, 0, None)
+        width = np.maximum(n[a:b] - lo, 1)[:, None]
+        means = [(s[n[a:b]] - s[lo]) / width for s in sums]
+        channels = np.concatenate(
+            [enu[a:b] - enu[a], vel[a:b], (rows[a:b] - rows[a])[:, None], *means], axis=1
+        )
+        idx = np.maximum(np.arange(1, b - a)[:, None] + np.arange(1 - window, 1), 0)
+        out.append(channels[idx])
+    return np.concatenate(out) if out else np.zeros((0, window, N_CHANNELS))
+
+
+class CoastError(OutageLearner):
+    """``ekf`` coasting minus a learned prediction of its error; subclasses fix the regressor.
+
+    Parameters
+    ----------
+    window : int
+        Epochs of the coasting solution per input window (32).
+    horizon_s : float
+        Length of the training outages, s (300).
+    sample_s : float
+        Spacing of the training samples inside each training outage, s (5).
+    placements : int
+        Independent outage placements per training run (2).
+    convergence_s : float
+        Aiding before the first training outage, s (300).
+    max_epochs, patience, batch_size, learning_rate : int, int, int, float
+        The ConvNets' training: 12, 3, 64, 1e-3.
+    val_fraction : float
+        Share of the training samples, from the last training runs, held out (0.2).
+    random_state, n_threads : int
+        Seed of the placements, the initialisation and the shuffling; torch threads.
+    """
+
+    n_in, n_out = N_CHANNELS, 3
+
+    def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
+                 convergence_s=300.0, max_epochs=12, patience=3, batch_size=64,
+                 learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
+        self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
+        self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
+        self.learning_rate, self.val_fraction = learning_rate, val_fraction
+        self.random_state, self.n_threads = random_state, n_threads
+        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None)
+
+    def _set_sampling(self, window, horizon_s, sample_s, placements, convergence_s):
+        self.window = require_count("window", window, 16, "the deep net's four pools")
+        self.horizon_s = require_positive("horizon_s", horizon_s)
+        self.sample_s = require_positive("sample_s", sample_s)
+        self.placements = require_count("placements", placements)
+        self.convergence_s = require_range("convergence_s", convergence_s, 0.0, np.inf)
+
+    def training_outages(self, episode, gen):
+        """Outages (n, 2) of horizon_s in a training run, starting on its epoch grid."""
+        out, earliest = [], episode.t[0] + self.convergence_s
+        while True:
+            k = np.searchsorted(episode.t, earliest + gen.uniform(0.0, _JITTER_S) - 1e-9)
+            if k >= len(episode.t) or episode.t[k] + self.horizon_s > episode.t[-1] + 1e-9:
+                return np.array(out, dtype=float).reshape(-1, 2)
+            out.append((episode.t[k], episode.t[k] + self.horizon_s))
+            earliest = out[-1][1] + _GAP_S
+
+    def training_set(self, train):
+        """Windows at every sample_s of each training outage and the coasting filter's ENU
+        error (M, 3) m there, against the run's reference trajectory. The four -coast methods
+        of a run build the same set (the filter runs through every training outage): it is
+        kept for the next one."""
+        key = (id(train), self.window, self.horizon_s, self.sample_s, self.placements,
+               self.convergence_s, self.random_state)  # fmt: skip
+        if _last_set.get("key") != key or _last_set.get("train") is not train:
+            _last_set.clear()
+            _last_set.update(key=key, train=train, data=self._training_set(train))
+        return _last_set["data"]
+
+    def _training_set(self, train):
+        xs, ys = [], []
+        for k, ep in enumerate(train):
+            for p in range(self.placements):
+                outages = self.training_outages(
+                    ep, np.random.default_rng([self.random_state, k, p])
+                )
+                withheld = in_outage(ep.fixes.t, outages)
+                aided = replace(
+                    ep, fixes=replace(ep.fixes, available=ep.fixes.available & ~withheld)
+                )
+                enu, vel, rows, first = coasting(aided, outages)
+                x = coast_windows(aided, enu, vel, rows, first, self.window)
+                epochs = np.delete(np.arange(len(rows)), first[:-1])
+                ref = ep.reference_traj
+                truth = ref.enu[np.searchsorted(ref.t, rows[epochs] - 1e-9)]
+                since = rows[epochs] - np.repeat(outages[:, 0], np.diff(first) - 1)
+                steps = since / self.sample_s
+                keep = np.abs(steps - np.round(steps)) < 1e-6
+                xs.append(x[keep])
+                ys.append((enu[epochs] - truth)[keep])
+        return np.concatenate(xs), np.concatenate(ys)
+
+    def predict(self, test):
+        enu, vel, rows, first = _coasting_once(test)
+        x = coast_windows(test, enu, vel, rows, first, self.window)
+        error, var = self.predict_targets(x)
+        epochs = np.delete(np.arange(len(rows)), first[:-1])
+        cov = np.zeros((len(var), 3, 3))
+        cov[:, range(3), range(3)] = var
+        return Estimate(enu=enu[epochs] - error, cov=cov, info=dict(self.train_info_))
+
+
+_last = {}  # the coasting solution of the last test episode: the four -coast methods share it
+_last_set = {}  # the last training set built
+
+
+def _coasting_once(test):
+    if _last.get("test") is not test:
+        _last.clear()
+        _last.update(test=test, out=coasting(test, test.outages))
+    return _last["out"]
+
+
+class RidgeCoast(CoastError):
+    """``ridge-coast``: the linear control, ridge on the flattened window; alpha given, or
+    chosen on the validation tail when None."""
+
+    name = "ridge-coast"
+    model = "ridge"
+
+    def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
+                 convergence_s=300.0, alpha=None, val_fraction=0.2, random_state=0,
+                 n_threads=1):  # fmt: skip
+        self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
+        self.alpha, self.val_fraction = alpha, val_fraction
+        self.random_state, self.n_threads = random_state, n_threads
+        self._check_training(None, None, None, None, val_fraction, alpha)
+
+
+class ConvNetShallowCoast(CoastError):
+    """``convnet-shallow-coast``: Table 2's superficial depth predicts the coasting error."""
+
+    name = "convnet-shallow-coast"
+    model = "shallow"
+
+
+class ConvNetMediumCoast(CoastError):
+    """``convnet-medium-coast``: Table 2's medium depth predicts the coasting error."""
+
+    name = "convnet-medium-coast"
+    model = "medium"
+
+
+class ConvNetDeepCoast(CoastError):
+    """``convnet-deep-coast``: Table 2's deep net predicts the coasting error."""
+
+    name = "convnet-deep-coast"
+    model = "deep"

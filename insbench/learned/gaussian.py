@@ -1,0 +1,211 @@
+"""What the outage protocol's learned methods share: a regressor with a Gaussian output (a mean
+and a variance per target), on one of the paper's three ConvNet depths or a linear control,
+and the base class that trains it on the cross-training runs and keeps its state for reuse.
+
+A filter can use a learned output only with its uncertainty: TLIO feeds a network's
+displacement and covariance to its EKF as a measurement, AI-IMU learns the covariances of its
+pseudo-measurements. So every learned output here is a mean and a variance, and the ConvNets
+are trained on the Gaussian negative log-likelihood (insbench.learned.convnet.gaussian_nll).
+The linear control (ridge) gets the same inputs; its variance per target is the mean squared
+residual on the same validation tail the ConvNets stop on.
+"""
+
+import time
+
+import numpy as np
+import torch
+from sklearn.linear_model import Ridge
+
+from ..protocol.api import Method, check_fitted
+from ..validation import InputError, require_count, require_positive, require_range
+from .architectures import ARCHITECTURES
+from .convnet import (
+    LOG_VAR_RANGE,
+    build_network,
+    count_parameters,
+    predict_network,
+    torch_threads,
+    train_network,
+)
+from .features import Normaliser
+
+MODELS = (*ARCHITECTURES, "ridge")  # the three Table 2 depths and the linear control
+RIDGE_ALPHAS = tuple(10.0 ** np.arange(-2, 6))  # on standardised inputs
+
+
+class GaussianRegressor:
+    """Means and variances (M, k) of standardised targets from standardised windows (M, W, C).
+
+    Parameters
+    ----------
+    model : {"shallow", "medium", "deep", "ridge"}
+    window, n_in, n_out : int
+        Window length W, input channels C, targets k.
+    training : dict
+        ``max_epochs``, ``patience``, ``batch_size``, ``learning_rate``, ``val_fraction`` (the
+        ConvNets, insbench.learned.convnet.train_network), or ``alpha`` (None: chosen on the
+        validation tail from RIDGE_ALPHAS) and ``val_fraction`` (ridge).
+    seed, n_threads : int
+        Seed of the initialisation and shuffling; torch threads.
+    """
+
+    def __init__(self, model, window, n_in, n_out, training, seed=0, n_threads=1):
+        self.model, self.window, self.n_in, self.n_out = model, window, n_in, n_out
+        self.training, self.seed, self.n_threads = training, seed, n_threads
+
+    @property
+    def n_params(self):
+        if self.model == "ridge":
+            return (self.window * self.n_in + 1) * self.n_out + self.n_out  # and the variances
+        return count_parameters(self.model, self.window, self.n_in, 2 * self.n_out)
+
+    def fit(self, x, y):
+        """Fit on x (M, W, C) and y (M, k), in sample order (the validation tail is the last
+        ``val_fraction``); returns the training record."""
+        if self.model == "ridge":
+            return self._fit_ridge(x, y)
+        with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
+            return train_network(self.net_, x, y, seed=self.seed, loss="nll", **self.training)
+
+    def _fit_ridge(self, x, y):
+        """Ridge on the flattened windows of the fit part; alpha the given one, or (None) the
+        one of RIDGE_ALPHAS with the least validation MSE, as the ConvNets stop early on the
+        same tail."""
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        n_val = max(1, int(round(self.training["val_fraction"] * len(x))))
+        flat = x.reshape(len(x), -1)
+        alphas = RIDGE_ALPHAS if self.training["alpha"] is None else (self.training["alpha"],)
+        best = np.inf
+        for alpha in alphas:
+            ridge = Ridge(alpha=alpha).fit(flat[:-n_val], y[:-n_val])
+            residual = y[-n_val:] - (flat[-n_val:] @ ridge.coef_.T + ridge.intercept_)
+            if np.mean(residual**2) < best:
+                best, chosen = np.mean(residual**2), alpha
+                self.coef_, self.intercept_ = ridge.coef_.T.copy(), ridge.intercept_.copy()
+                self.var_ = np.mean(residual**2, axis=0)
+        return {
+            "train_wall_s": time.perf_counter() - wall0,
+            "train_cpu_s": time.process_time() - cpu0,
+            "alpha": float(chosen),
+            "best_val_loss": float(best),
+            "n_train": len(x) - n_val,
+            "n_val": n_val,
+        }
+
+    def _ridge_mean(self, flat):
+        return flat @ self.coef_ + self.intercept_
+
+    def predict(self, x):
+        """Means and variances (M, k) of the standardised targets at x (M, W, C)."""
+        if self.model == "ridge":
+            mean = self._ridge_mean(x.reshape(len(x), -1))
+            return mean, np.broadcast_to(self.var_, mean.shape).copy()
+        with torch_threads(self.n_threads):
+            out, _ = predict_network(self.net_, x)
+        k = self.n_out
+        return out[:, :k], np.exp(np.clip(out[:, k:], *LOG_VAR_RANGE))
+
+    def state(self):
+        """The fitted parameters as tensors (what torch.load(weights_only=True) reads back)."""
+        if self.model == "ridge":
+            return {
+                k: torch.from_numpy(getattr(self, f"{k}_")) for k in ("coef", "intercept", "var")
+            }
+        return dict(self.net_.state_dict())
+
+    def load(self, state):
+        """Set the parameters from ``state()``; returns self."""
+        if self.model == "ridge":
+            for k, v in state.items():
+                setattr(self, f"{k}_", v.numpy().astype(np.float64))
+            return self
+        self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
+        self.net_.load_state_dict(state)
+        self.net_.eval()
+        return self
+
+
+class OutageLearner(Method):
+    """Base of the outage protocol's learned methods: trained on the cross-training runs, a
+    model that depends on the scenario, its config and the training seeds only, so the harness
+    may store it and reuse it for every scored seed (``model_state`` / ``load_model_state``).
+
+    Subclasses set ``model`` (a MODELS entry) and ``n_in`` / ``n_out``, and implement
+    ``training_set(train)`` -> (windows (M, W, C), targets (M, k)) in sample order, the
+    validation tail last. ``training_params`` are the regressor's ``training`` dict.
+    """
+
+    protocols = ("outage",)
+    learns = True
+    model = None
+    n_in = n_out = 0
+
+    def _check_training(self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha):
+        """Validate and keep the training parameters (the ConvNets' or ridge's)."""
+        require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
+        if self.model == "ridge":
+            if alpha is not None:
+                require_positive("alpha", alpha)
+            self.training_params = {"alpha": alpha, "val_fraction": val_fraction}
+            return
+        for key, value in (("max_epochs", max_epochs), ("patience", patience),
+                           ("batch_size", batch_size)):  # fmt: skip
+            require_count(key, value)
+        self.training_params = {
+            "max_epochs": max_epochs,
+            "patience": patience,
+            "batch_size": batch_size,
+            "learning_rate": require_positive("learning_rate", learning_rate),
+            "val_fraction": val_fraction,
+        }
+
+    def _regressor(self):
+        return GaussianRegressor(
+            self.model, self.window, self.n_in, self.n_out, self.training_params,
+            self.random_state, self.n_threads,
+        )  # fmt: skip
+
+    @property
+    def n_params(self):
+        return self._regressor().n_params
+
+    def fit(self, train):
+        """Fit the normaliser and the regressor on the training set (a tuple of Episodes with
+        reference trajectories); returns self."""
+        if not isinstance(train, tuple) or not train:
+            raise InputError(f"{self.name}: needs the outage protocol's training set of runs")
+        if any(ep.reference_traj is None for ep in train):
+            raise InputError(f"{self.name}: a training run has no reference trajectory")
+        wall0 = time.perf_counter()
+        x, y = self.training_set(train)
+        set_s = time.perf_counter() - wall0
+        self.normaliser_ = Normaliser().fit(x, y)
+        self.regressor_ = self._regressor()
+        record = self.regressor_.fit(self.normaliser_.inputs(x), self.normaliser_.targets(y))
+        self.train_info_ = {**record, "training_set_s": set_s, "n_params": self.n_params}
+        return self
+
+    def predict_targets(self, x):
+        """Means and variances (M, k), in the targets' units, at raw windows x (M, W, C)."""
+        check_fitted(self, "normaliser_")
+        mean, var = self.regressor_.predict(self.normaliser_.inputs(x))
+        return self.normaliser_.inverse_targets(mean), var * self.normaliser_.target_std_**2
+
+    def model_state(self):
+        """The fitted model for the store: normaliser, regressor parameters, training record."""
+        check_fitted(self, "normaliser_")
+        norm = {k: torch.from_numpy(np.asarray(v, dtype=np.float64))
+                for k, v in vars(self.normaliser_).items()}  # fmt: skip
+        return {"normaliser": norm, "regressor": self.regressor_.state(),
+                "training": self.train_info_}  # fmt: skip
+
+    def load_model_state(self, state):
+        """Take a stored model instead of fitting; returns self."""
+        self.normaliser_ = Normaliser()
+        for k, v in state["normaliser"].items():
+            setattr(self.normaliser_, k, v.numpy())
+        self.regressor_ = self._regressor().load(state["regressor"])
+        self.train_info_ = state["training"]
+        return self

@@ -1,0 +1,223 @@
+"""convnet-{shallow,medium,deep}-ekf and ridge-ekf: a learned body-frame velocity, with its
+variance, fed to the ``ekf`` as a pseudo-measurement through each outage.
+
+The field's hybrid (TLIO: a network's displacement and covariance as the EKF's measurement;
+the outage-bridging literature: pseudo-GNSS from a network while GNSS is out): a regressor
+reads a short window of the measured IMU, with gravity removed by the filter's own attitude,
+and outputs the vehicle's velocity in its body axes and a variance per axis. The filter takes
+it as the measurement z = v^b with R = diag(variance) (H in ``body_velocity``,
+insbench.baselines.ekf) once a second inside outages (``aid = "outage"``) or through the whole
+run (``"always"``).
+
+Built on the 15-state ``ekf``, not on ``ekf-nhc``: the learned velocity has the lateral and
+vertical components the non-holonomic constraint would set to zero, so both together would
+count the same information twice; a network that learned side slip would be overruled by a
+constraint that assumes there is none.
+
+Window: 32 blocks of 50 ms (1.6 s) of the 100 Hz IMU. Each block gives the mean angular
+rate, the mean specific force minus gravity in body axes (the kinematic acceleration the
+motion leaves), the within-block RMS of the specific force and of the angular rate about their
+block means (vibration: on a road its energy rises with speed, so it is what makes speed
+observable from an IMU at all) and the sensor's temperature (zero where the IMU reports none):
+9 channels. 32 is twice the deep net's shortest window (16: four pools). Training windows end
+every ``stride_s`` (2 s) in each cross-training run, targets the reference body velocity at
+the window's end; docs/methods.md has the choices and their cost.
+"""
+
+import numpy as np
+
+from insbench.baselines.ekf import Ekf, body_velocity
+
+from ..nav import normal_gravity, rotate_array
+from ..protocol.api import in_outage
+from ..validation import require_choice, require_count, require_positive
+from .architectures import ARCHITECTURES
+from .convnet import torch_threads
+from .gaussian import OutageLearner
+
+N_CHANNELS = 9
+AID = ("outage", "always")
+
+
+def block_features(imu, ends, quat_nb, window, block, gravity):
+    """IMU windows of ``window`` blocks of ``block`` samples, ending after each ``ends`` samples.
+
+    Parameters
+    ----------
+    imu : ImuData
+        Measured samples (the first one covering the interval after the initial state).
+    ends : (M,) int
+        Samples counted from the start of imu that each window ends after (the window's last
+        sample is ``imu[ends - 1]``); samples before the first repeat it.
+    quat_nb : (M, 4)
+        Attitude at each window's end, to remove gravity.
+    window, block : int
+        Blocks per window, samples per block.
+    gravity : float
+        Magnitude of gravity, m/s^2.
+
+    Returns
+    -------
+    (M, window, 9) float64
+        Per block: mean gyro (3) rad/s, mean specific force minus gravity in body axes (3)
+        m/s^2, RMS of the specific force and of the angular rate about their block means
+        (2), and the mean temperature degC (1; 0 where imu.temperature is None).
+    """
+    ends = np.asarray(ends, dtype=int)
+    span = window * block
+    idx = np.maximum(ends[:, None] - span + np.arange(span), 0)  # (M, span)
+    shape = (len(ends), window, block)
+    gyro = imu.gyro[idx].reshape(*shape, 3)
+    accel = imu.accel[idx].reshape(*shape, 3)
+    gyro_mean, accel_mean = gyro.mean(axis=2), accel.mean(axis=2)
+    # f^b = C_bn (a^n - g^n), g^n = (0, 0, -g): the motion's part is f^b + C_bn g^n.
+    up_b = rotate_array(np.asarray(quat_nb, dtype=float), np.tile([0.0, 0.0, 1.0], (len(ends), 1)),
+                        inverse=True)  # fmt: skip
+    kinematic = accel_mean - gravity * up_b[:, None, :]
+
+    def rms(x, mean):
+        return np.sqrt(np.mean(np.sum((x - mean[:, :, None, :]) ** 2, axis=-1), axis=2))
+
+    temperature = np.zeros(shape[:2])
+    if imu.temperature is not None:
+        temperature = imu.temperature[idx].reshape(shape).mean(axis=2)
+    return np.concatenate(
+        [gyro_mean, kinematic, rms(accel, accel_mean)[..., None], rms(gyro, gyro_mean)[..., None],
+         temperature[..., None]], axis=2,
+    )  # fmt: skip
+
+
+class VelocityEkf(OutageLearner, Ekf):
+    """The ``ekf`` with a learned body velocity as a pseudo-measurement; subclasses fix the
+    regressor (``model``: a Table 2 depth or ridge).
+
+    Parameters
+    ----------
+    window : int
+        Blocks per IMU window (32).
+    block_s : float
+        Block length, s (0.05: 5 samples at 100 Hz).
+    stride_s : float
+        Spacing of the training windows, s (2.0).
+    aid_rate_hz : float
+        Rate of the pseudo-measurement, Hz (1.0).
+    aid : {"outage", "always"}
+        Feed it inside outages only, or through the whole run.
+    min_sigma_mps : float
+        Floor of the pseudo-measurement's sigma per axis, m/s (0.05): the velocity accuracy of
+        a survey-grade reference system, which real training targets carry. The simulated
+        references are exact, so a land vehicle's lateral and vertical body velocity is zero
+        to rounding in them and the regressor learns a sigma of 1e-15 m/s, which the filter
+        would take as a hard constraint.
+    max_epochs, patience, batch_size, learning_rate : int, int, int, float
+        The ConvNets' training (Adam, early stopping on the validation tail): 12, 3, 64, 1e-3.
+    val_fraction : float
+        Share of the training windows, from the last training runs, held out (0.2).
+    random_state, n_threads : int
+        Seed of the initialisation and shuffling (the harness draws it from the training
+        seeds); torch threads.
+    """
+
+    n_in, n_out = N_CHANNELS, 3
+
+    def __init__(self, window=32, block_s=0.05, stride_s=2.0, aid_rate_hz=1.0, aid="outage",
+                 min_sigma_mps=0.05, max_epochs=12, patience=3, batch_size=64,
+                 learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
+        Ekf.__init__(self)
+        self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
+        self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
+        self.learning_rate, self.val_fraction = learning_rate, val_fraction
+        self.random_state, self.n_threads = random_state, n_threads
+        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None)
+
+    def _set_window(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps):
+        minimum = ARCHITECTURES["deep"].min_window  # every regressor sees the same windows
+        self.window = require_count("window", window, minimum, "the deep net's four pools")
+        self.block_s = require_positive("block_s", block_s)
+        self.stride_s = require_positive("stride_s", stride_s)
+        self.aid_rate_hz = require_positive("aid_rate_hz", aid_rate_hz)
+        self.aid = require_choice("aid", aid, AID)
+        self.min_sigma_mps = require_positive("min_sigma_mps", min_sigma_mps)
+
+    def _samples(self, rate_hz, seconds):
+        return max(1, int(round(seconds * rate_hz)))
+
+    def training_set(self, train):
+        """IMU windows every stride_s of each training run and the reference body velocity
+        (M, 3) m/s at each window's end; gravity removed with the reference attitude."""
+        xs, ys = [], []
+        for ep in train:
+            block = self._samples(ep.imu.rate_hz, self.block_s)
+            ends = np.arange(self.window * block, len(ep.imu) + 1,
+                             self._samples(ep.imu.rate_hz, self.stride_s))  # fmt: skip
+            ref = ep.reference_traj  # at the IMU rate: index k is the state after k samples
+            quat = ref.quat_nb[ends]
+            xs.append(block_features(ep.imu, ends, quat, self.window, block, _gravity(ep)))
+            ys.append(rotate_array(quat, ref.vel_enu[ends], inverse=True))
+        return np.concatenate(xs), np.concatenate(ys)
+
+    def predict(self, test):
+        """The filter with the learned velocity; info adds the training record and the number
+        of pseudo-measurements."""
+        with torch_threads(self.n_threads):
+            est = super().predict(test)
+        return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
+
+    def _constraint_samples(self, episode, last):
+        step = self._samples(episode.imu.rate_hz, 1.0 / self.aid_rate_hz)
+        first = self.window * self._samples(episode.imu.rate_hz, self.block_s)
+        n = np.arange(max(step, first), last + 1, step)
+        if self.aid == "always":
+            return n
+        return n[in_outage(episode.imu.t[n - 1], episode.outages)]
+
+    def _constraint(self, episode, n_k, vel, quat, n):
+        block = self._samples(episode.imu.rate_hz, self.block_s)
+        x = block_features(episode.imu, [n_k], quat[None], self.window, block, _gravity(episode))
+        v_b, var = self.predict_targets(x)
+        predicted, h = body_velocity(vel, quat, n)
+        return predicted - v_b[0], np.diag(np.maximum(var[0], self.min_sigma_mps**2)), h
+
+
+def _gravity(episode):
+    lat, _, h = episode.initial_state.lla
+    return float(normal_gravity(lat, h))
+
+
+class RidgeEkf(VelocityEkf):
+    """``ridge-ekf``: the linear control, ridge on the flattened window; alpha (on the
+    standardised inputs) given, or chosen on the validation tail when None; its variance the
+    validation tail's mean squared residual."""
+
+    name = "ridge-ekf"
+    model = "ridge"
+
+    def __init__(self, window=32, block_s=0.05, stride_s=2.0, aid_rate_hz=1.0, aid="outage",
+                 min_sigma_mps=0.05, alpha=None, val_fraction=0.2, random_state=0,
+                 n_threads=1):  # fmt: skip
+        Ekf.__init__(self)
+        self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
+        self.alpha, self.val_fraction = alpha, val_fraction
+        self.random_state, self.n_threads = random_state, n_threads
+        self._check_training(None, None, None, None, val_fraction, alpha)
+
+
+class ConvNetShallowEkf(VelocityEkf):
+    """``convnet-shallow-ekf``: Table 2's superficial depth as the velocity regressor."""
+
+    name = "convnet-shallow-ekf"
+    model = "shallow"
+
+
+class ConvNetMediumEkf(VelocityEkf):
+    """``convnet-medium-ekf``: Table 2's medium depth as the velocity regressor."""
+
+    name = "convnet-medium-ekf"
+    model = "medium"
+
+
+class ConvNetDeepEkf(VelocityEkf):
+    """``convnet-deep-ekf``: Table 2's deep net as the velocity regressor."""
+
+    name = "convnet-deep-ekf"
+    model = "deep"
