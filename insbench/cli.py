@@ -32,6 +32,9 @@ _SCENARIO_HELP = {
     "outage_s": "outage lengths, s, comma-separated, cycled (outage protocol)",
     "convergence_s": "aided time before the first outage, s (outage protocol)",
     "aided_gap_s": "least aided time between outages, s (outage protocol)",
+    "unmodelled": "sensor errors a filter does not model, comma-separated, or 'all': "
+    "temperature, g_sensitivity, sf_nonlinearity, vibration, side_slip (the last two ground "
+    "vehicles only)",
 }
 
 
@@ -224,10 +227,19 @@ def _numbers(text):
         ) from None
 
 
+def _names(text):
+    """'all', or a comma-separated list of names as a tuple."""
+    return (
+        "all" if text.strip() == "all" else tuple(x.strip() for x in text.split(",") if x.strip())
+    )
+
+
 def _add_scenario_args(p):
     for f in fields(Scenario):
         if f.name in _SCENARIO_HELP:
-            if isinstance(f.default, tuple):
+            if f.name == "unmodelled":
+                kind, shown = _names, "none"
+            elif isinstance(f.default, tuple):
                 kind, shown = _numbers, ",".join(f"{x:g}" for x in f.default)
             elif isinstance(f.default, float) or f.default is None:
                 kind, shown = float, f"{f.default:g}" if f.default is not None else ""

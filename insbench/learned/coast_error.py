@@ -90,7 +90,7 @@ class CoastError(OutageLearner):
     convergence_s : float
         Aiding before the first training outage, s (300).
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
-        The ConvNets' training: 12, 3, 64, 1e-3.
+        The ConvNets' training: 10, 3, 64, 1e-3.
     val_fraction : float
         Share of the training samples, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -100,7 +100,7 @@ class CoastError(OutageLearner):
     n_in, n_out = N_CHANNELS, 3
 
     def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
-                 convergence_s=300.0, max_epochs=12, patience=3, batch_size=64,
+                 convergence_s=300.0, max_epochs=10, patience=3, batch_size=64,
                  learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size

@@ -20,7 +20,7 @@ motion leaves), the within-block RMS of the specific force and of the angular ra
 block means (vibration: on a road its energy rises with speed, so it is what makes speed
 observable from an IMU at all) and the sensor's temperature (zero where the IMU reports none):
 9 channels. 32 is twice the deep net's shortest window (16: four pools). Training windows end
-every ``stride_s`` (2 s) in each cross-training run, targets the reference body velocity at
+every ``stride_s`` (3 s) in each cross-training run, targets the reference body velocity at
 the window's end; docs/methods.md has the choices and their cost.
 """
 
@@ -98,7 +98,7 @@ class VelocityEkf(OutageLearner, Ekf):
     block_s : float
         Block length, s (0.05: 5 samples at 100 Hz).
     stride_s : float
-        Spacing of the training windows, s (2.0).
+        Spacing of the training windows, s (3.0).
     aid_rate_hz : float
         Rate of the pseudo-measurement, Hz (1.0).
     aid : {"outage", "always"}
@@ -110,7 +110,7 @@ class VelocityEkf(OutageLearner, Ekf):
         to rounding in them and the regressor learns a sigma of 1e-15 m/s, which the filter
         would take as a hard constraint.
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
-        The ConvNets' training (Adam, early stopping on the validation tail): 12, 3, 64, 1e-3.
+        The ConvNets' training (Adam, early stopping on the validation tail): 10, 3, 64, 1e-3.
     val_fraction : float
         Share of the training windows, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -120,8 +120,8 @@ class VelocityEkf(OutageLearner, Ekf):
 
     n_in, n_out = N_CHANNELS, 3
 
-    def __init__(self, window=32, block_s=0.05, stride_s=2.0, aid_rate_hz=1.0, aid="outage",
-                 min_sigma_mps=0.05, max_epochs=12, patience=3, batch_size=64,
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
+                 min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
                  learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
         Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
@@ -192,7 +192,7 @@ class RidgeEkf(VelocityEkf):
     name = "ridge-ekf"
     model = "ridge"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=2.0, aid_rate_hz=1.0, aid="outage",
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
                  min_sigma_mps=0.05, alpha=None, val_fraction=0.2, random_state=0,
                  n_threads=1):  # fmt: skip
         Ekf.__init__(self)
