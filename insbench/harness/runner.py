@@ -286,6 +286,10 @@ def run_suite(
     code = code_hash()
     job_list = [(s, str(out_dir), list(m), n_threads, record, suite.name, code)
                 for s, m in todo if m]  # fmt: skip
+    # Seed-major: each scenario's first run trains its cross-trained models, and those runs go
+    # first and side by side, so two workers train two scenarios' models instead of one
+    # waiting for the other's (insbench.store.models).
+    job_list.sort(key=lambda job: suite.seeds.index(job[0].seed))
     recomputed = Counter(r for _, m in todo for r in m.values() if r != "new")
     summaries, failed, record_errors = [], [], []
     pool = (
