@@ -9,7 +9,11 @@ means of end_h). Numbers go to docs/results.md, never into tests.
 
     python benchmarks/training_budget.py [--family land] [--grade industrial]
         [--unmodelled all] [--seeds 6] [--threads 2] [--factor 3]
-        [--methods convnet-deep-ekf,convnet-deep-coast]
+        [--methods convnet-deep-ekf,convnet-deep-coast] [--models RESULTS_DIR]
+
+``--models`` points at a suite's results folder (the one with ``models/``): the models at the
+defaults that the suite stored are loaded from it instead of trained again (same scenario,
+config, salt and code only; anything else trains). The longer ones are never stored there.
 """
 
 import argparse
@@ -45,6 +49,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--factor", type=int, default=3)
     ap.add_argument("--methods", default="convnet-deep-ekf,convnet-deep-coast")
+    ap.add_argument("--models", help="a suite results folder whose models/ to reuse")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     unmodelled = {"all": "all", "none": ()}.get(args.unmodelled, tuple(args.unmodelled.split(",")))
@@ -57,17 +62,17 @@ def main():
                      "patience": config["patience"] * args.factor}  # fmt: skip
     errors, training = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        store = ModelStore(tmp)
+        store, scratch = ModelStore(args.models or tmp), ModelStore(tmp)
         for seed in range(args.seeds):
             run = ib.build_run(sc, seed)
             base = evaluate(run, [*BARS, *methods], n_threads=args.threads, models=store)
-            long = evaluate(run, methods, n_threads=args.threads, params=longer, models=store)
+            long = evaluate(run, methods, n_threads=args.threads, params=longer, models=scratch)
             errors |= end_errors(base, run)
             errors |= end_errors({f"{m} (x{args.factor})": r for m, r in long.items()}, run)
             for m in methods:
-                if base[m].timing.get("model") == "trained":
+                if seed == 0:
                     training[m] = base[m].info
-                if long[m].timing.get("model") == "trained":
+                if seed == 0:
                     training[f"{m} (x{args.factor})"] = long[m].info
     df = pd.Series(errors).rename_axis(["method", "length", "seed", "outage"]).rename("end_h")
     df = df.reset_index()

@@ -13,7 +13,8 @@ import insbench.store.models as model_store
 from insbench.learned.gaussian import GaussianRegressor
 from insbench.learned.velocity_ekf import block_features
 from insbench.protocol import registry
-from insbench.protocol.evaluate import evaluate
+from insbench.protocol.evaluate import CAUSAL_TOLERANCE_M, evaluate
+from insbench.protocol.scenario import training_runs
 from insbench.store.models import ModelStore
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -114,6 +115,8 @@ def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monke
     names = ["ridge-ekf", "convnet-shallow-coast"]
     first = evaluate(small_run, names, params=FAST, models=store)
     assert {m: first[m].timing["model"] for m in names} == dict.fromkeys(names, "trained")
+    for m in names:  # the harness's causality audit on the first outage
+        assert first[m].metrics["causal_change_m"] <= CAUSAL_TOLERANCE_M
     assert len(list((tmp_path / "models").rglob("*.pt"))) == 2
     again = evaluate(ib.build_run(SMALL, 4), names, params=FAST, models=store)
     same = evaluate(small_run, names, params=FAST, models=store)
@@ -155,6 +158,32 @@ def test_model_seed_comes_from_the_training_seeds(small_run, monkeypatch):
     evaluate(ib.build_run(paper, 3), ["probe"])
     evaluate(ib.build_run(paper, 4), ["probe"])
     assert seen[2] != seen[3]  # the paper protocol trains on the scored run: its own seed
-    x1, y1 = ib.make_method("ridge-coast").training_set(small_run.episodes(training=True)[0])
-    x2, y2 = ib.make_method("ridge-coast").training_set(other.episodes(training=True)[0])
-    assert np.array_equal(x1, x2) and np.array_equal(y1, y2)
+    # The training set: rebuilt from scratch for each scored seed (no cache shared), equal.
+    sets = []
+    for run in (small_run, other):
+        training_runs.cache_clear()
+        train = run.episodes(training=True)[0]
+        sets.append(ib.make_method("ridge-ekf").training_set(train))
+    assert sets[0][0] is not sets[1][0]
+    assert np.array_equal(sets[0][0], sets[1][0]) and np.array_equal(sets[0][1], sets[1][1])
+
+
+def test_block_features_read_no_sample_after_the_window_end():
+    """A step in the IMU at sample k: a window ending after k samples does not see it, one
+    ending after k + 1 does (in its last block)."""
+    imu = ib.ideal_imu(ib.stationary(duration_s=10.0))
+    k = 400
+    gyro = np.array(imu.gyro)
+    gyro[k:] += 1.0  # sample index k is the (k + 1)-th sample
+    stepped = dataclasses.replace(imu, gyro=gyro)
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
+    before, after = block_features(stepped, [k, k + 1], quat, 32, 5, 9.79)
+    assert np.allclose(before[:, :3], block_features(imu, [k], quat[:1], 32, 5, 9.79)[0, :, :3])
+    assert np.isclose(after[-1, 0] - before[-1, 0], 0.2)  # one of the last block's 5 samples
+
+
+def test_within_reading_trains_the_hybrid_and_skips_the_coast_methods():
+    within = dataclasses.replace(SMALL, train="within")
+    results = evaluate(ib.build_run(within, 3), ["ridge-ekf", "ridge-coast"])
+    assert results["ridge-ekf"].status == "ok"
+    assert results["ridge-coast"].status == "skipped" and "within" in results["ridge-coast"].error

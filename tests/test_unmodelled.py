@@ -278,6 +278,10 @@ def test_vibration_is_zero_mean_in_band_and_grows_with_speed(still):
     spec = UNMODELLED["consumer"]
     vib = meas.errors.accel_vibration
     np.testing.assert_allclose(meas.accel - still.accel, vib, rtol=0, atol=1e-14)  # as motion
+    # The road's roughness: a log-normal gain of log-sd 0.4 on both triads.
+    roughness = meas.errors.vibration_roughness
+    assert np.std(np.log(roughness)) == pytest.approx(0.4, rel=0.35)
+    vib = vib / roughness[:, None]
     idle, fast = vib[still.t < 300.0], vib[still.t > 300.0]
     # The RMS is the vibration's; the samples, interval means, show 85 - 100 % of it.
     for part, rms in ((idle, spec.accel_vibration_idle),

@@ -27,18 +27,29 @@ import numpy as np
 from insbench.baselines.ekf import Ekf
 
 from ..nav import lla_to_enu
-from ..protocol.api import Estimate, in_outage
+from ..protocol.api import Estimate, NotApplicable, in_outage
 from ..validation import require_count, require_positive, require_range
+from .architectures import ARCHITECTURES
 from .gaussian import OutageLearner
 
 N_CHANNELS = 14
+_last_set = {}  # the last training set built, with the training runs it was built from
 _GAP_S, _JITTER_S = 120.0, 60.0  # the outage protocol's defaults (docs/protocol.md)
 
 
 def coasting(episode, outages):
-    """The ``ekf`` aided outside ``outages`` and coasting through them: its ENU positions
-    (R, 3) m and velocities (R, 3) m/s at the rows: each outage's start, then its epochs of
-    episode.t, outage after outage; and the row index (n + 1,) where each outage's rows begin.
+    """The ``ekf`` aided outside ``outages`` and coasting through them, at the rows: each
+    outage's start, then its epochs of episode.t, outage after outage.
+
+    Returns
+    -------
+    enu, vel : (R, 3)
+        ENU positions, m, and velocities, m/s, at the rows.
+    rows : (R,) s
+    first : list of int
+        The row where each outage's rows begin, and R.
+    epochs : (R - n,) int
+        The rows that are outage epochs (every row but the starts), in order.
     """
     rows, first = [], [0]
     for start, end in outages:
@@ -46,7 +57,8 @@ def coasting(episode, outages):
         rows += [start, *inside]
         first.append(len(rows))
     out = Ekf().run_filter(episode, np.asarray(rows))
-    return lla_to_enu(out.lla, episode.origin_lla), out.vel_enu, np.asarray(rows), first
+    epochs = np.delete(np.arange(len(rows)), first[:-1])
+    return lla_to_enu(out.lla, episode.origin_lla), out.vel_enu, np.asarray(rows), first, epochs
 
 
 def coast_windows(episode, enu, vel, rows, first, window):
@@ -109,7 +121,8 @@ class CoastError(OutageLearner):
         self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None)
 
     def _set_sampling(self, window, horizon_s, sample_s, placements, convergence_s):
-        self.window = require_count("window", window, 16, "the deep net's four pools")
+        self.window = require_count("window", window, ARCHITECTURES["deep"].min_window,
+                                    "the deep net's four pools")  # fmt: skip
         self.horizon_s = require_positive("horizon_s", horizon_s)
         self.sample_s = require_positive("sample_s", sample_s)
         self.placements = require_count("placements", placements)
@@ -130,7 +143,7 @@ class CoastError(OutageLearner):
         error (M, 3) m there, against the run's reference trajectory. The four -coast methods
         of a run build the same set (the filter runs through every training outage): it is
         kept for the next one."""
-        key = (id(train), self.window, self.horizon_s, self.sample_s, self.placements,
+        key = (self.window, self.horizon_s, self.sample_s, self.placements,
                self.convergence_s, self.random_state)  # fmt: skip
         if _last_set.get("key") != key or _last_set.get("train") is not train:
             _last_set.clear()
@@ -138,6 +151,11 @@ class CoastError(OutageLearner):
         return _last_set["data"]
 
     def _training_set(self, train):
+        if any(len(ep.reference_traj) != len(ep.imu) + 1 for ep in train):
+            raise NotApplicable(
+                f"{self.name}: cuts its own outages into whole training runs with a reference "
+                "throughout; the 'within' reading's reference has gaps"
+            )
         xs, ys = [], []
         for k, ep in enumerate(train):
             for p in range(self.placements):
@@ -148,9 +166,8 @@ class CoastError(OutageLearner):
                 aided = replace(
                     ep, fixes=replace(ep.fixes, available=ep.fixes.available & ~withheld)
                 )
-                enu, vel, rows, first = coasting(aided, outages)
+                enu, vel, rows, first, epochs = coasting(aided, outages)
                 x = coast_windows(aided, enu, vel, rows, first, self.window)
-                epochs = np.delete(np.arange(len(rows)), first[:-1])
                 ref = ep.reference_traj
                 truth = ref.enu[np.searchsorted(ref.t, rows[epochs] - 1e-9)]
                 since = rows[epochs] - np.repeat(outages[:, 0], np.diff(first) - 1)
@@ -161,24 +178,27 @@ class CoastError(OutageLearner):
         return np.concatenate(xs), np.concatenate(ys)
 
     def predict(self, test):
-        enu, vel, rows, first = _coasting_once(test)
+        enu, vel, rows, first, epochs = _coasting_once(test)
         x = coast_windows(test, enu, vel, rows, first, self.window)
         error, var = self.predict_targets(x)
-        epochs = np.delete(np.arange(len(rows)), first[:-1])
         cov = np.zeros((len(var), 3, 3))
         cov[:, range(3), range(3)] = var
         return Estimate(enu=enu[epochs] - error, cov=cov, info=dict(self.train_info_))
 
 
-_last = {}  # the coasting solution of the last test episode: the four -coast methods share it
-_last_set = {}  # the last training set built
+# The coasting solutions of the last two episodes predicted on, most recent last: the test
+# episode and the causality audit's cut of it, so the four -coast methods of a run share one.
+_recent = []
 
 
 def _coasting_once(test):
-    if _last.get("test") is not test:
-        _last.clear()
-        _last.update(test=test, out=coasting(test, test.outages))
-    return _last["out"]
+    for k, (episode, out) in enumerate(_recent):
+        if episode is test:
+            _recent.append(_recent.pop(k))
+            return out
+    _recent.append((test, coasting(test, test.outages)))
+    del _recent[:-2]
+    return _recent[-1][1]
 
 
 class RidgeCoast(CoastError):

@@ -141,11 +141,16 @@ class Normaliser:
         return np.asarray(scaled, dtype=np.float64) * self.target_std_ + self.target_mean_
 
 
+CONSTANT_STD = 1e-9  # below any physical channel's spread (metres, m/s, rad/s, degC)
+
+
 def _safe_std(x):
-    """Standard deviation per column; 1 where a column is constant (e.g. the last sample of a
-    relative window), so standardising it leaves zeros instead of dividing by zero."""
+    """Standard deviation per column; 1 where a column is constant to rounding (the last
+    sample of a relative window; a land vehicle's lateral velocity in exact references), so
+    standardising it leaves its rounding noise as it is instead of blowing it up to unit
+    spread."""
     std = x.std(axis=0)
-    return np.where(std > 0.0, std, 1.0)
+    return np.where(std > CONSTANT_STD, std, 1.0)
 
 
 class WindowMethod(Method):

@@ -77,11 +77,11 @@ class GaussianRegressor:
         n_val = max(1, int(round(self.training["val_fraction"] * len(x))))
         flat = x.reshape(len(x), -1)
         alphas = RIDGE_ALPHAS if self.training["alpha"] is None else (self.training["alpha"],)
-        best = np.inf
+        best = chosen = None
         for alpha in alphas:
             ridge = Ridge(alpha=alpha).fit(flat[:-n_val], y[:-n_val])
             residual = y[-n_val:] - (flat[-n_val:] @ ridge.coef_.T + ridge.intercept_)
-            if np.mean(residual**2) < best:
+            if best is None or np.mean(residual**2) < best:
                 best, chosen = np.mean(residual**2), alpha
                 self.coef_, self.intercept_ = ridge.coef_.T.copy(), ridge.intercept_.copy()
                 self.var_ = np.mean(residual**2, axis=0)

@@ -148,17 +148,22 @@ class VelocityEkf(OutageLearner, Ekf):
         xs, ys = [], []
         for ep in train:
             block = self._samples(ep.imu.rate_hz, self.block_s)
-            ends = np.arange(self.window * block, len(ep.imu) + 1,
-                             self._samples(ep.imu.rate_hz, self.stride_s))  # fmt: skip
-            ref = ep.reference_traj  # at the IMU rate: index k is the state after k samples
-            quat = ref.quat_nb[ends]
+            span = self.window * block
+            ends = np.arange(span, len(ep.imu) + 1, self._samples(ep.imu.rate_hz, self.stride_s))
+            # The reference at the IMU rate, looked up by time: where it has gaps (the 'within'
+            # reading leaves out the outages) a window that spans one is not used.
+            ref = ep.reference_traj
+            dt = 1.0 / ep.imu.rate_hz
+            at_end, at_start = (_index(ref.t, ep.imu.t[ends - 1] - k * dt) for k in (0, span))
+            whole = (at_end >= 0) & (at_start >= 0) & (at_end - at_start == span)
+            ends, at_end = ends[whole], at_end[whole]
+            quat = ref.quat_nb[at_end]
             xs.append(block_features(ep.imu, ends, quat, self.window, block, _gravity(ep)))
-            ys.append(rotate_array(quat, ref.vel_enu[ends], inverse=True))
+            ys.append(rotate_array(quat, ref.vel_enu[at_end], inverse=True))
         return np.concatenate(xs), np.concatenate(ys)
 
     def predict(self, test):
-        """The filter with the learned velocity; info adds the training record and the number
-        of pseudo-measurements."""
+        """The filter with the learned velocity; info adds the training record."""
         with torch_threads(self.n_threads):
             est = super().predict(test)
         return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
@@ -177,6 +182,12 @@ class VelocityEkf(OutageLearner, Ekf):
         v_b, var = self.predict_targets(x)
         predicted, h = body_velocity(vel, quat, n)
         return predicted - v_b[0], np.diag(np.maximum(var[0], self.min_sigma_mps**2)), h
+
+
+def _index(t, times):
+    """Index of each of times (M,) in the sorted sample times t (N,), -1 where it is none."""
+    k = np.minimum(np.searchsorted(t, times - 1e-9), len(t) - 1)
+    return np.where(np.abs(t[k] - times) < 1e-6, k, -1)
 
 
 def _gravity(episode):

@@ -257,6 +257,8 @@ WANDER_C = 0.5  # standard deviation of the slow Gauss-Markov wander of the temp
 WANDER_CORR_S = 600.0  # its correlation time
 VIBRATION_BAND_HZ = (5.0, 30.0)  # pass band of the road vibration (engine, wheels, body modes)
 VIBRATION_REF_SPEED_MPS = 20.0
+ROUGHNESS_LOG_SD = 0.4  # the road's roughness gain on the vibration: +-50 % (1 sigma) ...
+ROUGHNESS_CORR_S = 60.0  # ... changing over about a minute of road
 # Body yaw leads the velocity heading by this much per m/s^2 of lateral acceleration.
 SIDE_SLIP_DEG_PER_MPS2 = 0.4
 

@@ -28,7 +28,9 @@ with * and ^2 per axis (IEEE Std 952-1997 and 1293-2018 model equations; Groves 
 - sf_nonlinearity: k2 per axis, 2 nonlin / FS with a random sign (``grades._unmodelled``
   derives it from the datasheet's % of full scale).
 - vibration (ground vehicles): v(t), band-limited (5-30 Hz) zero-mean random angular rate and
-  specific force whose RMS grows with speed. It enters as motion, before the sensor's
+  specific force whose RMS grows with speed, times the road's roughness, a log-normal gain
+  (log standard deviation ROUGHNESS_LOG_SD, mean 1) wandering with correlation time
+  ROUGHNESS_CORR_S. It enters as motion, before the sensor's
   response, so the nonlinearity rectifies it into a bias, k2 E[v^2] (vibration rectification)
   and G_g turns it into gyro noise.
 - side_slip (ground vehicles) is a property of the trajectory, not of the sensor
@@ -45,6 +47,8 @@ from ..validation import InputError, read_only, require_array, require_positive
 from .grades import (
     AMBIENT_C,
     REFERENCE_TEMPERATURE_C,
+    ROUGHNESS_CORR_S,
+    ROUGHNESS_LOG_SD,
     VIBRATION_BAND_HZ,
     VIBRATION_REF_SPEED_MPS,
     WANDER_C,
@@ -118,6 +122,7 @@ class ImuErrors:
     vibration_t: np.ndarray | None = None  # (N,) s, the sample times of the vibration
     gyro_vibration: np.ndarray | None = None  # (N, 3) rad/s
     accel_vibration: np.ndarray | None = None  # (N, 3) m/s^2
+    vibration_roughness: np.ndarray | None = None  # (N,) the road's gain on both
 
 
 @dataclass(frozen=True)
@@ -245,11 +250,17 @@ def _draw_unmodelled(imu, grade, seed, unmodelled, speed_mps):
                              "the sample times, m/s")  # fmt: skip
         speed = require_array("speed_mps", speed_mps, (n,))
         out["vibration_t"] = read_only(imu.t)
-        for triad in ("gyro", "accel"):
-            idle, per_speed = (getattr(spec, f"{triad}_vibration_{k}") for k in ("idle", "speed"))
-            out[f"{triad}_vibration"] = read_only(
-                _vibration(gen, speed, idle, per_speed, imu.rate_hz)
-            )
+        unit = {triad: _vibration(gen, speed, *(getattr(spec, f"{triad}_vibration_{k}")
+                                                for k in ("idle", "speed")), imu.rate_hz)
+                for triad in ("gyro", "accel")}  # fmt: skip
+        # The road's roughness scales both triads' vibration (drawn after them, so adding it
+        # left their draws alone): a log-normal gain that wanders along the road. Without it
+        # the vibration would be a noiseless speedometer for a learned method.
+        roughness = np.exp(_gauss_markov(gen, (n,), ROUGHNESS_LOG_SD, ROUGHNESS_CORR_S, dt)
+                           - 0.5 * ROUGHNESS_LOG_SD**2)  # fmt: skip
+        out["vibration_roughness"] = read_only(roughness)
+        for triad, v in unit.items():
+            out[f"{triad}_vibration"] = read_only(v * roughness[:, None])
     return temperature, out
 
 

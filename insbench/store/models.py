@@ -7,12 +7,12 @@ as ``models/<scenario id>/<method>-<key>.pt`` (torch.save of the state dict, the
 the training record; written atomically) and loaded for every other seed and on a resume. A
 change to any part of the key trains a new one.
 
-Two workers that need the same model at once: the first takes ``<file>.lock`` and trains, the
-second waits for the model (a lock older than STALE_LOCK_S is taken to be a dead worker's).
+Two workers that need the same model at once: the first locks ``<file>.lock`` and trains, the
+second waits for the model and loads it.
 """
 
-import os
-import time
+import fcntl
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -21,10 +21,11 @@ from .. import __version__
 from ..sim.seeding import salt_fingerprint
 from .atomic import atomic_path
 from .layout import digest, scenario_id
-from .provenance import code_hash
+from .provenance import code_hash, package_versions
 
-STALE_LOCK_S = 3600.0
-_POLL_S = 1.0
+# The libraries a trained model's numbers depend on.
+_MODEL_PACKAGES = ("numpy", "torch", "scikit-learn")
+
 # Execution settings, not the model's: a model trained on one thread serves a run on two.
 _NOT_IN_KEY = ("n_threads",)
 
@@ -36,11 +37,14 @@ class ModelStore:
         self.folder = Path(out_dir) / "models"
 
     def key_parts(self, method, scenario, salt):
-        """What a model depends on: scenario, salt fingerprint, method and config, code."""
+        """What a model depends on: scenario, salt fingerprint, method and config, code, and the
+        versions of the numerical libraries."""
         config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_KEY}
+        versions = package_versions()
         return {"scenario": scenario.to_dict(), "salt": salt_fingerprint(salt),
                 "method": method.name, "config": config, "version": __version__,
-                "code_hash": code_hash()}  # fmt: skip
+                "code_hash": code_hash(),
+                "packages": {p: versions.get(p) for p in _MODEL_PACKAGES}}  # fmt: skip
 
     def path(self, method, scenario, salt):
         key = digest(self.key_parts(method, scenario, salt), 16)
@@ -61,26 +65,18 @@ class ModelStore:
             return "trained"
 
 
-class _lock:  # noqa: N801 -- used as a context manager, like open()
-    """Exclusive creation of ``path.lock``; waits while another live holder has it."""
-
-    def __init__(self, path):
-        self.lock = Path(f"{path}.lock")
-
-    def __enter__(self):
-        self.lock.parent.mkdir(parents=True, exist_ok=True)
-        while True:
-            try:
-                os.close(os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-                return self
-            except FileExistsError:
-                try:
-                    if time.time() - self.lock.stat().st_mtime > STALE_LOCK_S:
-                        self.lock.unlink(missing_ok=True)
-                        continue
-                except FileNotFoundError:
-                    continue
-                time.sleep(_POLL_S)
-
-    def __exit__(self, *exc):
-        self.lock.unlink(missing_ok=True)
+@contextmanager
+def _lock(path):
+    """Hold an exclusive lock on ``path.lock`` (flock): a second worker blocks until the first
+    has stored the model. The operating system releases it when its holder dies, so a killed
+    worker never blocks a resume. (flock is local to a machine's file systems; on a cluster
+    whose workers share a network folder two of them may both train the same model, which
+    costs time but not correctness: the training is deterministic and the write atomic.)"""
+    lock = Path(f"{path}.lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

@@ -9,7 +9,17 @@ import subprocess
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-PACKAGES = ("insbench", "numpy", "numba", "torch", "filterpy", "rerun-sdk", "pandas", "scipy")
+PACKAGES = (
+    "insbench",
+    "numpy",
+    "numba",
+    "torch",
+    "filterpy",
+    "rerun-sdk",
+    "pandas",
+    "scipy",
+    "scikit-learn",
+)
 
 
 def source_hash(roots):
