@@ -154,6 +154,8 @@ def _cmd_suite(args):
             "such as tcp://host:8786"
         )
     suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt)
+    if args.dry_run:
+        return _dry_run(suite, args)
     out = results_dir(suite, args.out)
     n_runs = len(suite.expand())
     print(f"suite {suite.name}: {n_runs} runs ({len(suite.seeds)} seeds) -> {out}", flush=True)
@@ -189,6 +191,36 @@ def _cmd_suite(args):
     return 1 if outcome.failed else 0
 
 
+DRY_RUN_WORKERS = (2, 4, 8, 16, 32, 64)  # Dask cluster sizes the estimate is shown for
+
+
+def _dry_run(suite, args):
+    """Print what `suite` would compute and how long it should take; write nothing."""
+    from .harness.cost import cost_table, format_duration
+    from .harness.runner import plan_suite
+
+    plan = plan_suite(suite, args.out, args.jobs, args.fresh)
+    n_methods = sum(len(m) for _, m in plan.jobs)
+    print(f"suite {suite.name}: {len(plan.specs)} runs ({len(suite.seeds)} seeds, "
+          f"{len(suite.scenarios)} scenarios) -> {plan.out_dir}")  # fmt: skip
+    print(f"to compute: {len(plan.jobs)} runs ({n_methods} method results), "
+          f"{len(plan.specs) - len(plan.jobs)} finished; {plan.n_models} scenario(s) train "
+          "their cross-trained models")  # fmt: skip
+    cpu_s = sum(c.total_s for c in plan.costs)
+    print(f"estimated work: {format_duration(cpu_s)} of one worker "
+          f"(cost model: {cost_table()['measured']})")  # fmt: skip
+    print(f"estimated wall time here, {plan.n_workers} workers (--jobs): "
+          f"{format_duration(plan.wall_s())}")  # fmt: skip
+    print("on N Dask workers (one thread each, as fast as this machine's cores):")
+    for n in DRY_RUN_WORKERS:
+        print(f"  {n:>3} workers: {format_duration(plan.wall_s(n))}")
+    if plan.unknown_costs:
+        print("not in the cost table, costed as the median method: "
+              + ", ".join(plan.unknown_costs))  # fmt: skip
+    print("dry run: nothing was computed or written")
+    return 0
+
+
 def _results_arg(path):
     from pathlib import Path
 
@@ -214,6 +246,18 @@ def _cmd_view(args):
     print(f"open it with: rerun {path}")
     if open_viewer(path):
         print("viewer started")
+    return 0
+
+
+def _cmd_export(args):
+    from .outputs.export import export_results
+
+    out = export_results(args.results_dir, out_dir=args.out, formats=args.format)
+    print(f"exported {out.n_runs} runs ({len(out.files)} files) -> {out.out_dir}")
+    for sid, seed, method, n in out.dropped:
+        print(f"{method} on {sid} seed {seed}: {n} scored epochs without a finite position "
+              "left out")  # fmt: skip
+    print(f"layout, frame and epochs: {out.out_dir / 'README.txt'}")
     return 0
 
 
@@ -323,6 +367,12 @@ def build_parser():
     )
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the runs to compute and the cost model's time estimate (here with --jobs, "
+        "and on 2-64 Dask workers), then stop: nothing is computed or written",
+    )
     p.set_defaults(func=_cmd_suite)
 
     p = sub.add_parser(
@@ -343,6 +393,24 @@ def build_parser():
     p.add_argument("--scenario", help="scenario id (folder under recordings/)")
     p.add_argument("--seed", type=int, help="seed")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser(
+        "export",
+        help="write the reference and estimated trajectories as TUM and KITTI files",
+        description="Write each run's reference (the truth) and each method's estimate as "
+        "trajectory files that evo and other odometry tools read: TUM (timestamp tx ty tz qx qy "
+        "qz qw) under OUT/<scenario id>/<seed>/tum/, KITTI (3x4 [R|t] per line, with "
+        "times.txt) under OUT/<scenario id>/<seed>/kitti/. Positions are ENU metres at the "
+        "run's scored epochs, those rmse_3d is computed over, so evo's APE without alignment "
+        "equals rmse_3d; the orientation is not stored and written as the identity. "
+        "OUT/README.txt describes the files.",
+    )
+    p.add_argument("results_dir", metavar="RESULTS_DIR", help="a suite's results folder")
+    p.add_argument("--out", help="export folder (default RESULTS_DIR/export)")
+    p.add_argument(
+        "--format", default="tum,kitti", help="tum, kitti or both, comma-separated (default both)"
+    )
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("list", help="methods, grades, families and suites")
     p.add_argument("--methods", action="store_true", help="methods with parameter counts")

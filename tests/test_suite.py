@@ -204,6 +204,8 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
          "scenario[0].methods = ['raw-ins', 'raw-ins']: lists a method twice"),
         ('[suite]\nname="x"\n[[scenario]]\ngrade="paper"\nterms=["bias", "misalignment"]\n'
          'methods=["raw-ins"]\n', "terms = 'misalignment': grade 'paper' defines no"),
+        ('[suite]\nname="x"\n[[scenario]]\nseeds=0\nmethods=["raw-ins"]\n',
+         "scenario[0].seeds = 0: must be a whole number in [1, 100000]: the first N"),
     ],
 )  # fmt: skip
 def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
@@ -234,6 +236,22 @@ def test_list_shows_methods_with_parameter_counts():
     assert int(counts["convnet-deep"].replace(",", "")) > int(
         counts["convnet-shallow"].replace(",", "")
     )
+
+
+def test_a_scenario_runs_the_first_n_of_the_suites_seeds():
+    data = {"suite": {"name": "x", "seeds": 4},
+            "scenario": [{"family": "land", "methods": ["raw-ins"], "seeds": 2},
+                         {"family": "air", "methods": ["raw-ins"]},
+                         {"family": "paper", "methods": ["raw-ins"], "seeds": 9}]}  # fmt: skip
+    suite = parse_suite(data)
+    seeds = {}
+    for spec in suite.expand():
+        seeds.setdefault(spec.scenario.family, []).append(spec.seed)
+    assert seeds == {"land": [0, 1], "air": [0, 1, 2, 3], "paper": [0, 1, 2, 3]}
+    assert [sc["seeds"] for sc in suite.to_dict()["scenarios"]] == [2, 4, 4]
+    # The grid's id ignores the seeds: a scenario with more seeds reuses the finished ones.
+    data["scenario"][0]["seeds"] = 3
+    assert parse_suite(data).grid_hash() == suite.grid_hash()
 
 
 def test_packaged_suites_are_valid():

@@ -13,6 +13,8 @@ A suite::
     split = ["temporal", "interleaved"]
     unmodelled = [[], "all"]    # a list field: a list of lists expands ("all": every term)
     methods = ["raw-ins", "ekf"]
+    seeds = 5                   # optional: the first 5 of the suite's seeds only (a costly
+                                # grid that separates its methods with fewer runs)
     [methods.convnet-deep]      # constructor parameters of a method
     max_epochs = 60
 
@@ -83,13 +85,19 @@ class Suite:
     params: dict  # {method: its effective constructor parameters}
     source: str  # the file it came from
     salt: str | None = None
+    seed_counts: tuple = ()  # per scenario: how many of the suite's seeds it runs (None: all)
+
+    def seeds_of(self, index):
+        """The seeds scenario number index runs: the first seed_counts[index] of the suite's."""
+        count = self.seed_counts[index] if self.seed_counts else None
+        return self.seeds[:count]
 
     def expand(self):
         """RunSpecs, one per scenario x seed."""
         return [
             RunSpec(sc, seed, methods, {m: self.params.get(m, {}) for m in methods}, self.salt)
-            for sc, methods in self.scenarios
-            for seed in self.seeds
+            for i, (sc, methods) in enumerate(self.scenarios)
+            for seed in self.seeds_of(i)
         ]
 
     def grid_hash(self):
@@ -107,7 +115,8 @@ class Suite:
             "description": self.description,
             "seeds": list(self.seeds),
             "scenarios": [
-                {**sc.to_dict(), "methods": list(methods)} for sc, methods in self.scenarios
+                {**sc.to_dict(), "methods": list(methods), "seeds": len(self.seeds_of(i))}
+                for i, (sc, methods) in enumerate(self.scenarios)
             ],
             "params": self.params,
             "source": self.source,
@@ -156,8 +165,14 @@ def _check_keys(where, table, allowed):
 
 
 def _scenario_grid(where, table):
-    """Expand one [[scenario]] table (defaults merged) into Scenarios and its methods."""
-    _check_keys(where, table, set(_SCENARIO_TYPES) | {"methods"})
+    """Expand one [[scenario]] table (defaults merged) into Scenarios, its methods and its
+    seed count (None: the suite's)."""
+    _check_keys(where, table, set(_SCENARIO_TYPES) | {"methods", "seeds"})
+    n_seeds = table.pop("seeds", None)
+    if n_seeds is not None and (isinstance(n_seeds, bool) or not isinstance(n_seeds, int)
+                                or not 1 <= n_seeds <= MAX_SEEDS):  # fmt: skip
+        _fail(f"{where}.seeds", n_seeds, f"must be a whole number in [1, {MAX_SEEDS}]: the "
+              "first N of the suite's seeds")  # fmt: skip
     if "methods" not in table:
         _fail(f"{where}.methods", None, "required: a list of method names")
     methods = table["methods"]
@@ -200,7 +215,7 @@ def _scenario_grid(where, table):
             if scenario.protocol not in offered:
                 _fail(f"{where}.methods", m, f"has no reading in protocol "
                       f"{scenario.protocol!r}; it runs in {', '.join(offered)}")  # fmt: skip
-        out.append((scenario, tuple(methods)))
+        out.append((scenario, tuple(methods), n_seeds))
     return out
 
 
@@ -234,7 +249,7 @@ def parse_suite(data, source="<dict>"):
     if salt is not None and not (isinstance(salt, str) and salt):
         _fail("suite.salt", salt, "must be a non-empty string")
     defaults = data.get("defaults", {})
-    _check_keys("defaults", defaults, set(_SCENARIO_TYPES) | {"methods"})
+    _check_keys("defaults", defaults, set(_SCENARIO_TYPES) | {"methods", "seeds"})
     tables = data.get("scenario")
     if not isinstance(tables, list) or not tables:
         _fail("scenario", tables, "required: at least one [[scenario]] table")
@@ -243,6 +258,8 @@ def parse_suite(data, source="<dict>"):
         if not isinstance(table, dict):
             _fail(f"scenario[{i}]", table, "must be a table")
         scenarios += _scenario_grid(f"scenario[{i}]", {**defaults, **table})
+    seed_counts = tuple(n for _, _, n in scenarios)
+    scenarios = [(sc, ms) for sc, ms, _ in scenarios]
     params = data.get("methods", {})
     _check_keys("methods", params, set(m for _, ms in scenarios for m in ms))
     for m, p in params.items():
@@ -254,7 +271,8 @@ def parse_suite(data, source="<dict>"):
                 _fail(f"methods.{m}.{key}", p[key],
                       f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
     configs = {m: effective_config(m, params.get(m, {})) for _, ms in scenarios for m in ms}
-    return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt)
+    return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
+                 seed_counts)  # fmt: skip
 
 
 def effective_config(method, overrides):

@@ -19,7 +19,8 @@ import numpy as np
 from ..outputs.leaderboard import write_tables
 from ..outputs.recording import record_run
 from ..outputs.report import write_report
-from ..protocol.evaluate import MethodResult, evaluate
+from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
+from ..protocol.registry import make_method
 from ..protocol.scenario import build_run
 from ..store import layout
 from ..store.atomic import atomic_path, write_json
@@ -34,6 +35,7 @@ from ..store.layout import (
 from ..store.models import ModelStore
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
+from .cost import JobCost, format_duration, job_costs, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
@@ -248,6 +250,68 @@ def threads_per_job(n_workers):
     return max(1, (os.cpu_count() or 1) // n_workers)
 
 
+@dataclass(frozen=True)
+class Plan:
+    """What a suite invocation will compute, and the cost model's estimate of it
+    (insbench.harness.cost). Building it reads the results folder and writes nothing."""
+
+    out_dir: Path
+    specs: list  # every run of the suite
+    jobs: list  # (spec, {method: why it needs computing}) of the runs with work, in order
+    costs: list  # JobCost per job
+    n_workers: int
+
+    @property
+    def n_models(self):
+        """Cross-trained models the jobs will train (those not stored)."""
+        return sum(1 for c in self.costs if c.train_s)
+
+    @property
+    def unknown_costs(self):
+        """Methods the cost table does not hold (costed as their protocol's median)."""
+        return sorted({m for c in self.costs for m in c.unknown})
+
+    def wall_s(self, n_workers=None):
+        """Estimated wall seconds on n_workers (default: the planned ones)."""
+        specs = [spec for spec, _ in self.jobs]
+        return schedule_wall_s(specs, self.costs, n_workers or self.n_workers)
+
+
+def plan_suite(suite, out_root="results", jobs=None, fresh=False):
+    """The Plan of running suite into out_root with ``jobs`` workers (default: the cores).
+
+    Jobs run seed-major: each scenario's first run trains its cross-trained models, and those
+    runs go first and side by side, so two workers train two scenarios' models instead of one
+    waiting for the other's (insbench.store.models). A scenario whose stored models are
+    current trains nothing.
+    """
+    out_dir = results_dir(suite, out_root)
+    n_workers = jobs or os.cpu_count() or 1
+    specs = suite.expand()
+    todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))]
+    todo.sort(key=lambda job: suite.seeds.index(job[0].seed))
+    costs = job_costs([(s, list(m)) for s, m in todo])
+    costs = [_without_stored_models(out_dir, s, c) for (s, _), c in zip(todo, costs, strict=True)]
+    return Plan(out_dir, specs, todo, costs, n_workers)
+
+
+def _without_stored_models(out_dir, spec, cost):
+    if not cost.train_s or fresh_models_needed(out_dir, spec):
+        return cost
+    return JobCost(cost.run_s, 0.0, cost.unknown)
+
+
+def fresh_models_needed(out_dir, spec):
+    """Whether a run's cross-trained models are missing from the results folder's store."""
+    store, seed = ModelStore(out_dir), training_model_seed(spec.salt)
+    for name in spec.methods:
+        method = make_method(name, random_state=seed, **spec.params.get(name, {}))
+        if method.learns and hasattr(method, "model_state"):
+            if not store.path(method, spec.scenario, spec.salt).exists():
+                return True
+    return False
+
+
 def run_suite(
     suite, out_root="results", jobs=None, scheduler=None, fresh=False, record=True, progress=True
 ):
@@ -268,36 +332,33 @@ def run_suite(
     record : bool
         Write a Rerun recording per run.
     progress : bool
-        Show a progress bar.
+        Show a progress bar, its remaining time from the cost model.
 
     Returns
     -------
     Outcome
     """
     t_start = time.perf_counter()
-    out_dir = results_dir(suite, out_root)
-    n_workers = jobs or os.cpu_count() or 1
+    plan = plan_suite(suite, out_root, jobs, fresh)
+    out_dir, n_workers, specs = plan.out_dir, plan.n_workers, plan.specs
     biggest = max(sc.n_samples for sc, _ in suite.scenarios)
     require_memory(f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU samples)",
                    n_workers * run_memory_bytes(biggest))  # fmt: skip
     n_threads = threads_per_job(n_workers)
-    specs = suite.expand()
-    todo = [(s, pending(out_dir, s, fresh)) for s in specs]
     code = code_hash()
     job_list = [(s, str(out_dir), list(m), n_threads, record, suite.name, code)
-                for s, m in todo if m]  # fmt: skip
-    # Seed-major: each scenario's first run trains its cross-trained models, and those runs go
-    # first and side by side, so two workers train two scenarios' models instead of one
-    # waiting for the other's (insbench.store.models).
-    job_list.sort(key=lambda job: suite.seeds.index(job[0].seed))
-    recomputed = Counter(r for _, m in todo for r in m.values() if r != "new")
+                for s, m in plan.jobs]  # fmt: skip
+    cost_of = {
+        (s.scenario_id, s.seed): c.total_s for (s, _), c in zip(plan.jobs, plan.costs, strict=True)
+    }
+    recomputed = Counter(r for _, m in plan.jobs for r in m.values() if r != "new")
     summaries, failed, record_errors = [], [], []
     pool = (
         _dask_pool(job_list, n_workers, scheduler)
         if scheduler
         else _local_pool(job_list, n_workers)
     )
-    bar = _progress(len(job_list), progress)
+    bar = _progress(plan, progress)
     for summary in pool:
         summaries.append(summary)
         failed += [
@@ -307,8 +368,9 @@ def run_suite(
         ]
         if "record_error" in summary:
             record_errors.append([summary["scenario_id"], summary["seed"], summary["record_error"]])
-        bar.update(1)
-        bar.set_postfix(failed=len(failed), refresh=False)
+        bar.update(cost_of[summary["scenario_id"], summary["seed"]])
+        bar.set_postfix_str(f"{len(summaries)}/{len(job_list)} runs, {len(failed)} failed",
+                            refresh=False)  # fmt: skip
     bar.close()
     t_runs = time.perf_counter()
     write_tables(out_dir, specs)
@@ -324,11 +386,21 @@ def run_suite(
     return outcome
 
 
-def _progress(total, enabled):
+def _progress(plan, enabled):
+    """A bar that advances by each finished run's estimated cost, so tqdm's remaining time is
+    the cost model's, rescaled by the pace measured so far; it starts from the estimate."""
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="run", desc="runs", disable=not enabled or total == 0,
-                dynamic_ncols=True)  # fmt: skip
+    total = sum(c.total_s for c in plan.costs)
+    estimate = format_duration(plan.wall_s()) if plan.jobs else "0 s"
+    return tqdm(
+        total=total,
+        desc=f"runs (estimate {estimate})",
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix} [{elapsed}<{remaining}]",
+        disable=not enabled or not plan.jobs,
+        dynamic_ncols=True,
+        postfix=f"0/{len(plan.jobs)} runs",
+    )
 
 
 def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_wall_s):

@@ -103,6 +103,9 @@ class CoastError(OutageLearner):
         Aiding before the first training outage, s (300).
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
         The ConvNets' training: 10, 3, 64, 1e-3.
+    precision : {None, "bfloat16", "float32"}
+        Precision of the ConvNets' training forward passes (bf16 autocast with float32
+        weights, or float32); None: the depth's TRAINING_PRECISION (convnet.py).
     val_fraction : float
         Share of the training samples, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -113,12 +116,14 @@ class CoastError(OutageLearner):
 
     def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
                  convergence_s=300.0, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
+                 learning_rate=1e-3, val_fraction=0.2, precision=None, random_state=0,
+                 n_threads=1):  # fmt: skip
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
-        self.random_state, self.n_threads = random_state, n_threads
-        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None)
+        self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
+        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
+                             precision)  # fmt: skip
 
     def _set_sampling(self, window, horizon_s, sample_s, placements, convergence_s):
         self.window = require_count("window", window, ARCHITECTURES["deep"].min_window,

@@ -32,6 +32,28 @@ from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
 
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
 
+# Training precisions: float32 throughout, or bf16 autocast (matrix products in bfloat16 on
+# the CPU's AMX/AVX-512-BF16 units, float32 master weights, optimiser state and loss).
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
+# Each depth's default: bf16 where it is faster (one thread, paper protocol, CPU s per epoch:
+# deep 4.8 -> 2.2, medium 0.77 -> 0.56), float32 where it is not (shallow 0.11 -> 0.13: its
+# products are too small for the casts to pay). docs/results.md holds the paired comparison
+# showing that the results move by less than their seed-to-seed spread.
+TRAINING_PRECISION = {"shallow": "float32", "medium": "bfloat16", "deep": "bfloat16"}
+
+
+def check_precision(precision):
+    """None (the depth's TRAINING_PRECISION) or a key of PRECISIONS."""
+    return None if precision is None else require_choice("precision", precision, tuple(PRECISIONS))
+
+
+@contextmanager
+def autocast(precision):
+    """The block's forward passes in the training precision (a no-op for float32)."""
+    dtype = PRECISIONS[precision]
+    with torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+        yield
+
 
 class TimeConv(nn.Linear):
     """1-D convolution over time, kernel KERNEL, stride 1, zero "same" padding, on
@@ -145,13 +167,15 @@ def gaussian_nll(out, y):
 LOSSES = {"mse": nn.functional.mse_loss, "nll": gaussian_nll}
 
 
-def _mean_loss(net, x, y, loss):
+def _mean_loss(net, x, y, loss, precision="float32"):
     """Mean loss of net on (x, y), evaluated in inference batches."""
     total = 0.0
     with torch.inference_mode():
         for start in range(0, len(x), INFERENCE_BATCH):
             sl = slice(start, start + INFERENCE_BATCH)
-            total += loss(net(x[sl]), y[sl]).item() * len(y[sl])
+            with autocast(precision):
+                out = net(x[sl])
+            total += loss(out.float(), y[sl]).item() * len(y[sl])
     return total / len(x)
 
 
@@ -162,15 +186,19 @@ def make_optimiser(net, learning_rate):
     return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
 
 
-def train_epoch(net, optimiser, x, y, order, batch_size, loss=nn.functional.mse_loss):
+def train_epoch(
+    net, optimiser, x, y, order, batch_size, loss=nn.functional.mse_loss, precision="float32"
+):
     """One pass of minibatch steps over tensors x (M, W, C), y (M, k) in the given order
-    (M,) of sample indices; returns the mean training loss of the pass and leaves net in
-    eval mode."""
+    (M,) of sample indices, forward passes in ``precision`` (PRECISIONS); returns the mean
+    training loss of the pass and leaves net in eval mode."""
     net.train()
     total = 0.0
     for batch in torch.from_numpy(np.asarray(order)).split(batch_size):
         optimiser.zero_grad(set_to_none=True)
-        loss_value = loss(net(x[batch]), y[batch])
+        with autocast(precision):
+            out = net(x[batch])
+        loss_value = loss(out.float(), y[batch])
         loss_value.backward()
         optimiser.step()
         total += loss_value.item() * len(batch)
@@ -190,6 +218,7 @@ def train_network(
     val_fraction=0.2,
     seed=0,
     loss="mse",
+    precision="float32",
 ):
     """Fit net to standardised windows and targets with Adam and early stopping.
 
@@ -220,6 +249,9 @@ def train_network(
     loss : {"mse", "nll"}
         Mean squared error (the paper's) or the Gaussian negative log-likelihood of a mean
         and log-variance head (``gaussian_nll``).
+    precision : {"float32", "bfloat16"}
+        Precision of the forward passes, training and validation (PRECISIONS); the weights,
+        the optimiser and the loss stay float32.
 
     Returns
     -------
@@ -238,20 +270,23 @@ def train_network(
             f"validation tail of val_fraction = {val_fraction}"
         )
     loss_fn = LOSSES[require_choice("loss", loss, tuple(LOSSES))]
+    require_choice("precision", precision, tuple(PRECISIONS))
     x, y = to_tensor(x), to_tensor(y)
     x_fit, y_fit, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
     shuffle = np.random.default_rng(seed)
     optimiser = make_optimiser(net, learning_rate)
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    initial = _mean_loss(net, x_val, y_val, loss_fn)
+    initial = _mean_loss(net, x_val, y_val, loss_fn, precision)
     # The untrained weights are no candidate: the best *trained* epoch is restored, so a run
     # never scores a random initialisation (validation worse than at the start shows in
     # best_val_loss > initial_val_loss instead).
     best, best_state, best_epoch, history, train_loss = np.inf, None, 0, [], []
     for epoch in range(1, max_epochs + 1):
         order = shuffle.permutation(len(x_fit))
-        train_loss.append(train_epoch(net, optimiser, x_fit, y_fit, order, batch_size, loss_fn))
-        history.append(_mean_loss(net, x_val, y_val, loss_fn))
+        train_loss.append(
+            train_epoch(net, optimiser, x_fit, y_fit, order, batch_size, loss_fn, precision)
+        )
+        history.append(_mean_loss(net, x_val, y_val, loss_fn, precision))
         if history[-1] < best:
             best, best_epoch = history[-1], epoch
             best_state = copy.deepcopy(net.state_dict())
@@ -273,14 +308,26 @@ def train_network(
 
 
 def predict_network(net, x):
-    """Outputs (M, k) float64 of net for standardised windows x (M, W, C), and the
-    inference time per window, ms (wall, batches of INFERENCE_BATCH)."""
+    """Outputs (M, k) float64 of net for standardised windows x (M, W, C), in float32, and
+    the inference time per window, ms (wall, batches of INFERENCE_BATCH).
+
+    Several windows run in batches padded to INFERENCE_BATCH: every product then has the
+    same shape, so a window's output does not depend on how many windows follow it (a matrix
+    product's blocking, and so its rounding, depends on its shape). That keeps a prediction
+    on a prefix of an episode bit-identical to the same epochs' prediction on the whole. A
+    single window (the filter's pseudo-measurement at one epoch) always runs alone, which is
+    as invariant and 256 times cheaper.
+    """
     x = to_tensor(x)
+    n = len(x)
+    pad = -n % INFERENCE_BATCH if n > 1 else 0
+    if pad:
+        x = torch.cat([x, x.new_zeros((pad, *x.shape[1:]))])
     net.eval()
     start = time.perf_counter()
     with torch.inference_mode():
-        out = torch.cat([net(chunk) for chunk in x.split(INFERENCE_BATCH)])
-    ms = 1e3 * (time.perf_counter() - start) / max(len(x), 1)
+        out = torch.cat([net(chunk) for chunk in x.split(INFERENCE_BATCH)])[:n]
+    ms = 1e3 * (time.perf_counter() - start) / max(n, 1)
     return out.numpy().astype(np.float64), ms
 
 
@@ -304,6 +351,9 @@ class ConvNet(WindowMethod):
         Adam step size (1e-3).
     val_fraction : float
         Latest share of the training windows held out for early stopping (0.2).
+    precision : {None, "bfloat16", "float32"}
+        Precision of the training's forward passes (PRECISIONS; "bfloat16": autocast with
+        float32 weights); None: the depth's TRAINING_PRECISION. Prediction runs in float32.
     random_state : int
         Seed of the weight initialisation and the shuffling.
     n_threads : int
@@ -321,6 +371,7 @@ class ConvNet(WindowMethod):
         batch_size=64,
         learning_rate=1e-3,
         val_fraction=0.2,
+        precision=None,
         random_state=0,
         n_threads=1,
     ):
@@ -331,11 +382,13 @@ class ConvNet(WindowMethod):
         self.batch_size = batch_size
         self.learning_rate = learning_rate
         self.val_fraction = val_fraction
+        self.precision = precision
         self.random_state = random_state
         self.n_threads = n_threads
         # Checked here, not at fit, so a bad suite entry fails before any run starts.
         self._n_params = count_parameters(self.depth, window)
         require_choice("features", features, FEATURES)
+        check_precision(precision)
         for key in ("max_epochs", "patience", "batch_size", "n_threads"):
             require_count(key, getattr(self, key))
         require_count("random_state", random_state, 0)
@@ -361,6 +414,7 @@ class ConvNet(WindowMethod):
                 learning_rate=self.learning_rate,
                 val_fraction=self.val_fraction,
                 seed=self.random_state,
+                precision=self.precision or TRAINING_PRECISION[self.depth],
             )
         return {**record, "n_params": self.n_params}
 

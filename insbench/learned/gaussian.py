@@ -21,7 +21,9 @@ from ..validation import InputError, require_count, require_positive, require_ra
 from .architectures import ARCHITECTURES
 from .convnet import (
     LOG_VAR_RANGE,
+    TRAINING_PRECISION,
     build_network,
+    check_precision,
     count_parameters,
     predict_network,
     torch_threads,
@@ -42,9 +44,9 @@ class GaussianRegressor:
     window, n_in, n_out : int
         Window length W, input channels C, targets k.
     training : dict
-        ``max_epochs``, ``patience``, ``batch_size``, ``learning_rate``, ``val_fraction`` (the
-        ConvNets, insbench.learned.convnet.train_network), or ``alpha`` (None: chosen on the
-        validation tail from RIDGE_ALPHAS) and ``val_fraction`` (ridge).
+        ``max_epochs``, ``patience``, ``batch_size``, ``learning_rate``, ``val_fraction``,
+        ``precision`` (the ConvNets, insbench.learned.convnet.train_network), or ``alpha``
+        (None: chosen on the validation tail from RIDGE_ALPHAS) and ``val_fraction`` (ridge).
     seed, n_threads : int
         Seed of the initialisation and shuffling; torch threads.
     """
@@ -142,7 +144,10 @@ class OutageLearner(Method):
     model = None
     n_in = n_out = 0
 
-    def _check_training(self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha):
+    def _check_training(
+        self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha,
+        precision=None,
+    ):  # fmt: skip
         """Validate and keep the training parameters (the ConvNets' or ridge's)."""
         require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
         if self.model == "ridge":
@@ -159,6 +164,7 @@ class OutageLearner(Method):
             "batch_size": batch_size,
             "learning_rate": require_positive("learning_rate", learning_rate),
             "val_fraction": val_fraction,
+            "precision": check_precision(precision) or TRAINING_PRECISION[self.model],
         }
 
     def _regressor(self):

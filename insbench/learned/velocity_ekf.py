@@ -111,6 +111,9 @@ class VelocityEkf(OutageLearner, Ekf):
         would take as a hard constraint.
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
         The ConvNets' training (Adam, early stopping on the validation tail): 10, 3, 64, 1e-3.
+    precision : {None, "bfloat16", "float32"}
+        Precision of the ConvNets' training forward passes (bf16 autocast with float32
+        weights, or float32); None: the depth's TRAINING_PRECISION (convnet.py).
     val_fraction : float
         Share of the training windows, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -122,13 +125,15 @@ class VelocityEkf(OutageLearner, Ekf):
 
     def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
                  min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
+                 learning_rate=1e-3, val_fraction=0.2, precision=None, random_state=0,
+                 n_threads=1):  # fmt: skip
         Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
-        self.random_state, self.n_threads = random_state, n_threads
-        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None)
+        self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
+        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
+                             precision)  # fmt: skip
 
     def _set_window(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps):
         minimum = ARCHITECTURES["deep"].min_window  # every regressor sees the same windows

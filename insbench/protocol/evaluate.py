@@ -44,6 +44,12 @@ def model_seed(root):
     return int(rng(root, "model_init").integers(2**31 - 1))
 
 
+def training_model_seed(salt):
+    """Seed of a cross-trained model: drawn from the training seeds, not the scored run's, so
+    one model is exact for every scored seed of its scenario."""
+    return model_seed(training_root(0, salt))
+
+
 def evaluate(run, methods, n_threads=1, params=None, models=None):
     """Fit and score each named method on run.
 
@@ -77,7 +83,7 @@ def evaluate(run, methods, n_threads=1, params=None, models=None):
     distance = run.outage_distance() if outage else None
     cross = outage and run.scenario.train == "cross"
     # A cross-trained model must not depend on the scored seed: its seed is the training set's.
-    seed = model_seed(training_root(0, run.salt) if cross else run.root)
+    seed = training_model_seed(run.salt) if cross else model_seed(run.root)
     episodes = {}  # read-only, so one set serves every method of its kind
 
     def episodes_of(reference, training):

@@ -6,6 +6,7 @@
 """
 
 import inspect
+from functools import cache
 from importlib.metadata import entry_points
 
 from ..validation import InputError
@@ -22,19 +23,29 @@ def register_method(name, factory):
     _registered[name] = factory
 
 
+@cache
+def _installed():
+    """{name: entry point} of the installed methods. Read once per process: scanning every
+    distribution's metadata costs ~20 ms, and a suite looks methods up thousands of times."""
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+@cache
+def _load(name):
+    return _installed()[name].load()
+
+
 def available_methods():
     """Names of every registered method, sorted."""
-    names = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)} | set(_registered)
-    return sorted(names)
+    return sorted(set(_installed()) | set(_registered))
 
 
 def method_class(name):
     """The factory registered under name."""
     if name in _registered:
         return _registered[name]
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name == name:
-            return ep.load()
+    if name in _installed():
+        return _load(name)
     registered = ", ".join(available_methods())
     raise InputError(f"method = {name!r}: not registered; registered methods are {registered}")
 

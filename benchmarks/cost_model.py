@@ -1,0 +1,84 @@
+"""Measure the cost model's rates (insbench/harness/costs.json) from finished suites.
+
+For each protocol and method: the mean wall seconds of its fit and predict per simulated
+hour of a run (at 100 Hz IMU, one worker); for a cross-trained method of the outage
+protocol, its training per simulated hour of training runs (from the runs that trained the
+model) apart from its per-run cost (from the runs that reused it). The harness's own share
+per simulated hour is what the workers' wall time holds beyond the methods' (simulation,
+scoring, the causality audit, recording, waiting). Costs depend on the machine: rerun this
+on a finished suite after a change that moves them.
+
+Usage::
+
+    python benchmarks/cost_model.py RESULTS_DIR [RESULTS_DIR ...] [--write]
+"""
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+from insbench.harness.cost import REFERENCE_RATE_HZ
+
+TABLE = Path(__file__).resolve().parents[1] / "insbench" / "harness" / "costs.json"
+
+
+def _hours(scenario, n_runs=1):
+    return n_runs * scenario["duration_s"] / 3600.0 * scenario["imu_rate_hz"] / REFERENCE_RATE_HZ
+
+
+def measure(result_dirs):
+    """The rate table from the results folders' run records and manifests."""
+    run_s, run_h = defaultdict(float), defaultdict(float)
+    train_s, train_h = defaultdict(float), defaultdict(float)
+    busy_s = method_s = hours = 0.0
+    for folder in map(Path, result_dirs):
+        manifest = json.loads((folder / "manifest.json").read_text())
+        timings, execution = manifest["timings"], manifest["execution"]
+        busy_s += timings["runs_wall_s"] * execution["workers"]
+        method_s += sum(t["fit_s"] + t["predict_s"] for t in timings["methods"].values())
+        seen = set()
+        for path in sorted(folder.glob("runs/*/*/*.json")):
+            rec = json.loads(path.read_text())
+            sc, timing = rec["scenario"], rec.get("timing") or {}
+            if "fit_s" not in timing or rec.get("code_hash") != manifest["code_hash"]:
+                continue  # a stale record of other code in the same folder
+            key = (sc["protocol"], rec["method"])
+            if (rec["scenario_id"], rec["seed"]) not in seen:
+                seen.add((rec["scenario_id"], rec["seed"]))
+                hours += _hours(sc)
+            if timing.get("model") == "trained":
+                train_s[key] += timing["fit_s"]
+                train_h[key] += _hours(sc, sc["n_train_runs"])
+                run_s[key] += timing["predict_s"]
+            else:
+                run_s[key] += timing["fit_s"] + timing["predict_s"]
+            run_h[key] += _hours(sc)
+    methods = defaultdict(dict)
+    for (protocol, name), h in sorted(run_h.items()):
+        rate = {"run": round(run_s[protocol, name] / h, 3)}
+        if train_h[protocol, name]:
+            rate["train"] = round(train_s[protocol, name] / train_h[protocol, name], 3)
+        methods[protocol][name] = rate
+    return {
+        "measured": "benchmarks/cost_model.py on " + ", ".join(map(str, result_dirs)),
+        "units": "wall s of one worker (one thread) per simulated hour at 100 Hz",
+        "run_overhead_s_per_h": round(max(busy_s - method_s, 0.0) / hours, 3),
+        "methods": dict(methods),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", nargs="+", help="finished suites' results folders")
+    parser.add_argument("--write", action="store_true", help=f"write the table to {TABLE}")
+    args = parser.parse_args(argv)
+    table = measure(args.results)
+    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
+    if args.write:
+        TABLE.write_text(text)
+    print(text, end="")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,107 @@
+"""The cost model: per-run estimates, list scheduling on N workers, the plan of a partly
+finished suite, and `suite --dry-run`, which writes nothing."""
+
+import subprocess
+import sys
+
+import pytest
+
+from insbench.harness.config import load_suite, parse_suite
+from insbench.harness.cost import (
+    JobCost,
+    cost_table,
+    format_duration,
+    job_cost,
+    job_costs,
+    schedule_wall_s,
+)
+from insbench.harness.runner import plan_suite, run_suite
+from insbench.protocol.scenario import Scenario
+
+OUTAGE = {
+    "protocol": "outage",
+    "duration_s": 900,
+    "family": "land",
+    "grade": "industrial",
+    "outage_s": [30],
+    "n_train_runs": 2,
+}
+
+
+def _suite(methods, seeds=2):
+    return parse_suite(
+        {
+            "suite": {"name": "costs", "seeds": seeds},
+            "scenario": [{**OUTAGE, "methods": methods}],
+            "methods": {"ridge-ekf": {"stride_s": 10.0}},
+        }
+    )
+
+
+def test_a_run_costs_its_methods_rates_times_its_hours():
+    table = cost_table()
+    sc = Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in OUTAGE.items()})
+    hours = 900 / 3600
+    rates = table["methods"]["outage"]
+    first = job_cost(sc, ["ekf", "ridge-ekf"], trains=True)
+    later = job_cost(sc, ["ekf", "ridge-ekf"], trains=False)
+    run = (table["run_overhead_s_per_h"] + rates["ekf"]["run"] + rates["ridge-ekf"]["run"]) * hours
+    assert later == JobCost(pytest.approx(run), 0.0, ())
+    # Only the cross-trained method trains, on n_train_runs runs of the scenario's length.
+    assert first.train_s == pytest.approx(rates["ridge-ekf"]["train"] * 2 * hours)
+    unknown = job_cost(sc, ["ekf", "no-such-method"], trains=True)
+    assert unknown.unknown == ("no-such-method",) and unknown.train_s == 0.0
+
+
+def test_only_each_scenarios_first_job_trains():
+    suite = _suite(["ekf", "ridge-ekf"], seeds=3)
+    specs = suite.expand()
+    costs = job_costs([(s, s.methods) for s in specs])
+    assert [c.train_s > 0 for c in costs] == [True, False, False]
+
+
+def test_list_scheduling_waits_for_the_models():
+    class Spec:
+        def __init__(self, sid):
+            self.scenario_id = sid
+
+    specs = [Spec("a"), Spec("b"), Spec("a"), Spec("a")]
+    costs = [JobCost(10, 100, ()), JobCost(5, 0, ()), JobCost(10, 0, ()), JobCost(10, 0, ())]
+    # Worker 1: a0 trains 0-100, runs to 110. Worker 2: b 0-5, then a waits for a's model
+    # until 100 and runs to 110; the last a goes to the first free worker at 110: ends 120.
+    assert schedule_wall_s(specs, costs, 2) == 120
+    assert schedule_wall_s(specs, costs, 1) == 135  # 110 + 5 + 10 + 10, one after another
+    assert schedule_wall_s(specs, costs, 8) == 110
+
+
+def test_plan_skips_finished_runs_and_stored_models(tmp_path):
+    suite = _suite(["ekf", "ridge-ekf"])
+    before = plan_suite(suite, tmp_path, jobs=2)
+    assert len(before.jobs) == 2 and before.n_models == 1
+    assert not tmp_path.joinpath("costs").exists()  # planning writes nothing
+    run_suite(suite, tmp_path, jobs=1, record=False, progress=False)
+    assert plan_suite(suite, tmp_path, jobs=2).jobs == []
+    more = plan_suite(_suite(["ekf", "ridge-ekf"], seeds=3), tmp_path, jobs=2)
+    assert [s.seed for s, _ in more.jobs] == [2] and more.n_models == 0
+    assert more.wall_s() == pytest.approx(more.costs[0].run_s)
+
+
+def test_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "insbench", "suite", "full", "--dry-run", "--jobs", "2",
+         "--out", str(tmp_path / "r")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    n_runs = len(load_suite("full").expand())
+    assert f"{n_runs} runs" in out.stdout
+    assert "estimated wall time here, 2 workers" in out.stdout
+    assert " 16 workers:" in out.stdout
+    assert "nothing was computed or written" in out.stdout
+    assert not (tmp_path / "r").exists()
+
+
+def test_format_duration():
+    assert [format_duration(s) for s in (42, 600, 5400, 3725)] == [
+        "42 s", "10 min", "1 h 30 min", "1 h 02 min"
+    ]  # fmt: skip
