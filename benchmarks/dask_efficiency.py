@@ -10,7 +10,7 @@ runs, tables, report), the same work on both paths. ``--pairs N`` alternates the
 (local, dask, dask, local, ...) so a load drift does not favour one path. Prints a table and
 one JSON line; numbers go to docs/running.md, never into tests.
 
-    python benchmarks/dask_efficiency.py [--suite smoke] [--seeds 8] [--jobs 2] [--pairs 1]
+    python benchmarks/dask_efficiency.py [--suite smoke] [--seeds 16] [--jobs 2] [--pairs 1]
         [--methods a,b] [--no-record] [--keep DIR]
 """
 
@@ -129,7 +129,7 @@ def _same_results(a, b):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--suite", default="smoke", help="suite name or .toml path (default smoke)")
-    ap.add_argument("--seeds", type=int, default=8, help="seeds (default 8: 24 runs of smoke)")
+    ap.add_argument("--seeds", type=int, default=16, help="seeds (default 16: 48 runs of smoke)")
     ap.add_argument("--methods", help="comma-separated methods replacing the suite's")
     ap.add_argument("--jobs", type=int, default=2, help="workers on both paths (default 2)")
     ap.add_argument("--pairs", type=int, default=1, help="(local, dask) pairs, order alternated")

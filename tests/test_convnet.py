@@ -8,12 +8,14 @@ import torch
 
 import insbench as ib
 from insbench.learned.convnet import (
+    TRAINING_PRECISION,
     ConvNetDeep,
     ConvNetMedium,
     ConvNetShallow,
     TimeConv,
     TimePool,
     build_network,
+    predict_network,
     train_network,
 )
 from insbench.learned.features import Normaliser, make_windows, training_set, window_indices
@@ -116,6 +118,40 @@ def test_training_reduces_validation_loss():
     assert record["epochs_run"] == 20 and 1 <= record["best_epoch"] <= 20
     assert record["train_loss"][-1] < record["train_loss"][0]
     assert (record["n_train"], record["n_val"]) == (240, 60)
+
+
+def test_bf16_training_learns_as_float32_does_and_keeps_float32_weights():
+    # The same learnable map as above; bf16 autocast rounds the products, not the weights.
+    gen = np.random.default_rng(0)
+    x = np.cumsum(gen.standard_normal((300, 16, 3)), axis=1) / 4.0
+    y = x.mean(axis=1) + x[:, -1, :]
+    y = (y - y.mean(axis=0)) / y.std(axis=0)
+    best = {}
+    for precision in ("float32", "bfloat16"):
+        torch.manual_seed(0)
+        net = build_network("medium", 16)
+        record = train_network(net, x, y, max_epochs=15, patience=15, seed=0, precision=precision)
+        assert all(p.dtype == torch.float32 for p in net.parameters())
+        best[precision] = record["best_val_loss"]
+        assert best[precision] < 0.2 * record["initial_val_loss"]
+    assert best["bfloat16"] == pytest.approx(best["float32"], rel=0.5)
+    assert best["bfloat16"] != best["float32"]  # it did run in another precision
+    assert TRAINING_PRECISION == {"shallow": "float32", "medium": "bfloat16", "deep": "bfloat16"}
+
+
+def test_a_windows_prediction_does_not_depend_on_the_windows_after_it():
+    # Batches are padded to one shape: a prefix predicts bit-identically (the causality audit
+    # of the learned methods compares exactly that).
+    torch.manual_seed(0)
+    net = build_network("deep", 16)
+    x = np.random.default_rng(2).standard_normal((700, 16, 3))
+    whole, _ = predict_network(net, x)
+    for n in (1, 2, 255, 300):
+        part, _ = predict_network(net, x[:n])
+        if n > 1:
+            assert np.array_equal(part, whole[:n]), n
+        else:  # one window runs alone, the filter's per-epoch call: always that same shape
+            assert np.array_equal(part, predict_network(net, x[:1])[0])
 
 
 def test_trainer_restores_the_best_epoch_and_stops_early():
@@ -283,6 +319,7 @@ def test_ridge_is_a_linear_map_of_the_flattened_window(runs):
         (dict(learning_rate=-1.0), "learning_rate"),
         (dict(val_fraction=1.0), "val_fraction"),
         (dict(random_state=None), "random_state"),
+        (dict(precision="float16"), "precision"),
     ],
 )
 def test_bad_parameters_name_the_key(params, key):
