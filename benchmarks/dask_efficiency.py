@@ -10,8 +10,12 @@ runs, tables, report), the same work on both paths. ``--pairs N`` alternates the
 (local, dask, dask, local, ...) so a load drift does not favour one path. Prints a table and
 one JSON line; numbers go to docs/running.md, never into tests.
 
+``--no-malloc-trim`` starts the workers without the ``MALLOC_TRIM_THRESHOLD_=65536`` that Dask's
+nanny sets in its workers by default (``distributed.nanny.pre-spawn-environ``); glibc then keeps
+its dynamic malloc thresholds, as in the local pool's processes.
+
     python benchmarks/dask_efficiency.py [--suite smoke] [--seeds 16] [--jobs 2] [--pairs 1]
-        [--methods a,b] [--no-record] [--keep DIR]
+        [--methods a,b] [--no-record] [--no-malloc-trim] [--keep DIR]
 """
 
 import argparse
@@ -32,21 +36,27 @@ from insbench.protocol.metrics import METRICS
 
 START_TIMEOUT_S = 120  # s for the scheduler file to appear and the workers to register
 STOP_TIMEOUT_S = 15  # s between SIGTERM and SIGKILL of a process group
+# Should this process die without its teardown (SIGKILL): the scheduler ends after this long
+# without tasks, and the workers --death-timeout after losing it.
+IDLE_TIMEOUT_S = 600
+# Dask config through the environment: a None value unsets the nanny's variable.
+NO_MALLOC_TRIM = {"DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": '{"MALLOC_TRIM_THRESHOLD_": None}'}
 
 
 class CliCluster:
     """``dask scheduler`` + ``dask worker --nworkers n --nthreads 1`` on 127.0.0.1, each in its
     own process group, with this interpreter, environment and working directory."""
 
-    def __init__(self, n_workers, folder):
+    def __init__(self, n_workers, folder, env=None):
         self.n_workers, self.folder, self.procs, self.logs = n_workers, Path(folder), [], []
+        self.env = {**os.environ, **(env or {})}
 
     def _start(self, name, args):
         log = open(self.folder / f"{name}.log", "w")
         self.logs.append(log)
         self.procs.append(subprocess.Popen(
             [sys.executable, "-m", "dask", *args], stdout=log, stderr=subprocess.STDOUT,
-            cwd=os.getcwd(), env=os.environ.copy(), start_new_session=True,
+            cwd=os.getcwd(), env=self.env, start_new_session=True,
         ))  # fmt: skip
 
     def __enter__(self):
@@ -58,7 +68,7 @@ class CliCluster:
             sched_file = self.folder / "scheduler.json"
             self._start("scheduler", [
                 "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                "--scheduler-file", str(sched_file),
+                "--scheduler-file", str(sched_file), "--idle-timeout", str(IDLE_TIMEOUT_S),
             ])  # fmt: skip
             deadline = time.monotonic() + START_TIMEOUT_S
             while not sched_file.exists():
@@ -75,6 +85,8 @@ class CliCluster:
             ])  # fmt: skip
             with Client(self.address, timeout=START_TIMEOUT_S) as client:
                 client.wait_for_workers(self.n_workers, timeout=START_TIMEOUT_S)
+                trim = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
+                self.malloc_trim = sorted({str(v) for v in trim.values()})
         except BaseException:
             self.__exit__()
             raise
@@ -97,8 +109,8 @@ class CliCluster:
         self.procs, self.logs = [], []
 
 
-def _measure(path, suite, root, jobs, record):
-    """(wall s, Outcome) of one suite run on one path into a new results root."""
+def _measure(path, suite, root, jobs, record, worker_env):
+    """Wall time, load and outcome of one suite run on one path into a new results root."""
     load = os.getloadavg()[0]
     if path == "local":
         t0 = time.perf_counter()
@@ -106,11 +118,12 @@ def _measure(path, suite, root, jobs, record):
                             progress=False)  # fmt: skip
         wall, start_s = time.perf_counter() - t0, 0.0
     else:
-        with CliCluster(jobs, root / "cluster") as cluster:
+        with CliCluster(jobs, root / "cluster", worker_env) as cluster:
             t0 = time.perf_counter()
             outcome = run_suite(suite, root / "results", jobs=jobs, scheduler=cluster.address,
                                 fresh=True, record=record, progress=False)  # fmt: skip
             wall, start_s = time.perf_counter() - t0, cluster.start_s
+            print(f"    workers' MALLOC_TRIM_THRESHOLD_: {cluster.malloc_trim}", flush=True)
     if outcome.failed:
         raise RuntimeError(f"{path}: {len(outcome.failed)} method results failed, e.g. "
                            f"{outcome.failed[0]} (see {outcome.out_dir})")  # fmt: skip
@@ -134,8 +147,15 @@ def main():
     ap.add_argument("--jobs", type=int, default=2, help="workers on both paths (default 2)")
     ap.add_argument("--pairs", type=int, default=1, help="(local, dask) pairs, order alternated")
     ap.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
+    ap.add_argument(
+        "--no-malloc-trim",
+        action="store_true",
+        help="unset the MALLOC_TRIM_THRESHOLD_ Dask's nanny sets in its workers",
+    )
     ap.add_argument("--keep", help="write the results folders under DIR instead of a temp dir")
     args = ap.parse_args()
+    # SIGTERM as an exception, so the cluster's process groups and the temp dir are cleaned up.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     os.environ.setdefault("RERUN_ANALYTICS", "0")
     os.environ.setdefault("RERUN_DISABLE_ANALYTICS", "1")
     os.environ.setdefault("MPLBACKEND", "Agg")
@@ -143,8 +163,10 @@ def main():
     methods = args.methods.split(",") if args.methods else None
     suite = load_suite(args.suite, seeds=args.seeds, methods=methods)
     n_runs = len(suite.expand())
-    print(f"suite {suite.name}: {n_runs} runs, {args.jobs} workers x 1 thread, "
+    print(f"suite {suite.name}: {n_runs} runs, {args.jobs} workers x 1 thread"
+          f"{', no malloc trim' if args.no_malloc_trim else ''}, "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
+    worker_env = NO_MALLOC_TRIM if args.no_malloc_trim else {}
     rows = []
     with tempfile.TemporaryDirectory(prefix="dask-efficiency-") as tmp:
         base = Path(args.keep) if args.keep else Path(tmp)
@@ -153,7 +175,7 @@ def main():
             pair = {}
             for path in order:
                 pair[path] = _measure(path, suite, base / f"pair{i}-{path}", args.jobs,
-                                      not args.no_record)  # fmt: skip
+                                      not args.no_record, worker_env)  # fmt: skip
                 r = pair[path]
                 print(f"  pair {i} {path:5s} {r['wall_s']:7.1f} s  load "
                       f"{r['load1_before']:.2f} -> {r['load1_after']:.2f}", flush=True)  # fmt: skip
@@ -172,6 +194,7 @@ def main():
                  "identical_results"]].to_string(index=False, float_format="%.3f"))  # fmt: skip
     summary = {"suite": suite.name, "seeds": len(suite.seeds), "runs": n_runs,
                "jobs": args.jobs, "cpu_count": os.cpu_count(),
+               "malloc_trim": not args.no_malloc_trim,
                "efficiency_median": float(table.efficiency.median()), "pairs": rows}  # fmt: skip
     print(json.dumps(summary))
 

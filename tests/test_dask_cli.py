@@ -49,6 +49,9 @@ window = 16
 START_TIMEOUT_S = 60  # s for the scheduler file to appear and both workers to register
 STOP_TIMEOUT_S = 15  # s between SIGTERM and SIGKILL of a process group
 N_WORKERS = 2
+# Should the test process die before its teardown: the scheduler ends after this long without
+# tasks, and the workers --death-timeout after losing it.
+IDLE_TIMEOUT_S = 300
 
 
 def _start(args, log, env):
@@ -99,7 +102,7 @@ def cluster(tmp_path_factory):
     try:
         procs.append(_start(
             ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(scheduler_file)],
+             "--scheduler-file", str(scheduler_file), "--idle-timeout", str(IDLE_TIMEOUT_S)],
             logs[0], env,
         ))  # fmt: skip
         deadline = time.monotonic() + START_TIMEOUT_S

@@ -217,6 +217,18 @@ def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
     assert not (tmp_path / "results").exists()
 
 
+def test_results_a_worker_wrote_elsewhere_stop_the_suite(tmp_path):
+    # A Dask worker without the shared results folder: its summary names a run this process
+    # cannot find, and the suite stops with the reason instead of tabling every method failed.
+    from insbench.harness.runner import _check_visible
+
+    summary = {"scenario_id": "paper-x", "seed": 3, "methods": {"ekf": {"status": "ok"}}}
+    with pytest.raises(ib.InputError, match="must be on a file system every worker"):
+        _check_visible(tmp_path, summary)
+    (tmp_path / "runs" / "paper-x" / "3").mkdir(parents=True)
+    _check_visible(tmp_path, summary)
+
+
 def test_bad_scheduler_exits_2(tmp_path):
     out = _cli("suite", "smoke", "--scheduler", "bogus", "--out", str(tmp_path / "r"))
     assert out.returncode == 2 and "--scheduler = 'bogus'" in out.stderr

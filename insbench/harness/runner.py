@@ -346,7 +346,8 @@ def run_suite(
                    n_workers * run_memory_bytes(biggest))  # fmt: skip
     n_threads = threads_per_job(n_workers)
     code = code_hash()
-    job_list = [(s, str(out_dir), list(m), n_threads, record, suite.name, code)
+    # Absolute: a Dask worker resolves a relative folder against its own working directory.
+    job_list = [(s, str(out_dir.resolve()), list(m), n_threads, record, suite.name, code)
                 for s, m in plan.jobs]  # fmt: skip
     cost_of = {
         (s.scenario_id, s.seed): c.total_s for (s, _), c in zip(plan.jobs, plan.costs, strict=True)
@@ -360,6 +361,7 @@ def run_suite(
     )
     bar = _progress(plan, progress)
     for summary in pool:
+        _check_visible(out_dir, summary)
         summaries.append(summary)
         failed += [
             (summary["scenario_id"], summary["seed"], m)
@@ -386,6 +388,20 @@ def run_suite(
     return outcome
 
 
+def _check_visible(out_dir, summary):
+    """Refuse to go on when a worker's results are not where this process reads them: a Dask
+    worker on another machine writes into its own file system unless the results folder is
+    shared, and the tables would then list every method as failed."""
+    folder = Path(out_dir) / "runs" / summary["scenario_id"] / str(summary["seed"])
+    if summary["methods"] and not folder.is_dir():
+        raise InputError(
+            f"--out = {str(out_dir)!r}: a worker wrote run {summary['scenario_id']} seed "
+            f"{summary['seed']} where this process cannot read it; on a Dask cluster the "
+            "results folder must be on a file system every worker and this process share, at "
+            "the same absolute path (docs/running.md)"
+        )
+
+
 def _progress(plan, enabled):
     """A bar that advances by each finished run's estimated cost, so tqdm's remaining time is
     the cost model's, rescaled by the pace measured so far; it starts from the estimate."""
@@ -396,7 +412,7 @@ def _progress(plan, enabled):
     return tqdm(
         total=total,
         desc=f"runs (estimate {estimate})",
-        bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix} [{elapsed}<{remaining}]",
+        bar_format="{desc}: {percentage:3.0f}%|{bar}|{postfix} [{elapsed}<{remaining}]",
         disable=not enabled or not plan.jobs,
         dynamic_ncols=True,
         postfix=f"0/{len(plan.jobs)} runs",
