@@ -3,6 +3,7 @@ finished suite, and `suite --dry-run`, which writes nothing."""
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 
@@ -16,6 +17,8 @@ from insbench.harness.cost import (
     schedule_wall_s,
 )
 from insbench.harness.runner import plan_suite, run_suite
+from insbench.protocol.evaluate import keeps_model
+from insbench.protocol.registry import method_class
 from insbench.protocol.scenario import Scenario
 
 OUTAGE = {
@@ -58,6 +61,19 @@ def test_only_each_scenarios_first_job_trains():
     specs = suite.expand()
     costs = job_costs([(s, s.methods) for s in specs])
     assert [c.train_s > 0 for c in costs] == [True, False, False]
+    stored = job_costs([(s, s.methods) for s in specs], trains=lambda spec: False)
+    assert [c.train_s for c in stored] == [0.0] * 3
+    assert [c.run_s for c in stored] == [c.run_s for c in costs]
+
+
+def test_only_cross_trained_learners_keep_a_model():
+    outage = Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in OUTAGE.items()})
+    within = replace(outage, train="within")
+    paper = Scenario(duration_s=900, family="land", grade="industrial")
+    ridge_ekf, ekf, convnet = (method_class(n) for n in ("ridge-ekf", "ekf", "convnet-deep"))
+    assert keeps_model(ridge_ekf, outage) and keeps_model(ridge_ekf(), outage)
+    assert not keeps_model(ridge_ekf, within) and not keeps_model(ekf, outage)
+    assert not keeps_model(convnet, paper)
 
 
 def test_list_scheduling_waits_for_the_models():

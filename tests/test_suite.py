@@ -1,6 +1,7 @@
 """The harness end to end: the smoke suite, resume, Dask, failures, bad suite files."""
 
 import json
+import os
 import subprocess
 import sys
 from importlib import resources
@@ -13,7 +14,7 @@ import rerun as rr
 
 import insbench as ib
 from insbench.harness.config import load_suite, parse_suite
-from insbench.harness.runner import run_suite
+from insbench.harness.runner import _local_cluster, run_suite
 from insbench.protocol.metrics import METRICS
 from insbench.sim.grades import UNMODELLED_TERMS
 from insbench.store.layout import result_path, scenario_id
@@ -156,6 +157,14 @@ def test_dask_local_cluster_matches_process_pool(tmp_path):
     pd.testing.assert_frame_equal(
         ra[["method", "seed", *METRICS]], rb[["method", "seed", *METRICS]]
     )
+
+
+def test_local_cluster_workers_run_without_dasks_malloc_trim():
+    from dask.distributed import Client
+
+    with _local_cluster(1) as cluster, Client(cluster) as client:
+        env = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
+    assert list(env.values()) == [None]
 
 
 class Exploding(ib.Method):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
 
+from ..protocol.evaluate import keeps_model
 from ..protocol.registry import method_class
 
 REFERENCE_RATE_HZ = 100.0
@@ -47,13 +48,12 @@ def _hours(scenario, seconds):
     return seconds / 3600.0 * scenario.imu_rate_hz / REFERENCE_RATE_HZ
 
 
-def _cross_trained(name, scenario):
-    """Whether method name trains once per scenario (the outage protocol's cross reading)."""
+def _keeps_model(name, scenario):
     try:
-        learns = bool(method_class(name).learns)
+        cls = method_class(name)
     except Exception:  # an unloadable plugin fails in its run, not in the estimate
         return False
-    return learns and scenario.protocol == "outage" and scenario.train == "cross"
+    return keeps_model(cls, scenario)
 
 
 def job_cost(scenario, methods, trains):
@@ -71,17 +71,18 @@ def job_cost(scenario, methods, trains):
             unknown.append(m)
             rate = {"run": default}
         run_s += rate["run"] * run_h
-        if trains and _cross_trained(m, scenario):
+        if trains and _keeps_model(m, scenario):
             train_s += rate.get("train", 0.0) * train_h
     return JobCost(run_s, train_s, tuple(unknown))
 
 
-def job_costs(jobs):
+def job_costs(jobs, trains=lambda spec: True):
     """JobCost per (spec, methods to compute) pair, in execution order: the first job of
-    each scenario carries its models' training."""
+    each scenario carries its models' training if ``trains(spec)`` (False: they are stored)."""
     seen, out = set(), []
     for spec, methods in jobs:
-        out.append(job_cost(spec.scenario, methods, spec.scenario_id not in seen))
+        first = spec.scenario_id not in seen
+        out.append(job_cost(spec.scenario, methods, first and trains(spec)))
         seen.add(spec.scenario_id)
     return out
 

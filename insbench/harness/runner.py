@@ -19,7 +19,7 @@ import numpy as np
 from ..outputs.leaderboard import write_tables
 from ..outputs.recording import record_run
 from ..outputs.report import write_report
-from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
+from ..protocol.evaluate import MethodResult, evaluate, keeps_model, training_model_seed
 from ..protocol.registry import make_method
 from ..protocol.scenario import build_run
 from ..store import layout
@@ -35,7 +35,7 @@ from ..store.layout import (
 from ..store.models import ModelStore
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
-from .cost import JobCost, format_duration, job_costs, schedule_wall_s
+from .cost import format_duration, job_costs, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
@@ -216,18 +216,29 @@ def _local_pool(jobs, n_workers):
             yield fut.result()
 
 
-def _dask_pool(jobs, n_workers, scheduler):
-    from dask.distributed import Client, LocalCluster
-    from dask.distributed import as_completed as dask_completed
+def _local_cluster(n_workers):
+    """A Dask LocalCluster of n_workers one-thread worker processes on 127.0.0.1."""
+    import dask
+    from dask.distributed import LocalCluster
 
-    if scheduler == "local":
-        cluster = LocalCluster(
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which slows a run by
+    # 1.5x (docs/running.md); unset for the workers this process starts.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        return LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
             dashboard_address=None,
         )
+
+
+def _dask_pool(jobs, n_workers, scheduler):
+    from dask.distributed import Client
+    from dask.distributed import as_completed as dask_completed
+
+    if scheduler == "local":
+        cluster = _local_cluster(n_workers)
         client = Client(cluster)
     else:
         try:
@@ -290,23 +301,17 @@ def plan_suite(suite, out_root="results", jobs=None, fresh=False):
     specs = suite.expand()
     todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))]
     todo.sort(key=lambda job: suite.seeds.index(job[0].seed))
-    costs = job_costs([(s, list(m)) for s, m in todo])
-    costs = [_without_stored_models(out_dir, s, c) for (s, _), c in zip(todo, costs, strict=True)]
+    costs = job_costs([(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s))
     return Plan(out_dir, specs, todo, costs, n_workers)
 
 
-def _without_stored_models(out_dir, spec, cost):
-    if not cost.train_s or fresh_models_needed(out_dir, spec):
-        return cost
-    return JobCost(cost.run_s, 0.0, cost.unknown)
-
-
-def fresh_models_needed(out_dir, spec):
-    """Whether a run's cross-trained models are missing from the results folder's store."""
+def models_missing(out_dir, spec):
+    """Whether a run's kept models (insbench.protocol.evaluate.keeps_model) are missing from
+    the results folder's store."""
     store, seed = ModelStore(out_dir), training_model_seed(spec.salt)
     for name in spec.methods:
         method = make_method(name, random_state=seed, **spec.params.get(name, {}))
-        if method.learns and hasattr(method, "model_state"):
+        if keeps_model(method, spec.scenario):
             if not store.path(method, spec.scenario, spec.salt).exists():
                 return True
     return False
@@ -412,7 +417,8 @@ def _progress(plan, enabled):
     return tqdm(
         total=total,
         desc=f"runs (estimate {estimate})",
-        bar_format="{desc}: {percentage:3.0f}%|{bar}|{postfix} [{elapsed}<{remaining}]",
+        # tqdm prefixes the postfix with ", ": it reads as tqdm's own [elapsed<remaining, ...].
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]",
         disable=not enabled or not plan.jobs,
         dynamic_ncols=True,
         postfix=f"0/{len(plan.jobs)} runs",

@@ -105,7 +105,7 @@ class CoastError(OutageLearner):
         The ConvNets' training: 10, 3, 64, 1e-3.
     precision : {None, "bfloat16", "float32"}
         Precision of the ConvNets' training forward passes (bf16 autocast with float32
-        weights, or float32); None: the depth's TRAINING_PRECISION (convnet.py).
+        weights, or float32); None: float32.
     val_fraction : float
         Share of the training samples, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -113,6 +113,9 @@ class CoastError(OutageLearner):
     """
 
     n_in, n_out = N_CHANNELS, 3
+    # float32: under bf16 their errors moved by more than the seed-to-seed spread in 51 of
+    # 120 paired cells (docs/results.md), so the speed-up is not kept for them.
+    training_precision = dict.fromkeys(ARCHITECTURES, "float32")
 
     def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
                  convergence_s=300.0, max_epochs=10, patience=3, batch_size=64,

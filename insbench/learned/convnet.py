@@ -38,7 +38,8 @@ PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
 # Each depth's default: bf16 where it is faster (one thread, paper protocol, CPU s per epoch:
 # deep 4.8 -> 2.2, medium 0.77 -> 0.56), float32 where it is not (shallow 0.11 -> 0.13: its
 # products are too small for the casts to pay). docs/results.md holds the paired comparison
-# showing that the results move by less than their seed-to-seed spread.
+# showing that the results move by less than their seed-to-seed spread (not so for the
+# outage protocol's -coast learners, which keep float32: coast_error.py).
 TRAINING_PRECISION = {"shallow": "float32", "medium": "bfloat16", "deep": "bfloat16"}
 
 
@@ -344,7 +345,7 @@ class ConvNet(WindowMethod):
     max_epochs : int
         Training passes at most (60).
     patience : int
-        Passes without a better validation loss before stopping (10).
+        Passes without a better validation loss before stopping (5).
     batch_size : int
         Windows per Adam step (64).
     learning_rate : float
@@ -367,7 +368,7 @@ class ConvNet(WindowMethod):
         window=64,
         features="absolute",
         max_epochs=60,
-        patience=10,
+        patience=5,
         batch_size=64,
         learning_rate=1e-3,
         val_fraction=0.2,

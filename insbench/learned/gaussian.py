@@ -143,6 +143,7 @@ class OutageLearner(Method):
     learns = True
     model = None
     n_in = n_out = 0
+    training_precision = TRAINING_PRECISION  # default precision per depth
 
     def _check_training(
         self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha,
@@ -164,7 +165,7 @@ class OutageLearner(Method):
             "batch_size": batch_size,
             "learning_rate": require_positive("learning_rate", learning_rate),
             "val_fraction": val_fraction,
-            "precision": check_precision(precision) or TRAINING_PRECISION[self.model],
+            "precision": check_precision(precision) or self.training_precision[self.model],
         }
 
     def _regressor(self):

@@ -50,6 +50,14 @@ def training_model_seed(salt):
     return model_seed(training_root(0, salt))
 
 
+def keeps_model(method, scenario):
+    """Whether method (a class or an instance) trains once per scenario and its model is kept
+    for every scored seed (insbench.store.models): a learned method with a model state, in the
+    outage protocol's cross reading."""
+    cross = scenario.protocol == "outage" and scenario.train == "cross"
+    return cross and bool(method.learns) and hasattr(method, "model_state")
+
+
 def evaluate(run, methods, n_threads=1, params=None, models=None):
     """Fit and score each named method on run.
 
@@ -100,7 +108,7 @@ def evaluate(run, methods, n_threads=1, params=None, models=None):
             )
             reference, learns = bool(method.reference), bool(method.learns)
             timing = {}
-            if learns and cross and models is not None and hasattr(method, "model_state"):
+            if models is not None and keeps_model(method, run.scenario):
                 test = episodes_of(reference, False)[1]
                 timing["model"] = models.fit_or_load(
                     method, run.scenario, run.salt,
