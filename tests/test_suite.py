@@ -14,7 +14,7 @@ import rerun as rr
 
 import insbench as ib
 from insbench.harness.config import load_suite, parse_suite
-from insbench.harness.runner import _local_cluster, run_suite
+from insbench.harness.runner import _check_visible, _local_cluster, run_suite
 from insbench.protocol.metrics import METRICS
 from insbench.sim.grades import UNMODELLED_TERMS
 from insbench.store.layout import result_path, scenario_id
@@ -229,8 +229,6 @@ def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
 def test_results_a_worker_wrote_elsewhere_stop_the_suite(tmp_path):
     # A Dask worker without the shared results folder: its summary names a run this process
     # cannot find, and the suite stops with the reason instead of tabling every method failed.
-    from insbench.harness.runner import _check_visible
-
     summary = {"scenario_id": "paper-x", "seed": 3, "methods": {"ekf": {"status": "ok"}}}
     with pytest.raises(ib.InputError, match="must be on a file system every worker"):
         _check_visible(tmp_path, summary)
