@@ -16,8 +16,7 @@ corrections, so the error state is zero again (closed loop). The equations, thei
 the validation are in docs/ekf.md.
 """
 
-import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from filterpy.kalman import KalmanFilter, update
@@ -27,6 +26,7 @@ import insbench as ib
 from insbench.nav import (
     earth_rate_enu,
     local_enu_offset,
+    mechanize_arrays,
     metres_per_radian,
     normal_gravity,
     quat_from_rotvec,
@@ -283,6 +283,9 @@ class FilterOutput:
     nis: np.ndarray
 
 
+_I3 = np.eye(3)
+
+
 @dataclass
 class _Sensors:
     """The filter's estimates of the IMU errors: biases b (3,) and A = I + diag(s) + M (3, 3)
@@ -302,7 +305,7 @@ class _Sensors:
         return np.linalg.inv(self.accel_a), np.linalg.inv(self.gyro_a)
 
     def copy(self):
-        return copy.deepcopy(self)
+        return _Sensors(*(getattr(self, f.name).copy() for f in fields(self)))
 
 
 class Ekf(ib.Method):
@@ -474,18 +477,18 @@ class Ekf(ib.Method):
         rows, nis = [], []
         for k, n_k in enumerate(events):
             if n_k > done:
-                g_a, g_g = sensor.gains()
+                # Without calibration states A stays I, and inv(I) is I exactly.
+                g_a, g_g = sensor.gains() if n >= N_STATES_SF else (_I3, _I3)
                 # f_hat = A_hat^-1 (f~ - b_hat), row by row.
                 accel = (imu.accel[done:n_k] - sensor.accel_bias) @ g_a.T
                 gyro = (imu.gyro[done:n_k] - sensor.gyro_bias) @ g_g.T
-                chunk = ib.ImuData(imu.t[done:n_k], gyro, accel, imu.rate_hz)
-                nav = ib.mechanize(chunk, ib.NavState(t, lla, vel, quat))
+                nav_lla, nav_vel, nav_quat = mechanize_arrays(lla, vel, quat, gyro, accel, dt)
                 phi, q = error_transition(
-                    nav.lla, nav.vel_enu, nav.quat_nb, gyro, accel, dt, stride, g_a, g_g, psd, n
+                    nav_lla, nav_vel, nav_quat, gyro, accel, dt, stride, g_a, g_g, psd, n
                 )
                 kf.predict(F=phi, Q=q)
                 kf.P = 0.5 * (kf.P + kf.P.T)
-                t, lla, vel, quat = nav.t[-1], nav.lla[-1], nav.vel_enu[-1], nav.quat_nb[-1]
+                t, lla, vel, quat = imu.t[n_k - 1], nav_lla[-1], nav_vel[-1], nav_quat[-1]
                 done = n_k
             if n_k in fix_of:
                 kf.update(local_enu_offset(lla, fix_lla[fix_of[n_k]]))

@@ -6,7 +6,9 @@ protocol, its training per simulated hour of training runs (from the runs that t
 model) apart from its per-run cost (from the runs that reused it). The harness's own share
 per simulated hour is what the workers' wall time holds beyond the methods' (simulation,
 scoring, the causality audit, recording, waiting). Costs depend on the machine: rerun this
-on a finished suite after a change that moves them.
+on a finished suite after a change that moves them, on the machine that ran the suite: the
+table records that machine's CPU and probe rates (insbench.harness.cost.machine_rates) and
+the precision each method trained in, which scale the estimates on other machines.
 
 Usage::
 
@@ -18,7 +20,9 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-from insbench.harness.cost import REFERENCE_RATE_HZ
+from insbench.harness.cost import REFERENCE_RATE_HZ, machine_rates
+from insbench.learned.precision import cpu_capability
+from insbench.store.provenance import cpu_model
 
 TABLE = Path(__file__).resolve().parents[1] / "insbench" / "harness" / "costs.json"
 
@@ -31,6 +35,7 @@ def measure(result_dirs):
     """The rate table from the results folders' run records and manifests."""
     run_s, run_h = defaultdict(float), defaultdict(float)
     train_s, train_h = defaultdict(float), defaultdict(float)
+    precision = {}
     busy_s = method_s = hours = 0.0
     for folder in map(Path, result_dirs):
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -44,6 +49,8 @@ def measure(result_dirs):
             if "fit_s" not in timing or rec.get("code_hash") != manifest["code_hash"]:
                 continue  # a stale record of other code in the same folder
             key = (sc["protocol"], rec["method"])
+            if rec.get("training_precision"):
+                precision[key] = rec["training_precision"]
             if (rec["scenario_id"], rec["seed"]) not in seen:
                 seen.add((rec["scenario_id"], rec["seed"]))
                 hours += _hours(sc)
@@ -59,9 +66,17 @@ def measure(result_dirs):
         rate = {"run": round(run_s[protocol, name] / h, 3)}
         if train_h[protocol, name]:
             rate["train"] = round(train_s[protocol, name] / train_h[protocol, name], 3)
+        if (protocol, name) in precision:
+            rate["precision"] = precision[protocol, name]
         methods[protocol][name] = rate
+    rates = machine_rates(tuple(sorted(set(precision.values()) | {"float32"})))
     return {
         "measured": "benchmarks/cost_model.py on " + ", ".join(map(str, result_dirs)),
+        "machine": {
+            "cpu_model": cpu_model(),
+            "cpu_capability": cpu_capability(),
+            "rates": rates,
+        },  # fmt: skip
         "units": "wall s of one worker (one thread) per simulated hour at 100 Hz",
         "run_overhead_s_per_h": round(max(busy_s - method_s, 0.0) / hours, 3),
         "methods": dict(methods),

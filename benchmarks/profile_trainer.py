@@ -4,14 +4,18 @@ For each Table 2 depth, one training epoch (Adam, batch 64, 1,500 windows of W =
 the paper protocol's training half, through the trainer's own network, optimiser and loss)
 is timed phase by phase: data handling (the minibatch gather), forward, backward, the
 optimiser step, and the validation pass (300 windows, inference batches), in float32 and
-in bf16 autocast (insbench.learned.convnet.PRECISIONS). The achieved GFLOP/s counts the
+in bf16 autocast (insbench.learned.precision). The achieved GFLOP/s counts the
 multiply-adds of the convolutions and fully connected layers (x2 flops, backward x2 the
 forward) and is set against the machine's measured peaks: a large square matrix product in
 float32 and in bfloat16 on the same threads.
 
+``--quick`` profiles float32 only where the CPU has no native bfloat16 (emulated, a bf16 epoch
+of the deep net takes minutes, and its 2048^3 peak product as long): the float32 path is what
+such a machine runs. The CPU and its capability head the output.
+
 Usage::
 
-    python benchmarks/profile_trainer.py [--threads 1] [--windows 1500] [--json]
+    python benchmarks/profile_trainer.py [--threads 1] [--windows 1500] [--quick] [--json]
 """
 
 import argparse
@@ -25,7 +29,6 @@ import torch
 from insbench.learned.convnet import (
     ARCHITECTURES,
     INFERENCE_BATCH,
-    PRECISIONS,
     TimeConv,
     autocast,
     build_network,
@@ -33,6 +36,10 @@ from insbench.learned.convnet import (
     to_tensor,
     torch_threads,
 )
+from insbench.learned.precision import TRAINED, cpu_capability, native_bf16
+from insbench.store.provenance import cpu_model
+
+DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 PEAK_N = 2048  # size of the square matrix product that measures a peak
 
@@ -130,20 +137,25 @@ def main(argv=None):
     parser.add_argument("--depths", default=",".join(ARCHITECTURES), help="comma list")
     parser.add_argument("--batch", type=int, default=64, help="windows per Adam step")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
+    parser.add_argument("--quick", action="store_true",
+                        help="float32 only on a CPU without native bfloat16")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = parser.parse_args(argv)
-    variants = [(p, False) for p in PRECISIONS] + [(p, True) for p in PRECISIONS if args.compile]
+    precisions = ("float32",) if args.quick and not native_bf16() else TRAINED
+    variants = [(p, False) for p in precisions] + [(p, True) for p in precisions if args.compile]
+    cpu = f"{cpu_model()} ({cpu_capability()}, native bfloat16: {native_bf16()})"
     with torch_threads(args.threads):
-        peaks = {p: peak_gflops(d or torch.float32) for p, d in PRECISIONS.items()}
+        peaks = {p: peak_gflops(DTYPES[p]) for p in precisions}
         rows = [
             profile_epoch(depth, args.windows, args.window, p, args.batch, compiled=c)
             for depth in args.depths.split(",")
             for p, c in variants
         ]
     if args.json:
-        print(json.dumps({"threads": args.threads, "peak_gflops": peaks, "rows": rows}))
+        print(json.dumps({"cpu": cpu, "threads": args.threads, "peak_gflops": peaks,
+                          "rows": rows}))  # fmt: skip
         return
-    print(f"{args.threads} thread(s), {args.windows} windows, W = {args.window}, "
+    print(f"{cpu}: {args.threads} thread(s), {args.windows} windows, W = {args.window}, "
           f"batch {args.batch}; "
           f"measured peak (matmul {PEAK_N}): "
           + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peaks.items()))  # fmt: skip

@@ -1,6 +1,7 @@
 """Command line: a thin shell over the library (``python -m insbench --help``)."""
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -8,6 +9,7 @@ from dataclasses import fields
 
 import numpy as np
 
+from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
 from .validation import InputError, require_count, require_writable_dir
@@ -58,10 +60,13 @@ def _cmd_run(args):
     require_count("--seed", args.seed, 0, maximum=MAX_SEED)
     require_count("--threads", args.threads, 1, "torch threads", maximum=_MAX_THREADS)
     names = [m.strip() for m in args.method.split(",") if m.strip()]
+    params = {}
     for name in names:
-        method_class(name)
+        if args.precision and "precision" in inspect.signature(method_class(name)).parameters:
+            params[name] = {"precision": args.precision}
     scenario = _scenario_from_args(args)
-    results = evaluate(build_run(scenario, args.seed), names, n_threads=args.threads)
+    results = evaluate(build_run(scenario, args.seed), names, n_threads=args.threads,
+                       params=params)  # fmt: skip
     if args.json:
         out = {
             name: {
@@ -153,7 +158,8 @@ def _cmd_suite(args):
             f"--scheduler = {args.scheduler!r}: allowed are 'local' or a Dask scheduler address "
             "such as tcp://host:8786"
         )
-    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt)
+    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt,
+                       precision=args.precision)  # fmt: skip
     if args.dry_run:
         return _dry_run(suite, args)
     out = results_dir(suite, args.out)
@@ -196,7 +202,7 @@ DRY_RUN_WORKERS = (2, 4, 8, 16, 32, 64)  # Dask cluster sizes the estimate is sh
 
 def _dry_run(suite, args):
     """Print what `suite` would compute and how long it should take; write nothing."""
-    from .harness.cost import cost_table, format_duration
+    from .harness.cost import cost_table, format_duration, speed_line
     from .harness.runner import plan_suite
 
     plan = plan_suite(suite, args.out, args.jobs, args.fresh)
@@ -209,6 +215,7 @@ def _dry_run(suite, args):
     cpu_s = sum(c.total_s for c in plan.costs)
     print(f"estimated work: {format_duration(cpu_s)} of one worker "
           f"(cost model: {cost_table()['measured']})")  # fmt: skip
+    print(speed_line(plan.speed, suite.precisions))
     print(f"estimated wall time here, {plan.n_workers} workers (--jobs): "
           f"{format_duration(plan.wall_s())}")  # fmt: skip
     print("on N Dask workers (one thread each, as fast as this machine's cores):")
@@ -217,7 +224,7 @@ def _dry_run(suite, args):
     if plan.unknown_costs:
         print("not in the cost table, costed as the median method: "
               + ", ".join(plan.unknown_costs))  # fmt: skip
-    print("dry run: nothing was computed or written")
+    print("dry run: nothing was computed or written to the results folder")
     return 0
 
 
@@ -297,6 +304,17 @@ def _add_scenario_args(p):
             )
 
 
+def _add_precision_arg(p):
+    p.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        help="training precision of every learned method that has one, replacing its setting "
+        "(default: each method's, 'auto': bfloat16 only on a CPU that runs it natively, AMX "
+        "or AVX512-BF16, and for the methods shown unchanged by it; float32 elsewhere); "
+        "results are keyed on the precision that trained them",
+    )
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (the same form as every other bad input), exit 2."""
 
@@ -336,6 +354,7 @@ def build_parser():
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--threads", type=int, default=1, help="threads for learned methods")
     p.add_argument("--json", action="store_true", help="one JSON object per method on stdout")
+    _add_precision_arg(p)
     _add_scenario_args(p)
     p.set_defaults(func=_cmd_run)
 
@@ -365,6 +384,7 @@ def build_parser():
         "receives (overrides the suite's 'salt'); give the same salt to reproduce the suite. "
         "Use a long random string, e.g. $(openssl rand -hex 16)",
     )
+    _add_precision_arg(p)
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(

@@ -4,6 +4,8 @@ import time
 
 import numpy as np
 
+from .learned.precision import TRAINED, precision_report
+from .learned.probe import PROBE_BATCH, PROBE_DEPTH, training_step_s
 from .nav.earth import earth_rate_enu, normal_gravity
 from .nav.rotation import rotate_array
 from .nav.strapdown import mechanize
@@ -66,6 +68,12 @@ def _timed(fn, *args):
     return time.perf_counter() - t0
 
 
+def training_precision():
+    """What decides the training precision here: the CPU's capability and bfloat16 units, what
+    "auto" resolves to, and one training step in each precision, s (insbench.learned.probe)."""
+    return {**precision_report(), "step_s": {p: training_step_s(p) for p in TRAINED}}
+
+
 def run_checks():
     """All checks; returns the report dict with a ``passed`` verdict per check and overall."""
     roundtrip = {f: roundtrip_error(f) for f in FAMILIES}
@@ -81,6 +89,7 @@ def run_checks():
         "stationary_residuals": signs,
         "allan_ratio": allan,
         "strapdown_samples_per_s": strapdown_throughput(),
+        "training_precision": training_precision(),
     }
     report["passed"] = {
         "roundtrip": all(v < ROUNDTRIP_TOL_M for v in roundtrip.values()),
@@ -107,6 +116,14 @@ def format_report(report):
                          f"{ok[abs(v - 1.0) < ALLAN_TOL]}")  # fmt: skip
     lines.append(f"{'strapdown throughput (samples/s)':<44}"
                  f"{report['strapdown_samples_per_s']:>16,.0f}")  # fmt: skip
+    tp = report["training_precision"]
+    for precision, step in tp["step_s"].items():
+        what = f"training step {precision}, {PROBE_DEPTH} net x {PROBE_BATCH} (s)"
+        lines.append(f"{what:<44}{step:>16.4f}")
+    ratio = tp["step_s"]["bfloat16"] / tp["step_s"]["float32"]
+    units = ", ".join(tp["bf16_units"]) or "none"
+    lines.append(f"CPU {tp['cpu_capability']}, bfloat16 units: {units}; bfloat16 step {ratio:.2f}x "
+                 f"float32's: 'auto' trains in {tp['auto']}")  # fmt: skip
     lines.append("-" * 68)
     lines.append("all checks passed" if all(p.values()) else "SOME CHECKS FAILED")
     return "\n".join(lines)

@@ -18,6 +18,10 @@ def test_check_json_reports_every_family_grade_and_throughput():
         assert set(ratios) == {"gyro", "accel"}
         assert all(abs(r - 1.0) < 0.1 for r in ratios.values())
     assert report["strapdown_samples_per_s"] > 0
+    precision = report["training_precision"]
+    assert set(precision["step_s"]) == {"float32", "bfloat16"}
+    assert all(s > 0 for s in precision["step_s"].values())
+    assert precision["auto"] == ("bfloat16" if precision["native_bf16"] else "float32")
     assert all(report["passed"].values())
 
 
@@ -26,3 +30,4 @@ def test_check_table_for_people():
         [sys.executable, "-m", "insbench", "check"], capture_output=True, text=True, check=True
     )
     assert "round trip land" in out.stdout and "all checks passed" in out.stdout
+    assert "'auto' trains in" in out.stdout and "training step float32" in out.stdout

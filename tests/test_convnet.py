@@ -8,7 +8,7 @@ import torch
 
 import insbench as ib
 from insbench.learned.convnet import (
-    TRAINING_PRECISION,
+    BF16_DEPTHS,
     ConvNetDeep,
     ConvNetMedium,
     ConvNetShallow,
@@ -136,7 +136,7 @@ def test_bf16_training_learns_as_float32_does_and_keeps_float32_weights():
         assert best[precision] < 0.2 * record["initial_val_loss"]
     assert best["bfloat16"] == pytest.approx(best["float32"], rel=0.5)
     assert best["bfloat16"] != best["float32"]  # it did run in another precision
-    assert TRAINING_PRECISION == {"shallow": "float32", "medium": "bfloat16", "deep": "bfloat16"}
+    assert BF16_DEPTHS == ("medium", "deep")
 
 
 def test_a_windows_prediction_does_not_depend_on_the_windows_after_it():

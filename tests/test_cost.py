@@ -7,13 +7,17 @@ from dataclasses import replace
 
 import pytest
 
+from insbench.harness import cost
 from insbench.harness.config import load_suite, parse_suite
 from insbench.harness.cost import (
+    FILTER_PROBE,
     JobCost,
+    Speed,
     cost_table,
     format_duration,
     job_cost,
     job_costs,
+    machine_rates,
     schedule_wall_s,
 )
 from insbench.harness.runner import plan_suite, run_suite
@@ -115,6 +119,48 @@ def test_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
     assert " 16 workers:" in out.stdout
     assert "nothing was computed or written" in out.stdout
     assert not (tmp_path / "r").exists()
+
+
+def test_estimates_scale_by_this_machines_speed_in_each_methods_precision():
+    paper = Scenario(duration_s=3600, family="land", grade="industrial")
+    outage = Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in OUTAGE.items()})
+    table = {FILTER_PROBE: 1e-4, "float32": 0.03}
+    # Here: filters 1.5x slower, float32 training 2x, bfloat16 (never measured there) 0.5x.
+    here = Speed({FILTER_PROBE: 1.5e-4, "float32": 0.06, "bfloat16": 0.015}, table)
+    same = job_cost(paper, ["ekf", "convnet-deep"], False, {"convnet-deep": "float32"})
+    rates = cost_table()["methods"]["paper"]
+    overhead = cost_table()["run_overhead_s_per_h"]
+    f32 = job_cost(paper, ["ekf", "convnet-deep"], False, {"convnet-deep": "float32"}, here)
+    bf16 = job_cost(paper, ["ekf", "convnet-deep"], False, {"convnet-deep": "bfloat16"}, here)
+    filters = (overhead + rates["ekf"]["run"]) * 1.5
+    assert f32.run_s == pytest.approx(filters + 2.0 * rates["convnet-deep"]["run"])
+    assert bf16.run_s == pytest.approx(filters + 0.5 * rates["convnet-deep"]["run"])
+    assert same.run_s == pytest.approx(
+        overhead + rates["ekf"]["run"] + rates["convnet-deep"]["run"]
+    )
+    # Outage protocol: training in the method's precision, per-run inference in float32.
+    out = job_cost(outage, ["convnet-deep-ekf"], True, {"convnet-deep-ekf": "bfloat16"}, here)
+    base = job_cost(outage, ["convnet-deep-ekf"], True, {"convnet-deep-ekf": "bfloat16"})
+    assert out.train_s == pytest.approx(0.5 * base.train_s)
+    assert out.run_s - 1.5 * overhead * 0.25 == pytest.approx(2.0 * (base.run_s - overhead * 0.25))
+
+
+def test_this_machines_rates_are_measured_once_and_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv(cost.CACHE_ENV, str(tmp_path))
+    calls = []
+    monkeypatch.setattr(cost, "training_step_s", lambda p: calls.append(p) or 0.02)
+    monkeypatch.setattr(cost, "filter_step_s", lambda: calls.append("filter") or 1e-4)
+    first = machine_rates(("float32",))
+    assert first == {FILTER_PROBE: 1e-4, "float32": 0.02} and calls == ["filter", "float32"]
+    assert machine_rates(("float32",)) == first and len(calls) == 2  # from the cache
+    both = machine_rates(("float32", "bfloat16"))
+    assert set(both) == {FILTER_PROBE, "float32", "bfloat16"} and calls[2:] == ["bfloat16"]
+    assert (tmp_path / "machine-rates.json").is_file()
+
+
+def test_the_real_probes_take_their_time():
+    assert 0 < cost.filter_step_s(steps=100) < 0.01
+    assert "measured on" in cost.speed_line(Speed({}, {}), {"convnet-deep": "float32"})
 
 
 def test_format_duration():

@@ -24,11 +24,12 @@ Every error is one ConfigError naming the key, the value and what is allowed.
 import inspect
 import itertools
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 
 from .. import __version__
+from ..learned.precision import check_precision
 from ..protocol.registry import available_methods, make_method, method_class
 from ..protocol.scenario import PROTOCOLS, Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
@@ -86,16 +87,26 @@ class Suite:
     source: str  # the file it came from
     salt: str | None = None
     seed_counts: tuple = ()  # per scenario: how many of the suite's seeds it runs (None: all)
+    precisions: dict = field(default_factory=dict)  # {method: the precision it trains in here}
 
     def seeds_of(self, index):
         """The seeds scenario number index runs: the first seed_counts[index] of the suite's."""
         count = self.seed_counts[index] if self.seed_counts else None
         return self.seeds[:count]
 
+    def run_params(self, method):
+        """The constructor parameters a run gives a method: its config with the training
+        precision resolved on this machine, so every worker trains in the precision the
+        results are keyed on."""
+        params = self.params.get(method, {})
+        if method in self.precisions:
+            params = {**params, "precision": self.precisions[method]}
+        return params
+
     def expand(self):
         """RunSpecs, one per scenario x seed."""
         return [
-            RunSpec(sc, seed, methods, {m: self.params.get(m, {}) for m in methods}, self.salt)
+            RunSpec(sc, seed, methods, {m: self.run_params(m) for m in methods}, self.salt)
             for i, (sc, methods) in enumerate(self.scenarios)
             for seed in self.seeds_of(i)
         ]
@@ -105,9 +116,13 @@ class Suite:
         configs, the salt's fingerprint, the package version): the results folder's id, so a
         rerun with more seeds reuses the finished ones and a changed grid gets a folder of its
         own. The code is not in it: a rerun after a code change finds its stale results there
-        and recomputes them (each result is keyed on the code, insbench.store.layout)."""
+        and recomputes them (each result is keyed on the code, insbench.store.layout). Nor is
+        the training precision: a machine that resolves it differently recomputes the results
+        it keys, in the same folder."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
-        return digest([grid, self.params, salt_fingerprint(self.salt), __version__], 10)
+        params = {m: {k: v for k, v in p.items() if k != "precision"}
+                  for m, p in self.params.items()}  # fmt: skip
+        return digest([grid, params, salt_fingerprint(self.salt), __version__], 10)
 
     def to_dict(self):
         return {
@@ -119,6 +134,7 @@ class Suite:
                 for i, (sc, methods) in enumerate(self.scenarios)
             ],
             "params": self.params,
+            "precisions": self.precisions,
             "source": self.source,
             "salted": self.salt is not None,
             "salt_fingerprint": salt_fingerprint(self.salt),
@@ -219,8 +235,9 @@ def _scenario_grid(where, table):
     return out
 
 
-def parse_suite(data, source="<dict>"):
-    """Validate a parsed suite table and build the Suite."""
+def parse_suite(data, source="<dict>", precision=None):
+    """Validate a parsed suite table and build the Suite; ``precision`` (--precision) replaces
+    the training precision of every method that has one."""
     _check_keys("", data, {"suite", "defaults", "scenario", "methods"})
     head = data.get("suite", {})
     _check_keys("suite", head, set(_SUITE_KEYS))
@@ -270,19 +287,28 @@ def parse_suite(data, source="<dict>"):
             if key not in accepted:
                 _fail(f"methods.{m}.{key}", p[key],
                       f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
-    configs = {m: effective_config(m, params.get(m, {})) for _, ms in scenarios for m in ms}
+    if precision is not None:
+        check_precision(precision)
+    configs, precisions = {}, {}
+    for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
+        overrides = params.get(m, {})
+        if precision is not None and "precision" in inspect.signature(method_class(m)).parameters:
+            overrides = {**overrides, "precision": precision}
+        instance = _instance(m, overrides)
+        configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
+        if instance.training_precision is not None:
+            precisions[m] = instance.training_precision
     return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
-                 seed_counts)  # fmt: skip
+                 seed_counts, precisions)  # fmt: skip
 
 
-def effective_config(method, overrides):
-    """Every constructor parameter of a method with the overrides applied: instantiating it
-    validates the values before any run starts, and the full config keys its results."""
+def _instance(method, overrides):
+    """The method with the overrides applied: instantiating it validates the values before any
+    run starts, and its full config keys its results."""
     try:
-        instance = make_method(method, **overrides)
+        return make_method(method, **overrides)
     except InputError as exc:
         raise ConfigError(f"methods.{method}: {exc}") from None
-    return {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
 
 
 def available_suites():
@@ -312,9 +338,9 @@ def resolve_suite(name_or_path):
     )
 
 
-def load_suite(name_or_path, seeds=None, methods=None, salt=None):
+def load_suite(name_or_path, seeds=None, methods=None, salt=None, precision=None):
     """Read, validate and apply the command-line overrides (--seeds N, --methods a,b,
-    --salt S)."""
+    --salt S, --precision P)."""
     path = resolve_suite(name_or_path)
     try:
         data = tomllib.loads(path.read_text())
@@ -329,4 +355,4 @@ def load_suite(name_or_path, seeds=None, methods=None, salt=None):
             if isinstance(table, dict):
                 table["methods"] = list(methods)
         data["methods"] = {m: p for m, p in data.get("methods", {}).items() if m in methods}
-    return parse_suite(data, str(path))
+    return parse_suite(data, str(path), precision)

@@ -6,21 +6,88 @@ times its simulated hours, plus the harness's own share (simulation, scoring, th
 audit, tracks and recording). A cross-trained model of the outage protocol costs its training
 once per scenario, per simulated hour of training runs, in the first run that needs it; the
 other runs of the scenario reuse it (insbench.store.models). The rates live in costs.json,
-measured on this project's 2-core machine by ``benchmarks/cost_model.py`` from a finished
-suite's timings; a method the table does not know is costed as its protocol's median method
-and named in the estimate, so a plugin never makes the estimate fail.
+measured on one machine by ``benchmarks/cost_model.py`` from a finished suite's timings; a
+method the table does not know is costed as its protocol's median method and named in the
+estimate, so a plugin never makes the estimate fail.
+
+Machines differ, and a training precision differs from another by up to 30x on one CPU, so the
+table also holds the rates of the machine it was measured on (``machine_rates``: a training
+step in each precision, a Kalman filter step) and the precision each method trained in; an
+estimate scales each rate by this machine's rate over the table's, in the precision the method
+trains in here. This machine's rates are measured once (about a second) and cached per machine
+and code.
 """
 
 import heapq
 import json
+import os
+import time
 from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
+from pathlib import Path
 
+import numpy as np
+
+from ..learned.precision import TRAINED, cpu_capability
+from ..learned.probe import training_step_s
 from ..protocol.evaluate import keeps_model
 from ..protocol.registry import method_class
+from ..store.atomic import write_json
+from ..store.layout import digest
+from ..store.provenance import code_hash, cpu_model
 
 REFERENCE_RATE_HZ = 100.0
+FILTER_PROBE = "filter"  # the rate non-learned work scales by
+CACHE_ENV = "INSBENCH_CACHE_DIR"
+
+
+def filter_step_s(n_states=15, steps=2000):
+    """Wall seconds of one predict and update of an n_states Kalman filter with a 3-D position
+    fix, in numpy (the work of the EKF baselines between their strapdown chunks): median of
+    three batches of steps."""
+    gen = np.random.default_rng(0)
+    phi = np.eye(n_states) + 0.01 * gen.standard_normal((n_states, n_states))
+    q, p, x = 1e-4 * np.eye(n_states), np.eye(n_states), np.zeros(n_states)
+    h, r = np.eye(3, n_states), np.eye(3)
+    times = []
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(steps):
+            # Predict and update, Groves (2013) eqs. (3.11)-(3.15).
+            x, p = phi @ x, phi @ p @ phi.T + q
+            k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+            x = x + k @ (np.ones(3) - h @ x)
+            p = (np.eye(n_states) - k @ h) @ p
+        times.append((time.perf_counter() - start) / steps)
+    return float(np.median(times))
+
+
+def _cache_file():
+    root = os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "insbench"
+    return Path(root) / "machine-rates.json"
+
+
+def machine_rates(precisions=("float32",)):
+    """This machine's rates: seconds of a training step in each of ``precisions``
+    (insbench.learned.probe) and of a filter step (``FILTER_PROBE``), measured once per machine
+    and code and cached under $INSBENCH_CACHE_DIR (default ~/.cache/insbench)."""
+    path = _cache_file()
+    machine = digest([cpu_model(), cpu_capability(), os.cpu_count(), code_hash()], 16)
+    try:
+        cached = json.loads(path.read_text())
+    except (OSError, ValueError):
+        cached = {}
+    rates = dict(cached.get(machine, {}))
+    wanted = [p for p in (FILTER_PROBE, *precisions) if p not in rates]
+    for probe in wanted:
+        rates[probe] = filter_step_s() if probe == FILTER_PROBE else training_step_s(probe)
+    if wanted:
+        try:
+            write_json(path, {**cached, machine: rates})
+        except OSError:  # a read-only home: measure again next time
+            pass
+    return rates
 
 
 @cache
@@ -48,6 +115,30 @@ def _hours(scenario, seconds):
     return seconds / 3600.0 * scenario.imu_rate_hz / REFERENCE_RATE_HZ
 
 
+@dataclass(frozen=True)
+class Speed:
+    """This machine's probe rates (``machine_rates``) beside those of the machine the cost
+    table was measured on."""
+
+    here: dict
+    table: dict
+
+    def ratio(self, probe, measured_in=None):
+        """Seconds here per second there of ``probe`` here against ``measured_in`` (default the
+        same probe) there; 1 where either rate is unknown."""
+        a, b = self.here.get(probe), self.table.get(measured_in or probe)
+        return a / b if a and b else 1.0
+
+
+TABLE_SPEED = Speed({}, {})  # the table's own machine
+
+
+def machine_speed(precisions):
+    """Speed of this machine, its training step measured in each of ``precisions``."""
+    wanted = tuple(sorted(set(precisions) & set(TRAINED) | {"float32"}))
+    return Speed(machine_rates(wanted), cost_table().get("machine", {}).get("rates", {}))
+
+
 def _keeps_model(name, scenario):
     try:
         cls = method_class(name)
@@ -56,33 +147,51 @@ def _keeps_model(name, scenario):
     return keeps_model(cls, scenario)
 
 
-def job_cost(scenario, methods, trains):
+def _scales(rate, precision, protocol, speed):
+    """(run, train) factors of a method's rates on this machine. A method that trains in a
+    precision scales its training by this machine's training step in that precision over the
+    table's in the one it was measured in; its per-run part is training too in the paper
+    protocol (it trains every run), float32 inference and filtering in the outage protocol. The
+    rest of the work scales by the filter step."""
+    if precision not in TRAINED:
+        return (speed.ratio(FILTER_PROBE),) * 2
+    train = speed.ratio(precision, rate.get("precision", "float32"))
+    return (train if protocol == "paper" else speed.ratio("float32")), train
+
+
+def job_cost(scenario, methods, trains, precisions=None, speed=TABLE_SPEED):
     """JobCost of one run of scenario with the given methods; ``trains``: it trains the
-    scenario's cross-trained models."""
+    scenario's cross-trained models; ``precisions``: {method: the precision it trains in};
+    ``speed``: this machine's (``machine_speed``; default the table's machine's)."""
     table = cost_table()
+    precisions = precisions or {}
     rates = table["methods"].get(scenario.protocol, {})
     default = sorted(r["run"] for r in rates.values())[len(rates) // 2] if rates else 0.0
     run_h = _hours(scenario, scenario.duration_s)
     train_h = _hours(scenario, scenario.n_train_runs * scenario.duration_s)
-    run_s, train_s, unknown = table["run_overhead_s_per_h"] * run_h, 0.0, []
+    run_s = table["run_overhead_s_per_h"] * run_h * speed.ratio(FILTER_PROBE)
+    train_s, unknown = 0.0, []
     for m in methods:
         rate = rates.get(m)
         if rate is None:
             unknown.append(m)
             rate = {"run": default}
-        run_s += rate["run"] * run_h
+        run_scale, train_scale = _scales(rate, precisions.get(m), scenario.protocol, speed)
+        run_s += rate["run"] * run_h * run_scale
         if trains and _keeps_model(m, scenario):
-            train_s += rate.get("train", 0.0) * train_h
+            train_s += rate.get("train", 0.0) * train_h * train_scale
     return JobCost(run_s, train_s, tuple(unknown))
 
 
-def job_costs(jobs, trains=lambda spec: True):
+def job_costs(jobs, trains=lambda spec: True, speed=TABLE_SPEED):
     """JobCost per (spec, methods to compute) pair, in execution order: the first job of
-    each scenario carries its models' training if ``trains(spec)`` (False: they are stored)."""
+    each scenario carries its models' training if ``trains(spec)`` (False: they are stored);
+    each method's rates scaled to this machine in the precision its spec trains it in."""
     seen, out = set(), []
     for spec, methods in jobs:
         first = spec.scenario_id not in seen
-        out.append(job_cost(spec.scenario, methods, first and trains(spec)))
+        precisions = {m: spec.params.get(m, {}).get("precision") for m in methods}
+        out.append(job_cost(spec.scenario, methods, first and trains(spec), precisions, speed))
         seen.add(spec.scenario_id)
     return out
 
@@ -111,3 +220,15 @@ def format_duration(seconds):
         return f"{seconds} s"
     minutes = round(seconds / 60)
     return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
+
+
+def speed_line(speed, precisions):
+    """One line for people: the machine the rates were measured on, and how long this one takes
+    for the same work, in the precisions the suite trains in."""
+    there = cost_table().get("machine", {})
+    probes = [*sorted(set(precisions.values()) & set(TRAINED)), FILTER_PROBE]
+    times = ", ".join(f"{p} {'training' if p in TRAINED else ''} step x{speed.ratio(p):.2f}"
+                      .replace("  ", " ") for p in probes)  # fmt: skip
+    return (f"rates measured on {there.get('cpu_model', 'an unrecorded CPU')} "
+            f"({there.get('cpu_capability', '?')}); here, {cpu_model()} ({cpu_capability()}), "
+            f"the same work takes: {times}")  # fmt: skip

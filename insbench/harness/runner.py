@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..learned.precision import precision_report
 from ..outputs.leaderboard import write_tables
 from ..outputs.recording import record_run
 from ..outputs.report import write_report
@@ -35,7 +36,7 @@ from ..store.layout import (
 from ..store.models import ModelStore
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
-from .cost import format_duration, job_costs, schedule_wall_s
+from .cost import format_duration, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
@@ -63,17 +64,24 @@ def results_dir(suite, out_root="results"):
 
 def pending(out_dir, spec, fresh=False):
     """{method: why it needs computing} of a run's methods without a finished, current result:
-    'new' (no result), 'failed', 'code changed' (stored by other code), 'spec changed' (other
-    key), 'fresh' (asked to recompute)."""
+    'new' (no result), 'failed', 'code changed' (stored by other code), 'training precision
+    P, not Q' (trained in another precision: a machine that resolves "auto" otherwise), 'spec
+    changed' (other key), 'fresh' (asked to recompute)."""
     out = {}
     for m in spec.methods:
         stored = load_result(out_dir, spec, m)
+        precision = spec.params.get(m, {}).get("precision")
         if fresh:
             out[m] = "fresh"
         elif stored is None:
             out[m] = "new"
         elif stored.get("key") != result_key(spec, m):
-            out[m] = "code changed" if stored.get("code_hash") != code_hash() else "spec changed"
+            if stored.get("code_hash") != code_hash():
+                out[m] = "code changed"
+            elif stored.get("params", {}).get("precision") != precision:
+                out[m] = f"training precision {precision}, not {stored['params'].get('precision')}"
+            else:
+                out[m] = "spec changed"
         elif stored["status"] not in FINISHED:
             out[m] = "failed"
     return out
@@ -88,6 +96,7 @@ def _result_record(spec, result):
         "seed": spec.seed,
         "method": result.method,
         "params": spec.params.get(result.method, {}),
+        "training_precision": spec.params.get(result.method, {}).get("precision"),
         "status": result.status,
         "reference": result.reference,
         "leaky": spec.scenario.leaky,
@@ -271,6 +280,7 @@ class Plan:
     jobs: list  # (spec, {method: why it needs computing}) of the runs with work, in order
     costs: list  # JobCost per job
     n_workers: int
+    speed: object  # insbench.harness.cost.Speed: this machine against the cost table's
 
     @property
     def n_models(self):
@@ -301,8 +311,9 @@ def plan_suite(suite, out_root="results", jobs=None, fresh=False):
     specs = suite.expand()
     todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))]
     todo.sort(key=lambda job: suite.seeds.index(job[0].seed))
-    costs = job_costs([(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s))
-    return Plan(out_dir, specs, todo, costs, n_workers)
+    speed = machine_speed(suite.precisions.values())
+    costs = job_costs([(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s), speed)
+    return Plan(out_dir, specs, todo, costs, n_workers, speed)
 
 
 def models_missing(out_dir, spec):
@@ -434,6 +445,7 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
         "versions": package_versions(),
         "git_commit": git_commit(),
         "machine": machine(),
+        "training_precision": {**precision_report(), "methods": suite.precisions},
         "execution": {
             "workers": n_workers,
             "threads_per_job": n_threads,

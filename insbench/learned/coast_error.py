@@ -103,9 +103,9 @@ class CoastError(OutageLearner):
         Aiding before the first training outage, s (300).
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
         The ConvNets' training: 10, 3, 64, 1e-3.
-    precision : {None, "bfloat16", "float32"}
+    precision : {"auto", "float32", "bfloat16"}
         Precision of the ConvNets' training forward passes (bf16 autocast with float32
-        weights, or float32); None: float32.
+        weights, or float32); "auto": float32 on every CPU (insbench.learned.precision).
     val_fraction : float
         Share of the training samples, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -115,11 +115,11 @@ class CoastError(OutageLearner):
     n_in, n_out = N_CHANNELS, 3
     # float32: under bf16 their errors moved by more than the seed-to-seed spread in 51 of
     # 120 paired cells (docs/results.md), so the speed-up is not kept for them.
-    training_precision = dict.fromkeys(ARCHITECTURES, "float32")
+    bf16_models = ()
 
     def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
                  convergence_s=300.0, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, precision=None, random_state=0,
+                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
                  n_threads=1):  # fmt: skip
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size

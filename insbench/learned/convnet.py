@@ -29,30 +29,22 @@ from torch import nn
 from ..validation import InputError, require_choice, require_count, require_positive, require_range
 from .architectures import ARCHITECTURES, KERNEL, POOL
 from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
+from .precision import TRAINED, check_precision, resolve_precision
 
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
 
-# Training precisions: float32 throughout, or bf16 autocast (matrix products in bfloat16 on
-# the CPU's AMX/AVX-512-BF16 units, float32 master weights, optimiser state and loss).
-PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
-# Each depth's default: bf16 where it is faster (one thread, paper protocol, CPU s per epoch:
-# deep 4.8 -> 2.2, medium 0.77 -> 0.56), float32 where it is not (shallow 0.11 -> 0.13: its
-# products are too small for the casts to pay). docs/results.md holds the paired comparison
-# showing that the results move by less than their seed-to-seed spread (not so for the
-# outage protocol's -coast learners, which keep float32: coast_error.py).
-TRAINING_PRECISION = {"shallow": "float32", "medium": "bfloat16", "deep": "bfloat16"}
-
-
-def check_precision(precision):
-    """None (the depth's TRAINING_PRECISION) or a key of PRECISIONS."""
-    return None if precision is None else require_choice("precision", precision, tuple(PRECISIONS))
+# bfloat16 where the CPU runs it natively (insbench.learned.precision): the depths it is
+# faster for (one thread, paper protocol, AMX, CPU s per epoch: deep 4.8 -> 2.2, medium
+# 0.77 -> 0.56) and whose paired comparison showed the results moving by less than their
+# seed-to-seed spread (docs/results.md); the shallow net's products are too small for the
+# casts to pay (0.11 -> 0.13).
+BF16_DEPTHS = ("medium", "deep")
 
 
 @contextmanager
 def autocast(precision):
-    """The block's forward passes in the training precision (a no-op for float32)."""
-    dtype = PRECISIONS[precision]
-    with torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+    """The block's forward passes in the training precision ("float32": a no-op)."""
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bfloat16"):
         yield
 
 
@@ -191,7 +183,7 @@ def train_epoch(
     net, optimiser, x, y, order, batch_size, loss=nn.functional.mse_loss, precision="float32"
 ):
     """One pass of minibatch steps over tensors x (M, W, C), y (M, k) in the given order
-    (M,) of sample indices, forward passes in ``precision`` (PRECISIONS); returns the mean
+    (M,) of sample indices, forward passes in ``precision`` (TRAINED); returns the mean
     training loss of the pass and leaves net in eval mode."""
     net.train()
     total = 0.0
@@ -251,8 +243,8 @@ def train_network(
         Mean squared error (the paper's) or the Gaussian negative log-likelihood of a mean
         and log-variance head (``gaussian_nll``).
     precision : {"float32", "bfloat16"}
-        Precision of the forward passes, training and validation (PRECISIONS); the weights,
-        the optimiser and the loss stay float32.
+        Precision of the forward passes, training and validation (insbench.learned.precision);
+        the weights, the optimiser and the loss stay float32.
 
     Returns
     -------
@@ -271,7 +263,7 @@ def train_network(
             f"validation tail of val_fraction = {val_fraction}"
         )
     loss_fn = LOSSES[require_choice("loss", loss, tuple(LOSSES))]
-    require_choice("precision", precision, tuple(PRECISIONS))
+    require_choice("precision", precision, TRAINED)
     x, y = to_tensor(x), to_tensor(y)
     x_fit, y_fit, x_val, y_val = x[:-n_val], y[:-n_val], x[-n_val:], y[-n_val:]
     shuffle = np.random.default_rng(seed)
@@ -317,7 +309,7 @@ def predict_network(net, x):
     product's blocking, and so its rounding, depends on its shape). That keeps a prediction
     on a prefix of an episode bit-identical to the same epochs' prediction on the whole. A
     single window (the filter's pseudo-measurement at one epoch) always runs alone, which is
-    as invariant and 256 times cheaper.
+    as invariant and 256 times cheaper (``predict_single``).
     """
     x = to_tensor(x)
     n = len(x)
@@ -330,6 +322,15 @@ def predict_network(net, x):
         out = torch.cat([net(chunk) for chunk in x.split(INFERENCE_BATCH)])[:n]
     ms = 1e3 * (time.perf_counter() - start) / max(n, 1)
     return out.numpy().astype(np.float64), ms
+
+
+def predict_single(net, x):
+    """Outputs (1, k) float64 of net for one window x (1, W, C) in float32: the filter's
+    pseudo-measurement, once a second of an outage, where ``predict_network``'s batching and
+    timing cost a tenth of the forward pass (medium net, AMD EPYC, one thread)."""
+    net.eval()
+    with torch.inference_mode():
+        return net(to_tensor(x)).numpy().astype(np.float64)
 
 
 class ConvNet(WindowMethod):
@@ -352,9 +353,10 @@ class ConvNet(WindowMethod):
         Adam step size (1e-3).
     val_fraction : float
         Latest share of the training windows held out for early stopping (0.2).
-    precision : {None, "bfloat16", "float32"}
-        Precision of the training's forward passes (PRECISIONS; "bfloat16": autocast with
-        float32 weights); None: the depth's TRAINING_PRECISION. Prediction runs in float32.
+    precision : {"auto", "float32", "bfloat16"}
+        Precision of the training's forward passes ("bfloat16": autocast with float32
+        weights); "auto": bfloat16 for the BF16_DEPTHS on a CPU with native bfloat16, else
+        float32 (insbench.learned.precision). Prediction runs in float32.
     random_state : int
         Seed of the weight initialisation and the shuffling.
     n_threads : int
@@ -372,7 +374,7 @@ class ConvNet(WindowMethod):
         batch_size=64,
         learning_rate=1e-3,
         val_fraction=0.2,
-        precision=None,
+        precision="auto",
         random_state=0,
         n_threads=1,
     ):
@@ -400,6 +402,11 @@ class ConvNet(WindowMethod):
     def n_params(self):
         return self._n_params
 
+    @property
+    def training_precision(self):
+        """The precision fit trains in: the setting, with "auto" resolved on this machine."""
+        return resolve_precision(self.precision, self.depth in BF16_DEPTHS)
+
     def _fit_scaled(self, x, y):
         with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
             # fork_rng keeps the seeding local: other torch users in the process are unaffected.
@@ -415,7 +422,7 @@ class ConvNet(WindowMethod):
                 learning_rate=self.learning_rate,
                 val_fraction=self.val_fraction,
                 seed=self.random_state,
-                precision=self.precision or TRAINING_PRECISION[self.depth],
+                precision=self.training_precision,
             )
         return {**record, "n_params": self.n_params}
 

@@ -20,16 +20,17 @@ from ..protocol.api import Method, check_fitted
 from ..validation import InputError, require_count, require_positive, require_range
 from .architectures import ARCHITECTURES
 from .convnet import (
+    BF16_DEPTHS,
     LOG_VAR_RANGE,
-    TRAINING_PRECISION,
     build_network,
-    check_precision,
     count_parameters,
     predict_network,
+    predict_single,
     torch_threads,
     train_network,
 )
 from .features import Normaliser
+from .precision import check_precision, resolve_precision
 
 MODELS = (*ARCHITECTURES, "ridge")  # the three Table 2 depths and the linear control
 RIDGE_ALPHAS = tuple(10.0 ** np.arange(-2, 6))  # on standardised inputs
@@ -105,7 +106,7 @@ class GaussianRegressor:
             mean = self._ridge_mean(x.reshape(len(x), -1))
             return mean, np.broadcast_to(self.var_, mean.shape).copy()
         with torch_threads(self.n_threads):
-            out, _ = predict_network(self.net_, x)
+            out = predict_single(self.net_, x) if len(x) == 1 else predict_network(self.net_, x)[0]
         k = self.n_out
         return out[:, :k], np.exp(np.clip(out[:, k:], *LOG_VAR_RANGE))
 
@@ -143,11 +144,11 @@ class OutageLearner(Method):
     learns = True
     model = None
     n_in = n_out = 0
-    training_precision = TRAINING_PRECISION  # default precision per depth
+    bf16_models = BF16_DEPTHS  # the regressors "auto" trains in bfloat16 where it is native
 
     def _check_training(
         self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha,
-        precision=None,
+        precision="auto",
     ):  # fmt: skip
         """Validate and keep the training parameters (the ConvNets' or ridge's)."""
         require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
@@ -165,13 +166,24 @@ class OutageLearner(Method):
             "batch_size": batch_size,
             "learning_rate": require_positive("learning_rate", learning_rate),
             "val_fraction": val_fraction,
-            "precision": check_precision(precision) or self.training_precision[self.model],
+            "precision": check_precision(precision),
         }
 
+    @property
+    def training_precision(self):
+        """The precision the ConvNet regressor trains in ("auto" resolved on this machine);
+        None for ridge."""
+        if self.model == "ridge":
+            return None
+        return resolve_precision(self.training_params["precision"], self.model in self.bf16_models)
+
     def _regressor(self):
+        training = self.training_params
+        if self.model != "ridge":
+            training = {**training, "precision": self.training_precision}
         return GaussianRegressor(
-            self.model, self.window, self.n_in, self.n_out, self.training_params,
-            self.random_state, self.n_threads,
+            self.model, self.window, self.n_in, self.n_out, training, self.random_state,
+            self.n_threads,
         )  # fmt: skip
 
     @property

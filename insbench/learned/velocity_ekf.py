@@ -111,9 +111,10 @@ class VelocityEkf(OutageLearner, Ekf):
         would take as a hard constraint.
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
         The ConvNets' training (Adam, early stopping on the validation tail): 10, 3, 64, 1e-3.
-    precision : {None, "bfloat16", "float32"}
+    precision : {"auto", "float32", "bfloat16"}
         Precision of the ConvNets' training forward passes (bf16 autocast with float32
-        weights, or float32); None: the depth's TRAINING_PRECISION (convnet.py).
+        weights, or float32); "auto": bfloat16 for the medium and deep nets on a CPU with
+        native bfloat16, else float32 (insbench.learned.precision).
     val_fraction : float
         Share of the training windows, from the last training runs, held out (0.2).
     random_state, n_threads : int
@@ -125,7 +126,7 @@ class VelocityEkf(OutageLearner, Ekf):
 
     def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
                  min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, precision=None, random_state=0,
+                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
                  n_threads=1):  # fmt: skip
         Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)

@@ -32,7 +32,7 @@ from .rotation import (
     rotate_array,
     rotvec_from_quat,
 )
-from .strapdown import NavSolution, NavState, mechanize
+from .strapdown import NavSolution, NavState, mechanize, mechanize_arrays
 
 __all__ = [
     "OMEGA_IE",
@@ -47,6 +47,7 @@ __all__ = [
     "lla_to_enu",
     "local_enu_offset",
     "mechanize",
+    "mechanize_arrays",
     "metres_per_radian",
     "normal_gravity",
     "quat_conj",

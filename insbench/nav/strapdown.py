@@ -235,6 +235,30 @@ def inverse_kernel(lla, vel, quat, dt):
     return gyro, accel
 
 
+def mechanize_arrays(lla0, vel0, quat0, gyro, accel, dt):
+    """``mechanize`` on plain arrays, for a filter that steps the strapdown chunk by chunk
+    thousands of times a run and needs neither the checks of ImuData nor a NavSolution.
+
+    Parameters
+    ----------
+    lla0, vel0, quat0 : (3,), (3,), (4,)
+        State before the first sample: lat, lon rad, h m; ENU velocity m/s; quat_nb.
+    gyro, accel : (M, 3) float64
+        Body rates rad/s and specific force m/s^2, one row per sample.
+    dt : float
+        Sample interval, s.
+
+    Returns
+    -------
+    lla, vel_enu, quat_nb : (M + 1, 3), (M + 1, 3), (M + 1, 4)
+        The start state, then one row per sample.
+    """
+    return _mechanize_kernel(
+        np.asarray(lla0, dtype=float), np.asarray(vel0, dtype=float),
+        np.asarray(quat0, dtype=float), gyro, accel, dt,
+    )  # fmt: skip
+
+
 def mechanize(meas, initial_state, origin_lla=None):
     """Free-running strapdown INS.
 
@@ -252,15 +276,10 @@ def mechanize(meas, initial_state, origin_lla=None):
     NavSolution
         M + 1 epochs: the initial state, then one per IMU sample.
     """
-    dt = 1.0 / meas.rate_hz
-    lla, vel, quat = _mechanize_kernel(
-        np.asarray(initial_state.lla, dtype=float),
-        np.asarray(initial_state.vel_enu, dtype=float),
-        np.asarray(initial_state.quat_nb, dtype=float),
-        meas.gyro,
-        meas.accel,
-        dt,
-    )
+    lla, vel, quat = mechanize_arrays(
+        initial_state.lla, initial_state.vel_enu, initial_state.quat_nb, meas.gyro, meas.accel,
+        1.0 / meas.rate_hz,
+    )  # fmt: skip
     origin = initial_state.lla if origin_lla is None else origin_lla
     t = np.concatenate([[initial_state.t], meas.t])
     return NavSolution(t, lla, vel, quat, np.asarray(origin, dtype=float))

@@ -82,6 +82,7 @@ def collect_runs(out_dir, specs):
                 "status": res["status"],
                 "reference": bool(res.get("reference", False)),
                 "n_params": res.get("n_params", 0),
+                "precision": res.get("training_precision") or "",
             }
             row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
             row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
@@ -157,6 +158,12 @@ def _paired_vs_baseline(ok, method_rows):
     return _paired(_per_seed(method_rows), _per_seed(ok[ok.method == BASELINE_METHOD]))
 
 
+def precisions(rows):
+    """The training precisions of a row's runs ('float32', 'bfloat16', '' for methods without
+    one); two are joined with '+' and say that a row mixes them, which a suite never does."""
+    return "+".join(sorted(set(rows.precision) - {""}))
+
+
 def leaderboard(runs):
     """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups."""
     rows = []
@@ -202,6 +209,7 @@ def leaderboard(runs):
                 epochs_run_median=mrows.epochs_run.median(),
                 predict_s_median=mrows.predict_s.median(),
                 params=int(all_rows.n_params.max()),
+                precision=precisions(all_rows),
             )
             rows.append(row)
     board = pd.DataFrame(rows)
@@ -323,6 +331,7 @@ def outage_leaderboard(runs, outages, lengths):
                     predict_s_median=all_rows.predict_s.median(),
                     train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
                     params=int(all_rows.n_params.max()),
+                    precision=precisions(all_rows),
                 )  # fmt: skip
                 rows.append(row)
     board = pd.DataFrame(rows)

@@ -668,6 +668,20 @@ def _outage_section(out_dir, sid, group, runs):
     return "\n\n".join(parts)
 
 
+def precision_line(precision):
+    """What each learned method trained in, and why: the manifest's training_precision."""
+    by = {}
+    for method, p in sorted(precision["methods"].items()):
+        by.setdefault(p, []).append(f"`{method}`")
+    native = "native" if precision["native_bf16"] else "no native"
+    units = ", ".join(precision["bf16_units"]) or "none"
+    trained = "; ".join(f"{p} for {', '.join(ms)}" for p, ms in sorted(by.items()))
+    return (
+        f"{trained or 'no method trains'} (CPU capability {precision['cpu_capability']}, "
+        f"{native} bfloat16, units: {units}; 'auto' resolves to {precision['auto']})"
+    )
+
+
 def _header(out_dir, manifest):
     if manifest is None:
         return (
@@ -683,11 +697,15 @@ def _header(out_dir, manifest):
         f"- seeds: {', '.join(map(str, manifest['seeds']))}",
         f"- git commit: `{manifest.get('git_commit') or 'unknown'}`",
         f"- versions: {versions}",
-        f"- machine: {manifest['machine']['platform']}, {manifest['machine']['cpu_count']} cores; "
+        f"- machine: {manifest['machine'].get('cpu_model') or manifest['machine']['platform']}, "
+        f"{manifest['machine']['cpu_count']} cores; "
         f"{ex['workers']} workers x {ex['threads_per_job']} threads ({ex['scheduler']})",
         f"- this invocation: {ex['jobs_run']} runs computed, {ex['jobs_skipped']} reused, "
         f"{len(ex['failed'])} method results failed, {tm['wall_s']:.1f} s wall",
     ]
+    precision = manifest.get("training_precision")
+    if precision:
+        lines.append("- training precision: " + precision_line(precision))
     models = ex.get("models") or {}
     if any(models.values()):
         lines.append(f"- cross-trained models: {models['trained']} trained, {models['reused']} "

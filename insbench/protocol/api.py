@@ -148,6 +148,9 @@ class Method:
     reference = False  # a privileged reference row (oracle): reported, never ranked
     protocols = ("paper", "outage")  # the protocols it has a reading for
     learns = False  # True if fit learns from the training data (the harness then builds it)
+    # The precision fit trains in, "float32" or "bfloat16", for a method whose numbers depend
+    # on it (the harness keys its results on it); None for the others.
+    training_precision = None
 
     def fit(self, train):
         """Learn from the training episode (paper) or training set (outage); returns self."""

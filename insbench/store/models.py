@@ -37,12 +37,15 @@ class ModelStore:
         self.folder = Path(out_dir) / "models"
 
     def key_parts(self, method, scenario, salt):
-        """What a model depends on: scenario, salt fingerprint, method and config, code, and the
-        versions of the numerical libraries."""
+        """What a model depends on: scenario, salt fingerprint, method and config, the precision
+        it trains in, code, and the versions of the numerical libraries."""
         config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_KEY}
+        if method.training_precision is not None:
+            config.pop("precision", None)  # "auto" or not: the precision it resolved to counts
         versions = package_versions()
         return {"scenario": scenario.to_dict(), "salt": salt_fingerprint(salt),
-                "method": method.name, "config": config, "version": __version__,
+                "method": method.name, "config": config,
+                "training_precision": method.training_precision, "version": __version__,
                 "code_hash": code_hash(),
                 "packages": {p: versions.get(p) for p in _MODEL_PACKAGES}}  # fmt: skip
 

@@ -73,10 +73,23 @@ def git_commit():
         return None
 
 
+def cpu_model():
+    """The CPU's model name ('AMD EPYC', 'Intel(R) Xeon(R) Platinum 8480+'), from
+    /proc/cpuinfo where there is one."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine():
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
+        "cpu_model": cpu_model(),
         "cpu_count": os.cpu_count(),
     }
 
