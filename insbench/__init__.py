@@ -15,7 +15,8 @@ The navigation kernels (rotations, the earth model, the strapdown) are public in
 __version__ = "0.1.0"
 
 from .nav.earth import enu_to_lla, lla_to_enu, normal_gravity, radii
-from .nav.strapdown import NavSolution, NavState, mechanize
+from .nav.solution import NavSolution, NavState
+from .nav.strapdown import mechanize
 from .protocol.api import (
     Episode,
     Estimate,

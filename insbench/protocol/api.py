@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..nav.strapdown import NavSolution, NavState
+from ..nav.solution import NavSolution, NavState
 from ..sim.gnss import GnssFixes
 from ..sim.grades import Grade
 from ..sim.imu import ImuData, ImuErrors
