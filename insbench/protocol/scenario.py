@@ -14,6 +14,9 @@ stream. An outage (t_s, t_s + L] withholds the fixes of its epochs; those epochs
 Learned methods train on ``n_train_runs`` other runs of the same family and grade with their
 reference trajectories (``train = 'cross'``) or on the scored run's own aided spans
 (``train = 'within'``: leaky, flagged). docs/protocol.md has the whole protocol.
+
+The strapdown (numba) is imported where a run is simulated, so Scenario and its checks load
+without it: the command line builds its options and refuses bad values from them at once.
 """
 
 import functools
@@ -22,7 +25,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from ..nav.strapdown import NavSolution, mechanize
+from ..nav.solution import NavSolution
 from ..sim.gnss import GnssFixes, make_fixes
 from ..sim.grades import (
     GROUND_ONLY_TERMS,
@@ -356,6 +359,8 @@ def _known(run, leaky):
 
 def _simulate(scenario, root):
     """Trajectory, measured IMU, position epochs, fixes and free INS of one seed tree."""
+    from ..nav.strapdown import mechanize
+
     sc = scenario
     grade = get_grade(sc.grade)
     slip = SIDE_SLIP_DEG_PER_MPS2 if "side_slip" in sc.unmodelled else 0.0

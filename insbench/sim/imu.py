@@ -35,14 +35,15 @@ with * and ^2 per axis (IEEE Std 952-1997 and 1293-2018 model equations; Groves 
   and G_g turns it into gyro noise.
 - side_slip (ground vehicles) is a property of the trajectory, not of the sensor
   (``make_trajectory(side_slip_deg_per_mps2=...)``).
+
+scipy.signal (a second to import) and the strapdown's numba kernel are imported by the
+functions that filter and invert, so the data classes here load without them.
 """
 
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.signal import butter, lfilter, sosfilt
 
-from ..nav.strapdown import inverse_kernel
 from ..validation import InputError, read_only, require_array, require_positive
 from .grades import (
     AMBIENT_C,
@@ -173,6 +174,8 @@ def ideal_imu(traj):
     ImuData
         len(traj) - 1 samples, one per interval, at times traj.t[1:].
     """
+    from ..nav.strapdown import inverse_kernel
+
     gyro, accel = inverse_kernel(traj.lla, traj.vel_enu, traj.quat_nb, 1.0 / traj.rate_hz)
     return ImuData(traj.t[1:], gyro, accel, traj.rate_hz)
 
@@ -191,6 +194,8 @@ def _misalignment(gen, sigma):
 def _gauss_markov(gen, shape, sigma, tau_s, dt):
     """First-order Gauss-Markov process of shape (n, ...) along its first axis, of stationary
     standard deviation sigma and correlation time tau_s, stationary from the first sample."""
+    from scipy.signal import lfilter
+
     phi = np.exp(-dt / tau_s)
     drive = gen.normal(0.0, sigma * np.sqrt(1.0 - phi * phi), size=shape)
     drive[0] = gen.normal(0.0, sigma, size=shape[1:])
@@ -207,6 +212,8 @@ def _vibration(gen, speed, idle, per_speed, rate_hz):
     attenuated in the samples (at 100 Hz, 30 Hz keeps 89 % of its amplitude in this two-point
     mean, 86 % in the exact one); the RMS is the vibration's, before that mean.
     """
+    from scipy.signal import butter, sosfilt
+
     n = len(speed)
     sub = max(1, int(np.ceil(4.0 * VIBRATION_BAND_HZ[1] / rate_hz)))
     fs = sub * rate_hz

@@ -10,15 +10,16 @@ continuous. Positions are the integral of velocity by the strapdown's own positi
 A ground vehicle's body may slip sideways (``side_slip_deg_per_mps2``, opt in): its yaw then
 leads the heading of its velocity into the turn, so the velocity has a lateral body component
 and the non-holonomic constraint is an approximation.
+
+The numba-compiled navigation modules are imported by the functions that draw a trajectory,
+so the families and the Trajectory class load without numba.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..nav.earth import GAMMA_E
-from ..nav.rotation import quat_from_euler_array
-from ..nav.strapdown import NavSolution, integrate_position
+from ..nav.solution import NavSolution
 from ..validation import InputError, require_choice, require_positive, require_range
 from .seeding import rng
 
@@ -200,6 +201,9 @@ def _validate_origin(origin_lla):
 
 
 def _make(t, lla0, vel_enu, euler, origin, **meta):
+    from ..nav.rotation import quat_from_euler_array
+    from ..nav.strapdown import integrate_position
+
     lla = integrate_position(lla0, vel_enu, t[1] - t[0])
     return Trajectory(
         t, lla, vel_enu, quat_from_euler_array(euler), origin, rate_hz=1.0 / (t[1] - t[0]), **meta
@@ -258,6 +262,8 @@ def make_trajectory(
     -------
     Trajectory
     """
+    from ..nav.earth import GAMMA_E
+
     require_choice("family", family, tuple(FAMILIES))
     origin = _validate_origin(origin_lla)
     stationary_s = require_range("stationary_s", stationary_s, 0.0, np.inf)
