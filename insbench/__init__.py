@@ -10,31 +10,14 @@ Public API::
 
 The navigation kernels (rotations, the earth model, the strapdown) are public in
 ``insbench.nav``; docs/architecture.md maps the subpackages.
+
+Each name is imported from its module on first use (PEP 562), so ``import insbench`` costs
+nothing until a name is read, and reading one loads only what it needs: the command line and
+worker processes import this package, and numba, scipy.signal and the methods' libraries
+take seconds to import.
 """
 
 __version__ = "0.1.0"
-
-from .nav.earth import enu_to_lla, lla_to_enu, normal_gravity, radii
-from .nav.solution import NavSolution, NavState
-from .nav.strapdown import mechanize
-from .protocol.api import (
-    Episode,
-    Estimate,
-    Method,
-    NotApplicable,
-    NotFittedError,
-    Privileged,
-    check_fitted,
-)
-from .protocol.metrics import score
-from .protocol.registry import available_methods, make_method, register_method
-from .protocol.scenario import Run, Scenario, build_run
-from .sim.allan import allan_deviation
-from .sim.gnss import GnssFixes, make_fixes
-from .sim.grades import GRADES, Grade, SensorSpec, get_grade
-from .sim.imu import ImuData, ImuErrors, compensate, corrupt, ideal_imu
-from .sim.trajectory import DEFAULT_ORIGIN_LLA, FAMILIES, Trajectory, make_trajectory, stationary
-from .validation import InputError
 
 __all__ = [
     "Episode",
@@ -77,3 +60,42 @@ __all__ = [
     "radii",
     "stationary",
 ]
+
+
+def __getattr__(name):
+    if name in ("enu_to_lla", "lla_to_enu", "normal_gravity", "radii"):
+        from .nav import earth as source
+    elif name in ("NavSolution", "NavState"):
+        from .nav import solution as source
+    elif name == "mechanize":
+        from .nav import strapdown as source
+    elif name in ("Episode", "Estimate", "Method", "NotApplicable", "NotFittedError",
+                  "Privileged", "check_fitted"):  # fmt: skip
+        from .protocol import api as source
+    elif name == "score":
+        from .protocol import metrics as source
+    elif name in ("available_methods", "make_method", "register_method"):
+        from .protocol import registry as source
+    elif name in ("Run", "Scenario", "build_run"):
+        from .protocol import scenario as source
+    elif name == "allan_deviation":
+        from .sim import allan as source
+    elif name in ("GnssFixes", "make_fixes"):
+        from .sim import gnss as source
+    elif name in ("GRADES", "Grade", "SensorSpec", "get_grade"):
+        from .sim import grades as source
+    elif name in ("ImuData", "ImuErrors", "compensate", "corrupt", "ideal_imu"):
+        from .sim import imu as source
+    elif name in ("DEFAULT_ORIGIN_LLA", "FAMILIES", "Trajectory", "make_trajectory",
+                  "stationary"):  # fmt: skip
+        from .sim import trajectory as source
+    elif name == "InputError":
+        from . import validation as source
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = globals()[name] = getattr(source, name)
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
