@@ -26,7 +26,8 @@ from multiprocessing import get_context
 import numpy as np
 
 import insbench as ib
-from insbench.baselines.ekf import ACC_BIAS, ATT, GYRO_BIAS, POS, Ekf, error_transition
+from insbench.baselines.ekf import ACC_BIAS, ATT, GYRO_BIAS, POS, Ekf
+from insbench.baselines.ekf_dynamics import error_transition
 from insbench.protocol.evaluate import evaluate
 
 GRADES = ("paper", "industrial", "tactical")

@@ -20,8 +20,8 @@ from insbench.baselines.ekf import (
     VEL,
     Ekf,
     EkfScaleFactor,
-    error_transition,
 )
+from insbench.baselines.ekf_dynamics import error_transition
 from insbench.nav import local_enu_offset, quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
 from insbench.protocol.evaluate import evaluate
 
