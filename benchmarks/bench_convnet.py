@@ -19,8 +19,8 @@ import time
 import numpy as np
 import torch
 
-from insbench.learned.convnet import (
-    ARCHITECTURES,
+from insbench.learned.architectures import ARCHITECTURES
+from insbench.learned.network import (
     build_network,
     make_optimiser,
     predict_network,

@@ -4,7 +4,7 @@ For each Table 2 depth, one training epoch (Adam, batch 64, 1,500 windows of W =
 the paper protocol's training half, through the trainer's own network, optimiser and loss)
 is timed phase by phase: data handling (the minibatch gather), forward, backward, the
 optimiser step, and the validation pass (300 windows, inference batches), in float32 and
-in bf16 autocast (insbench.learned.convnet.PRECISIONS). The achieved GFLOP/s counts the
+in bf16 autocast (insbench.learned.network.PRECISIONS). The achieved GFLOP/s counts the
 multiply-adds of the convolutions and fully connected layers (x2 flops, backward x2 the
 forward) and is set against the machine's measured peaks: a large square matrix product in
 float32 and in bfloat16 on the same threads.
@@ -22,8 +22,8 @@ import time
 import numpy as np
 import torch
 
-from insbench.learned.convnet import (
-    ARCHITECTURES,
+from insbench.learned.architectures import ARCHITECTURES
+from insbench.learned.network import (
     INFERENCE_BATCH,
     PRECISIONS,
     TimeConv,

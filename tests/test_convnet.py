@@ -7,18 +7,30 @@ import pytest
 import torch
 
 import insbench as ib
+from insbench.learned.architectures import ARCHITECTURES
 from insbench.learned.convnet import (
+    PRECISION_NAMES,
     TRAINING_PRECISION,
     ConvNetDeep,
     ConvNetMedium,
     ConvNetShallow,
+    count_parameters,
+)
+from insbench.learned.features import (
+    MAX_WINDOW,
+    Normaliser,
+    make_windows,
+    training_set,
+    window_indices,
+)
+from insbench.learned.network import (
+    PRECISIONS,
     TimeConv,
     TimePool,
     build_network,
     predict_network,
     train_network,
 )
-from insbench.learned.features import Normaliser, make_windows, training_set, window_indices
 
 DEPTHS = ("shallow", "medium", "deep")
 CLASSES = {"shallow": ConvNetShallow, "medium": ConvNetMedium, "deep": ConvNetDeep}
@@ -102,6 +114,38 @@ def test_parameter_count_is_the_closed_form(depth):
 def test_closed_form_spot_value():
     # shallow, W = 64: conv 3->32 (320), conv 32->64 (6208), FC 64*16->128 (131200), out 387
     assert closed_form_params("shallow", 64) == 320 + 6208 + 131200 + 387
+
+
+def _torch_count(depth, window, n_in, n_out):
+    with torch.device("meta"):
+        net = build_network(depth, window, n_in, n_out)
+    return sum(p.numel() for p in net.parameters())
+
+
+@pytest.mark.parametrize("depth", DEPTHS)
+@pytest.mark.parametrize(("n_in", "n_out"), [(3, 3), (9, 6), (14, 6), (1, 1)])
+def test_parameter_count_without_torch_is_torchs_count(depth, n_in, n_out):
+    # count_parameters reads Table 2's widths (what `list` shows without importing torch).
+    minimum = ARCHITECTURES[depth].min_window
+    for window in (minimum, minimum + 1, 2 * minimum - 1, 37, 64, 100, MAX_WINDOW):
+        expected = _torch_count(depth, window, n_in, n_out)
+        assert count_parameters(depth, window, n_in, n_out) == expected, window
+
+
+@pytest.mark.parametrize("depth", [*DEPTHS, "wide"])
+@pytest.mark.parametrize("window", [-1, 0, 3, 15, MAX_WINDOW + 1, 2.5, True])
+def test_parameter_count_refuses_what_build_network_refuses(depth, window):
+    outcomes = []
+    for count in (count_parameters, lambda *args: _torch_count(*args, 3, 3)):
+        try:
+            outcomes.append(count(depth, window))
+        except ib.InputError as exc:
+            outcomes.append(str(exc))
+    assert outcomes[0] == outcomes[1]
+
+
+def test_precision_names_are_the_precisions_torch_trains_in():
+    assert PRECISION_NAMES == tuple(PRECISIONS)
 
 
 def test_training_reduces_validation_loss():

@@ -1,5 +1,6 @@
 """The seed paper's Table 2 as data: the three ConvNet depths' filters, pools and fully
-connected widths (no torch here, so reports and listings read it cheaply)."""
+connected widths, and the parameter count they give (no torch here, so reports and listings
+read it cheaply)."""
 
 from dataclasses import dataclass
 
@@ -25,6 +26,23 @@ class Architecture:
     def min_window(self):
         """Shortest window, epochs, that leaves one time step after every pool."""
         return POOL ** len(self.conv_blocks)
+
+    def n_params(self, window, n_in, n_out):
+        """Learned parameters of the network on windows of ``window`` epochs of ``n_in``
+        channels with ``n_out`` outputs: each convolution's KERNEL x c_in x c_out weights and
+        c_out biases, then each fully connected layer's, the first over the last filters times
+        the time steps the pools leave (insbench.learned.network.build_network)."""
+        total, channels, length = 0, n_in, window
+        for block in self.conv_blocks:
+            for filters in block:
+                total += (KERNEL * channels + 1) * filters
+                channels = filters
+            length //= POOL
+        width = channels * length
+        for units in (*self.fc, n_out):
+            total += (width + 1) * units
+            width = units
+        return total
 
 
 ARCHITECTURES = {

@@ -18,6 +18,9 @@ jitter of up to 60 s, in ``placements`` independent placements; the ``ekf`` runs
 with their fixes withheld, and the training run's reference trajectory gives the error every
 ``sample_s`` s of each outage. An error at time tau into a long outage is the error at tau of
 any shorter one from the same start, so one horizon trains every length.
+
+The navigation kernels (numba) are imported where the filter coasts, so the methods load and
+instantiate without them.
 """
 
 from dataclasses import replace
@@ -26,7 +29,6 @@ import numpy as np
 
 from insbench.baselines.ekf import Ekf
 
-from ..nav import lla_to_enu
 from ..protocol.api import Estimate, NotApplicable, in_outage
 from ..validation import require_count, require_positive, require_range
 from .architectures import ARCHITECTURES
@@ -51,6 +53,8 @@ def coasting(episode, outages):
     epochs : (R - n,) int
         The rows that are outage epochs (every row but the starts), in order.
     """
+    from ..nav import lla_to_enu
+
     rows, first = [], [0]
     for start, end in outages:
         inside = episode.t[(episode.t > start + 1e-9) & (episode.t <= end + 1e-9)]

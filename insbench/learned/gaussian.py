@@ -5,30 +5,23 @@ and the base class that trains it on the cross-training runs and keeps its state
 A filter can use a learned output only with its uncertainty: TLIO feeds a network's
 displacement and covariance to its EKF as a measurement, AI-IMU learns the covariances of its
 pseudo-measurements. So every learned output here is a mean and a variance, and the ConvNets
-are trained on the Gaussian negative log-likelihood (insbench.learned.convnet.gaussian_nll).
+are trained on the Gaussian negative log-likelihood (insbench.learned.network.gaussian_nll).
 The linear control (ridge) gets the same inputs; its variance per target is the mean squared
 residual on the same validation tail the ConvNets stop on.
+
+torch (insbench.learned.network) and scikit-learn are imported by the methods that fit,
+predict and store, so the methods load, check their parameters and count their weights
+without them: each takes seconds to import.
 """
 
 import time
 
 import numpy as np
-import torch
-from sklearn.linear_model import Ridge
 
 from ..protocol.api import Method, check_fitted
 from ..validation import InputError, require_count, require_positive, require_range
 from .architectures import ARCHITECTURES
-from .convnet import (
-    LOG_VAR_RANGE,
-    TRAINING_PRECISION,
-    build_network,
-    check_precision,
-    count_parameters,
-    predict_network,
-    torch_threads,
-    train_network,
-)
+from .convnet import TRAINING_PRECISION, check_precision, count_parameters
 from .features import Normaliser
 
 MODELS = (*ARCHITECTURES, "ridge")  # the three Table 2 depths and the linear control
@@ -45,7 +38,7 @@ class GaussianRegressor:
         Window length W, input channels C, targets k.
     training : dict
         ``max_epochs``, ``patience``, ``batch_size``, ``learning_rate``, ``val_fraction``,
-        ``precision`` (the ConvNets, insbench.learned.convnet.train_network), or ``alpha``
+        ``precision`` (the ConvNets, insbench.learned.network.train_network), or ``alpha``
         (None: chosen on the validation tail from RIDGE_ALPHAS) and ``val_fraction`` (ridge).
     seed, n_threads : int
         Seed of the initialisation and shuffling; torch threads.
@@ -66,6 +59,10 @@ class GaussianRegressor:
         ``val_fraction``); returns the training record."""
         if self.model == "ridge":
             return self._fit_ridge(x, y)
+        import torch
+
+        from .network import build_network, torch_threads, train_network
+
         with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
@@ -75,6 +72,8 @@ class GaussianRegressor:
         """Ridge on the flattened windows of the fit part; alpha the given one, or (None) the
         one of RIDGE_ALPHAS with the least validation MSE, as the ConvNets stop early on the
         same tail."""
+        from sklearn.linear_model import Ridge
+
         wall0, cpu0 = time.perf_counter(), time.process_time()
         n_val = max(1, int(round(self.training["val_fraction"] * len(x))))
         flat = x.reshape(len(x), -1)
@@ -104,6 +103,8 @@ class GaussianRegressor:
         if self.model == "ridge":
             mean = self._ridge_mean(x.reshape(len(x), -1))
             return mean, np.broadcast_to(self.var_, mean.shape).copy()
+        from .network import LOG_VAR_RANGE, predict_network, torch_threads
+
         with torch_threads(self.n_threads):
             out, _ = predict_network(self.net_, x)
         k = self.n_out
@@ -111,6 +112,8 @@ class GaussianRegressor:
 
     def state(self):
         """The fitted parameters as tensors (what torch.load(weights_only=True) reads back)."""
+        import torch
+
         if self.model == "ridge":
             return {
                 k: torch.from_numpy(getattr(self, f"{k}_")) for k in ("coef", "intercept", "var")
@@ -123,6 +126,8 @@ class GaussianRegressor:
             for k, v in state.items():
                 setattr(self, f"{k}_", v.numpy().astype(np.float64))
             return self
+        from .network import build_network
+
         self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
         self.net_.load_state_dict(state)
         self.net_.eval()
@@ -202,6 +207,8 @@ class OutageLearner(Method):
 
     def model_state(self):
         """The fitted model for the store: normaliser, regressor parameters, training record."""
+        import torch
+
         check_fitted(self, "normaliser_")
         norm = {k: torch.from_numpy(np.asarray(v, dtype=np.float64))
                 for k, v in vars(self.normaliser_).items()}  # fmt: skip

@@ -3,11 +3,12 @@
 scikit-learn's Ridge on the same windows, targets and normaliser as the ConvNets
 (insbench.learned.features), the window flattened to 3 W numbers. If a ConvNet does not beat it,
 depth bought nothing on that scenario.
+
+scikit-learn (seconds to import) is imported where the model is fitted, so the method loads
+and instantiates without it.
 """
 
 import time
-
-from sklearn.linear_model import Ridge
 
 from ..validation import require_choice, require_count, require_positive
 from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
@@ -43,6 +44,8 @@ class RidgeWindow(WindowMethod):
         return N_AXES * self.window * N_AXES + N_AXES
 
     def _fit_scaled(self, x, y):
+        from sklearn.linear_model import Ridge
+
         wall0, cpu0 = time.perf_counter(), time.process_time()
         self.model_ = Ridge(alpha=self.alpha).fit(x.reshape(len(x), -1), y)
         return {

@@ -22,17 +22,18 @@ observable from an IMU at all) and the sensor's temperature (zero where the IMU 
 9 channels. 32 is twice the deep net's shortest window (16: four pools). Training windows end
 every ``stride_s`` (3 s) in each cross-training run, targets the reference body velocity at
 the window's end; docs/methods.md has the choices and their cost.
+
+The navigation kernels (numba) and torch are imported where the windows are built and the
+filter runs, so the methods load and instantiate without them.
 """
 
 import numpy as np
 
 from insbench.baselines.ekf import Ekf, body_velocity
 
-from ..nav import normal_gravity, rotate_array
 from ..protocol.api import in_outage
 from ..validation import require_choice, require_count, require_positive
 from .architectures import ARCHITECTURES
-from .convnet import torch_threads
 from .gaussian import OutageLearner
 
 N_CHANNELS = 9
@@ -63,6 +64,8 @@ def block_features(imu, ends, quat_nb, window, block, gravity):
         m/s^2, RMS of the specific force and of the angular rate about their block means
         (2), and the mean temperature degC (1; 0 where imu.temperature is None).
     """
+    from ..nav import rotate_array
+
     ends = np.asarray(ends, dtype=int)
     span = window * block
     idx = np.maximum(ends[:, None] - span + np.arange(span), 0)  # (M, span)
@@ -150,6 +153,8 @@ class VelocityEkf(OutageLearner, Ekf):
     def training_set(self, train):
         """IMU windows every stride_s of each training run and the reference body velocity
         (M, 3) m/s at each window's end; gravity removed with the reference attitude."""
+        from ..nav import rotate_array
+
         xs, ys = [], []
         for ep in train:
             block = self._samples(ep.imu.rate_hz, self.block_s)
@@ -169,6 +174,8 @@ class VelocityEkf(OutageLearner, Ekf):
 
     def predict(self, test):
         """The filter with the learned velocity; info adds the training record."""
+        from .network import torch_threads
+
         with torch_threads(self.n_threads):
             est = super().predict(test)
         return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
@@ -196,6 +203,8 @@ def _index(t, times):
 
 
 def _gravity(episode):
+    from ..nav import normal_gravity
+
     lat, _, h = episode.initial_state.lla
     return float(normal_gravity(lat, h))
 
