@@ -1,4 +1,9 @@
-"""Command line: a thin shell over the library (``python -m insbench --help``)."""
+"""Command line: a thin shell over the library (``python -m insbench --help``).
+
+Each command imports its machinery inside its function, after the checks of its arguments
+that need none of it: help, ``list`` and refused input then load no simulation kernels,
+learning libraries or plotting, and answer at once.
+"""
 
 import argparse
 import json
@@ -51,7 +56,6 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args):
-    from .protocol.evaluate import evaluate
     from .protocol.registry import method_class
     from .protocol.scenario import build_run
 
@@ -61,6 +65,8 @@ def _cmd_run(args):
     for name in names:
         method_class(name)
     scenario = _scenario_from_args(args)
+    from .protocol.evaluate import evaluate
+
     results = evaluate(build_run(scenario, args.seed), names, n_threads=args.threads)
     if args.json:
         out = {
@@ -139,8 +145,6 @@ def _cmd_list(args):
 
 def _cmd_suite(args):
     from .harness.config import MAX_SEEDS, load_suite
-    from .harness.runner import results_dir, run_suite
-    from .outputs.leaderboard import format_board
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
     if args.seeds is not None:
@@ -156,6 +160,9 @@ def _cmd_suite(args):
     suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt)
     if args.dry_run:
         return _dry_run(suite, args)
+    from .harness.runner import results_dir, run_suite
+    from .outputs.leaderboard import format_board
+
     out = results_dir(suite, args.out)
     n_runs = len(suite.expand())
     print(f"suite {suite.name}: {n_runs} runs ({len(suite.seeds)} seeds) -> {out}", flush=True)
@@ -232,16 +239,18 @@ def _results_arg(path):
 
 
 def _cmd_report(args):
+    results = _results_arg(args.results_dir)
     from .outputs.report import write_report
 
-    print(write_report(_results_arg(args.results_dir)))
+    print(write_report(results))
     return 0
 
 
 def _cmd_view(args):
+    results = _results_arg(args.results_dir)
     from .outputs.recording import find_recording, open_viewer
 
-    path = find_recording(_results_arg(args.results_dir), args.scenario, args.seed)
+    path = find_recording(results, args.scenario, args.seed)
     print(path)
     print(f"open it with: rerun {path}")
     if open_viewer(path):
