@@ -43,6 +43,7 @@ COMMANDS = {
     "run --help": ["run", "--help"],
     "suite --help": ["suite", "--help"],
     "list": ["list"],
+    "suite smoke --dry-run": ["suite", "smoke", "--dry-run"],
     "suite nosuchsuite --dry-run": ["suite", "nosuchsuite", "--dry-run"],
     "suite bad.toml --dry-run (bad key)": ["suite", "bad.toml", "--dry-run"],
     "suite smoke --jobs 0": ["suite", "smoke", "--jobs", "0"],

@@ -2,6 +2,9 @@
 each result atomically, skip finished results on a rerun, aggregate, report.
 
 The results folder it writes is laid out in insbench.store.layout.
+
+The outputs (pandas, matplotlib, rerun) and the model store (torch) are imported where runs
+are computed and written, so planning a suite (``--dry-run``) loads none of them.
 """
 
 import os
@@ -16,9 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..outputs.leaderboard import write_tables
-from ..outputs.recording import record_run
-from ..outputs.report import write_report
 from ..protocol.evaluate import MethodResult, evaluate, keeps_model, training_model_seed
 from ..protocol.registry import make_method
 from ..protocol.scenario import build_run
@@ -32,7 +32,6 @@ from ..store.layout import (
     result_path,
     tracks_path,
 )
-from ..store.models import ModelStore
 from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
 from ..validation import InputError, require_memory, run_memory_bytes
 from .cost import format_duration, job_costs, schedule_wall_s
@@ -146,6 +145,8 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=Non
     that planned the run: a worker running other code refuses it (a cluster whose workers
     have another insbench installed would otherwise mix results of two codes).
     """
+    from ..store.models import ModelStore
+
     out_dir = Path(out_dir)
     summary = {"scenario_id": spec.scenario_id, "seed": spec.seed, "methods": {}}
     try:
@@ -167,6 +168,8 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=Non
         _write_tracks(tracks_path(out_dir, spec), run, whole)
         t3 = time.perf_counter()
         if record:
+            from ..outputs.recording import record_run
+
             try:
                 record_run(recording_path(out_dir, spec), run, whole, spec, suite)
             except Exception:
@@ -308,6 +311,8 @@ def plan_suite(suite, out_root="results", jobs=None, fresh=False):
 def models_missing(out_dir, spec):
     """Whether a run's kept models (insbench.protocol.evaluate.keeps_model) are missing from
     the results folder's store."""
+    from ..store.models import ModelStore
+
     store, seed = ModelStore(out_dir), training_model_seed(spec.salt)
     for name in spec.methods:
         method = make_method(name, random_state=seed, **spec.params.get(name, {}))
@@ -343,6 +348,9 @@ def run_suite(
     -------
     Outcome
     """
+    from ..outputs.leaderboard import write_tables
+    from ..outputs.report import write_report
+
     t_start = time.perf_counter()
     plan = plan_suite(suite, out_root, jobs, fresh)
     out_dir, n_workers, specs = plan.out_dir, plan.n_workers, plan.specs

@@ -6,6 +6,9 @@ method runs in real time). Every honest method is audited on the run's first out
 predicts again from the episode as it stood at that outage's end (``Run.causal_view``), and
 ``causal_change_m``, the largest change of its estimates there, goes into its metrics; the
 leaderboard does not rank a method whose estimates changed (CAUSAL_TOLERANCE_M).
+
+The metrics (scipy.stats, the numba earth model) are imported where a run is scored, so the
+harness plans and costs a suite (keeps_model) without them.
 """
 
 import time
@@ -16,7 +19,6 @@ import numpy as np
 
 from ..sim.seeding import rng, training_root
 from .api import NotApplicable
-from .metrics import rmse_3d, score, score_outages
 from .registry import make_method
 
 
@@ -81,6 +83,8 @@ def evaluate(run, methods, n_threads=1, params=None, models=None):
         {name: MethodResult}; a method that raises is recorded as failed with its traceback,
         one that raises NotApplicable as skipped with its message.
     """
+    from .metrics import rmse_3d, score, score_outages
+
     params = params or {}
     truth = run.truth_enu
     origin = run.traj.origin_lla

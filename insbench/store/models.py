@@ -9,13 +9,14 @@ change to any part of the key trains a new one.
 
 Two workers that need the same model at once: the first locks ``<file>.lock`` and trains, the
 second waits for the model and loads it.
+
+torch is imported where a model is saved or loaded, so the harness finds a model's path
+(planning a suite) without it.
 """
 
 import fcntl
 from contextlib import contextmanager
 from pathlib import Path
-
-import torch
 
 from .. import __version__
 from ..sim.seeding import salt_fingerprint
@@ -53,6 +54,8 @@ class ModelStore:
     def fit_or_load(self, method, scenario, salt, fit):
         """Load the stored model into ``method`` or call ``fit()`` and store what it learned;
         returns "reused" or "trained"."""
+        import torch
+
         path = self.path(method, scenario, salt)
         with _lock(path):
             if path.exists():
