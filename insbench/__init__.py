@@ -17,6 +17,8 @@ worker processes import this package, and numba, scipy.signal and the methods' l
 take seconds to import.
 """
 
+import importlib
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -91,6 +93,10 @@ def __getattr__(name):
         from .sim import trajectory as source
     elif name == "InputError":
         from . import validation as source
+    elif name in ("nav", "protocol", "sim", "validation"):
+        # The subpackages behind the names: attributes of the package, as when it imported
+        # them all.
+        return importlib.import_module(f"{__name__}.{name}")
     else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     value = globals()[name] = getattr(source, name)

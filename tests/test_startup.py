@@ -1,5 +1,6 @@
-"""The command line answers at once: help, `list` and refused input import none of the libraries
-that take a second or more to load (benchmarks/cli_latency.py times them; tests never do)."""
+"""The command line answers at once: help, `list`, a suite's dry run and refused input import
+none of the libraries that take a second or more to load (benchmarks/cli_latency.py times
+them; tests never do)."""
 
 import json
 import subprocess
@@ -23,7 +24,8 @@ familly = "land"
 methods = ["ekf"]
 """
 
-ANSWERS = [["--help"], ["check", "--help"], ["run", "--help"], ["suite", "--help"], ["list"]]
+ANSWERS = [["--help"], ["check", "--help"], ["run", "--help"], ["suite", "--help"], ["list"],
+           ["suite", "smoke", "--dry-run"]]  # fmt: skip
 REFUSALS = [
     (["suite", "nosuchsuite", "--dry-run"], "suite = 'nosuchsuite': not found"),
     (["suite", "bad.toml", "--dry-run"], "scenario[0].familly = 'land': unknown key"),
@@ -45,7 +47,7 @@ def _run_cli(args, cwd):
 
 
 @pytest.mark.parametrize("args", ANSWERS, ids=" ".join)
-def test_help_and_list_import_nothing_heavy(tmp_path, args):
+def test_help_list_and_dry_run_import_nothing_heavy(tmp_path, args):
     out = _run_cli(args, tmp_path)
     assert out.returncode == 0 and out.stderr == "", out.stderr
     assert json.loads(out.stdout.splitlines()[-1]) == []
@@ -69,6 +71,7 @@ def test_the_facade_resolves_its_names_on_first_use():
         "ib.Scenario(duration_s=60.0), ib.make_method('convnet-deep').n_params\n"
         f"cheap = sorted(set({HEAVY!r}) & set(sys.modules))\n"
         "missing = [name for name in ib.__all__ if getattr(ib, name, None) is None]\n"
+        "assert ib.nav.quat_mul is ib.nav.rotation.quat_mul and ib.sim.imu.ImuData\n"
         "print(json.dumps([before, cheap, missing, 'numba' in sys.modules]))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
