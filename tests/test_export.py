@@ -46,7 +46,7 @@ def results(tmp_path_factory):
     # The export reads tracks/ and runs/ only: the report's figures (most of the runner's
     # time on runs this short) are left out.
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runner, "write_report", lambda out_dir: None)
+        mp.setattr("insbench.outputs.report.write_report", lambda out_dir: None)
         outcome = runner.run_suite(suite, root, jobs=1, record=False, progress=False)
     assert outcome.failed == []
     return outcome.out_dir, export_results(outcome.out_dir)
