@@ -33,7 +33,7 @@ TRAINING_PRECISION = {"shallow": "float32", "medium": "bfloat16", "deep": "bfloa
 
 
 def check_precision(precision):
-    """None (the depth's TRAINING_PRECISION) or a key of PRECISIONS."""
+    """None (the depth's TRAINING_PRECISION) or one of PRECISION_NAMES."""
     return None if precision is None else require_choice("precision", precision, PRECISION_NAMES)
 
 
