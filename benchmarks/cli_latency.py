@@ -34,7 +34,7 @@ sys.argv = ["insbench", *{args!r}]
 try:
     runpy.run_module("insbench", run_name="__main__", alter_sys=True)
 finally:
-    print(" ".join(m for m in {heavy!r} if m in sys.modules), file=sys.stderr)
+    print("heavy:", *[m for m in {heavy!r} if m in sys.modules], file=sys.stderr)
 """
 
 COMMANDS = {
@@ -84,10 +84,11 @@ def time_command(args, cwd, repeats):
 
 
 def heavy_imports(args, cwd):
-    """The HEAVY modules ``python -m insbench args`` imports, space-separated."""
+    """The HEAVY modules ``python -m insbench args`` imports, space-separated, or "none"."""
     out = subprocess.run([sys.executable, "-c", CHILD.format(args=args, heavy=HEAVY)], cwd=cwd,
                          capture_output=True, text=True)  # fmt: skip
-    return out.stderr.strip().splitlines()[-1] if out.stderr.strip() else ""
+    line = [x for x in out.stderr.splitlines() if x.startswith("heavy:")][-1]
+    return line.removeprefix("heavy:").strip() or "none"
 
 
 def main():
