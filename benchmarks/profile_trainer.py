@@ -26,8 +26,8 @@ import time
 import numpy as np
 import torch
 
-from insbench.learned.convnet import (
-    ARCHITECTURES,
+from insbench.learned.architectures import ARCHITECTURES
+from insbench.learned.network import (
     INFERENCE_BATCH,
     TimeConv,
     autocast,

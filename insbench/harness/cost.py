@@ -21,6 +21,7 @@ and code.
 import heapq
 import json
 import os
+import platform
 import time
 from dataclasses import dataclass
 from functools import cache
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..learned.precision import TRAINED, cpu_capability
+from ..learned.precision import TRAINED
 from ..learned.probe import training_step_s
 from ..protocol.evaluate import keeps_model
 from ..protocol.registry import method_class
@@ -73,7 +74,7 @@ def machine_rates(precisions=("float32",)):
     (insbench.learned.probe) and of a filter step (``FILTER_PROBE``), measured once per machine
     and code and cached under $INSBENCH_CACHE_DIR (default ~/.cache/insbench)."""
     path = _cache_file()
-    machine = digest([cpu_model(), cpu_capability(), os.cpu_count(), code_hash()], 16)
+    machine = digest([cpu_model(), platform.machine(), os.cpu_count(), code_hash()], 16)
     try:
         cached = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -230,5 +231,5 @@ def speed_line(speed, precisions):
     times = ", ".join(f"{p} {'training' if p in TRAINED else ''} step x{speed.ratio(p):.2f}"
                       .replace("  ", " ") for p in probes)  # fmt: skip
     return (f"rates measured on {there.get('cpu_model', 'an unrecorded CPU')} "
-            f"({there.get('cpu_capability', '?')}); here, {cpu_model()} ({cpu_capability()}), "
-            f"the same work takes: {times}")  # fmt: skip
+            f"({there.get('cpu_capability', '?')}); here, on {cpu_model()}, the same work "
+            f"takes: {times}")  # fmt: skip

@@ -45,7 +45,12 @@ def cpu_capability():
 
 @functools.cache
 def bf16_units():
-    """The CPU's native bfloat16 units torch detects, a subset of BF16_UNITS."""
+    """The CPU's native bfloat16 units torch detects, a subset of BF16_UNITS. Where Linux's
+    /proc/cpuinfo lists none of their flags the answer is none without importing torch (a
+    second or more), so a suite on such a CPU plans without it."""
+    flags = _cpuinfo_flags()
+    if flags is not None and not flags & set(BF16_UNITS):
+        return ()
     import torch
 
     caps = getattr(torch.cpu, "get_capabilities", None)  # torch >= 2.10
@@ -54,6 +59,18 @@ def bf16_units():
         return tuple(u for u in BF16_UNITS if found.get(u))
     checks = {"amx_bf16": "_is_amx_tile_supported", "avx512_bf16": "_is_avx512_bf16_supported"}
     return tuple(u for u, fn in checks.items() if getattr(torch.cpu, fn, lambda: False)())
+
+
+def _cpuinfo_flags():
+    """The first CPU's flags in /proc/cpuinfo, or None where there is no such file."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return None
 
 
 @functools.cache

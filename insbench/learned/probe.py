@@ -1,7 +1,7 @@
 """What a training step costs on this machine, measured in well under a second.
 
 The probe is one Adam step of the Table 2 medium net on a batch of paper-protocol windows, the
-step the trainer repeats (insbench.learned.convnet.train_epoch), timed after a warm-up step. It
+step the trainer repeats (insbench.learned.network.train_epoch), timed after a warm-up step. It
 serves two purposes: to confirm that bfloat16 is faster where the CPU claims native units
 (insbench.learned.precision), and to scale the cost table measured on another machine to this
 one (insbench.harness.cost). The medium net stands for the three depths: its products are large
@@ -22,7 +22,7 @@ def training_step_s(precision, steps=3):
     the probe net on one thread, after one warm-up step; cached for the process."""
     import torch
 
-    from .convnet import build_network, make_optimiser, to_tensor, torch_threads, train_epoch
+    from .network import build_network, make_optimiser, to_tensor, torch_threads, train_epoch
 
     gen = np.random.default_rng(0)
     x = to_tensor(gen.standard_normal((PROBE_BATCH, PROBE_WINDOW, 3)))

@@ -161,7 +161,9 @@ def _paired_vs_baseline(ok, method_rows):
 def precisions(rows):
     """The training precisions of a row's runs ('float32', 'bfloat16', '' for methods without
     one); two are joined with '+' and say that a row mixes them, which a suite never does."""
-    return "+".join(sorted(set(rows.precision) - {""}))
+    if "precision" not in rows:
+        return ""
+    return "+".join(sorted(set(rows.precision.dropna()) - {""}))
 
 
 def leaderboard(runs):
