@@ -4,6 +4,9 @@ read it cheaply)."""
 
 from dataclasses import dataclass
 
+from ..validation import require_choice, require_count
+from .features import MAX_WINDOW
+
 KERNEL = 3  # Table 2's "3x3", over time
 POOL = 2  # Table 2's "2x2", over time
 
@@ -52,3 +55,15 @@ ARCHITECTURES = {
         conv_blocks=((32, 64), (128, 256), (512, 512), (1024, 1024)), fc=(1024, 512, 256)
     ),
 }
+
+
+def architecture(depth, window):
+    """The Architecture of a depth and the window checked against it: at least
+    ``min_window`` (one time step after every pool) and at most MAX_WINDOW epochs."""
+    arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
+    n_pools = len(arch.conv_blocks)
+    window = require_count(
+        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
+        maximum=MAX_WINDOW,
+    )  # fmt: skip
+    return arch, window

@@ -18,8 +18,8 @@ weights (from Table 2's widths) without torch, which takes seconds to import.
 """
 
 from ..validation import require_choice, require_count, require_positive, require_range
-from .architectures import ARCHITECTURES
-from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
+from .architectures import architecture
+from .features import FEATURES, N_AXES, WindowMethod
 from .precision import check_precision, resolve_precision
 
 # bfloat16 where the CPU runs it natively (insbench.learned.precision): the depths it is
@@ -34,12 +34,7 @@ def count_parameters(depth, window, n_in=N_AXES, n_out=N_AXES):
     """Learned parameters of ``build_network(depth, window, n_in, n_out)``
     (insbench.learned.network), from Table 2's widths; depth and window are checked as
     build_network checks them."""
-    arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
-    n_pools = len(arch.conv_blocks)
-    window = require_count(
-        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
-        maximum=MAX_WINDOW,
-    )  # fmt: skip
+    arch, window = architecture(depth, window)
     return arch.n_params(window, n_in, n_out)
 
 

@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..validation import InputError, require_choice, require_count
-from .architectures import ARCHITECTURES, KERNEL, POOL
-from .features import MAX_WINDOW, N_AXES
+from ..validation import InputError, require_choice
+from .architectures import KERNEL, POOL, architecture
+from .features import N_AXES
 from .precision import TRAINED
 
 INFERENCE_BATCH = 256  # windows per forward pass when predicting; no gradients, so large
@@ -82,12 +82,7 @@ def build_network(depth, window, n_in=N_AXES, n_out=N_AXES):
         standardised outputs. Convolutions use same padding, so only the pools shorten the
         time axis (by floor division).
     """
-    arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
-    n_pools = len(arch.conv_blocks)
-    window = require_count(
-        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
-        maximum=MAX_WINDOW,
-    )  # fmt: skip
+    arch, window = architecture(depth, window)
     layers, channels, length = [], n_in, window
     for block in arch.conv_blocks:
         for filters in block:
