@@ -4,8 +4,8 @@ For each protocol and method: the mean wall seconds of its fit and predict per s
 hour of a run (at 100 Hz IMU, one worker); for a cross-trained method of the outage
 protocol, its training per simulated hour of training runs (from the runs that trained the
 model) apart from its per-run cost (from the runs that reused it). The harness's own share
-per simulated hour is what the workers' wall time holds beyond the methods' (simulation,
-scoring, the causality audit, recording, waiting). Costs depend on the machine: rerun this
+per simulated hour is what the runs' time in their workers holds beyond the methods'
+(simulation, scoring, the causality audit, recording). Costs depend on the machine: rerun this
 on a finished suite after a change that moves them, on the machine that ran the suite: the
 table records that machine's CPU and probe rates (insbench.harness.cost.machine_rates) and
 the precision each method trained in, which scale the estimates on other machines.
@@ -40,7 +40,9 @@ def measure(result_dirs):
     for folder in map(Path, result_dirs):
         manifest = json.loads((folder / "manifest.json").read_text())
         timings, execution = manifest["timings"], manifest["execution"]
-        busy_s += timings["runs_wall_s"] * execution["workers"]
+        # The runs' own time in their workers; older manifests only have the wall time, which
+        # also counts a worker idle at the end of the suite.
+        busy_s += timings.get("busy_s") or timings["runs_wall_s"] * execution["workers"]
         method_s += sum(t["fit_s"] + t["predict_s"] for t in timings["methods"].values())
         seen = set()
         for path in sorted(folder.glob("runs/*/*/*.json")):

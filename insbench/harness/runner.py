@@ -184,7 +184,7 @@ def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=Non
             except Exception:
                 summary["record_error"] = traceback.format_exc()
         t4 = time.perf_counter()
-        summary.update(sim_s=t1 - t0, write_s=t3 - t2, record_s=t4 - t3)
+        summary.update(sim_s=t1 - t0, write_s=t3 - t2, record_s=t4 - t3, busy_s=t4 - t0)
         summary["methods"] = {m: {"status": r.status, **r.timing} for m, r in results.items()}
     except Exception:
         tb = traceback.format_exc()

@@ -96,13 +96,15 @@ def machine():
 
 def time_split(summaries):
     """Where the time of a suite invocation went: sums over its run summaries (simulation,
-    writing, recording, and fit / predict per method)."""
-    phases = {"simulation_s": 0.0, "writing_s": 0.0, "recording_s": 0.0}
+    writing, recording, the runs' whole time in their workers, and fit / predict per
+    method)."""
+    phases = {"simulation_s": 0.0, "writing_s": 0.0, "recording_s": 0.0, "busy_s": 0.0}
     per_method = {}
     for s in summaries:
         phases["simulation_s"] += s.get("sim_s", 0.0)
         phases["writing_s"] += s.get("write_s", 0.0)
         phases["recording_s"] += s.get("record_s", 0.0)
+        phases["busy_s"] += s.get("busy_s", 0.0)
         for m, r in s["methods"].items():
             acc = per_method.setdefault(m, {"fit_s": 0.0, "predict_s": 0.0, "runs": 0})
             acc["fit_s"] += r.get("fit_s", 0.0)
