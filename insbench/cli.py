@@ -347,7 +347,9 @@ def build_parser():
         description="Verify the simulator: error-free round trip per trajectory family "
         "(3000 s at 100 Hz, must stay under 1 cm), sign conventions of a resting IMU (+g up, "
         "earth rate), Allan deviation at 1 s of each grade's noise against its density "
-        "(within 10 %%), and strapdown throughput. Exit 1 if a check fails.",
+        "(within 10 %), and strapdown throughput; then the CPU: its capability and native "
+        "bfloat16 units, a training step in float32 and in bfloat16, and the training precision "
+        "'auto' resolves to here. Exit 1 if a check fails.",
     )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_check)
