@@ -43,25 +43,30 @@ FILTER_PROBE = "filter"  # the rate non-learned work scales by
 CACHE_ENV = "INSBENCH_CACHE_DIR"
 
 
-def filter_step_s(n_states=15, steps=2000):
+def filter_step_s(n_states=15, steps=1000, repeats=5):
     """Wall seconds of one predict and update of an n_states Kalman filter with a 3-D position
-    fix, in numpy (the work of the EKF baselines between their strapdown chunks): median of
-    three batches of steps."""
+    fix, in numpy (the work of the EKF baselines between their strapdown chunks): the least
+    over ``repeats`` batches of steps after a warm-up batch, the batch least disturbed by the
+    rest of the machine, on one BLAS thread (with OpenBLAS's default two on 2 cores the same
+    steps took 35 or 70 us from one process to the next)."""
+    from threadpoolctl import threadpool_limits
+
     gen = np.random.default_rng(0)
     phi = np.eye(n_states) + 0.01 * gen.standard_normal((n_states, n_states))
     q, p, x = 1e-4 * np.eye(n_states), np.eye(n_states), np.zeros(n_states)
     h, r = np.eye(3, n_states), np.eye(3)
     times = []
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(steps):
-            # Predict and update, Groves (2013) eqs. (3.11)-(3.15).
-            x, p = phi @ x, phi @ p @ phi.T + q
-            k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
-            x = x + k @ (np.ones(3) - h @ x)
-            p = (np.eye(n_states) - k @ h) @ p
-        times.append((time.perf_counter() - start) / steps)
-    return float(np.median(times))
+    with threadpool_limits(1, user_api="blas"):
+        for _ in range(repeats + 1):
+            start = time.perf_counter()
+            for _ in range(steps):
+                # Predict and update, Groves (2013) eqs. (3.11)-(3.15).
+                x, p = phi @ x, phi @ p @ phi.T + q
+                k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+                x = x + k @ (np.ones(3) - h @ x)
+                p = (np.eye(n_states) - k @ h) @ p
+            times.append((time.perf_counter() - start) / steps)
+    return min(times[1:])
 
 
 def _cache_file():
@@ -94,7 +99,8 @@ def machine_rates(precisions=("float32",)):
 @cache
 def cost_table():
     """The measured rates: {"run_overhead_s_per_h", "methods": {protocol: {method: {"run",
-    "train"}}}, "measured"} (seconds per simulated hour)."""
+    "train", "precision"}}}, "machine": {"cpu_model", "cpu_capability", "rates"}, "measured"}
+    (seconds per simulated hour; the machine's probe rates as ``machine_rates`` gives them)."""
     return json.loads(files("insbench.harness").joinpath("costs.json").read_text())
 
 
@@ -227,9 +233,13 @@ def speed_line(speed, precisions):
     """One line for people: the machine the rates were measured on, and how long this one takes
     for the same work, in the precisions the suite trains in."""
     there = cost_table().get("machine", {})
-    probes = [*sorted(set(precisions.values()) & set(TRAINED)), FILTER_PROBE]
-    times = ", ".join(f"{p} {'training' if p in TRAINED else ''} step x{speed.ratio(p):.2f}"
-                      .replace("  ", " ") for p in probes)  # fmt: skip
+    steps = []
+    for p in sorted(set(precisions.values()) & set(TRAINED)):
+        # Against the same precision there where the table measured it, else its float32.
+        there_in = p if p in speed.table else "float32"
+        steps.append(f"{p} training step x{speed.ratio(p, there_in):.2f} of {there_in}'s")
+    steps.append(f"{FILTER_PROBE} step x{speed.ratio(FILTER_PROBE):.2f}")
+    times = ", ".join(steps)
     return (f"rates measured on {there.get('cpu_model', 'an unrecorded CPU')} "
             f"({there.get('cpu_capability', '?')}); here, on {cpu_model()}, the same work "
             f"takes: {times}")  # fmt: skip

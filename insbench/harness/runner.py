@@ -77,8 +77,8 @@ def pending(out_dir, spec, fresh=False):
         elif stored.get("key") != result_key(spec, m):
             if stored.get("code_hash") != code_hash():
                 out[m] = "code changed"
-            elif stored.get("params", {}).get("precision") != precision:
-                out[m] = f"training precision {precision}, not {stored['params'].get('precision')}"
+            elif (before := stored.get("params", {}).get("precision")) != precision:
+                out[m] = f"training precision {precision}, not {before}"
             else:
                 out[m] = "spec changed"
         elif stored["status"] not in FINISHED:
