@@ -17,7 +17,7 @@ import numpy as np
 from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
-from .validation import InputError, require_count, require_writable_dir
+from .validation import InputError, require_count, require_positive, require_writable_dir
 
 # More threads or workers than this only slow a CPU-bound run down.
 _MAX_THREADS = 4 * (os.cpu_count() or 1)
@@ -163,25 +163,36 @@ def _cmd_suite(args):
             f"--scheduler = {args.scheduler!r}: allowed are 'local' or a Dask scheduler address "
             "such as tcp://host:8786"
         )
-    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=args.salt,
+    if args.method_timeout_s is not None:
+        require_positive("--method-timeout-s", args.method_timeout_s)
+    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=_salt(args),
                        precision=args.precision)  # fmt: skip
     if args.dry_run:
         return _dry_run(suite, args)
-    from .harness.runner import results_dir, run_suite
+    from .harness.runner import Interrupted, Stopped, results_dir, run_suite
     from .outputs.leaderboard import format_board
 
     out = results_dir(suite, args.out)
     n_runs = len(suite.expand())
     print(f"suite {suite.name}: {n_runs} runs ({len(suite.seeds)} seeds) -> {out}", flush=True)
-    outcome = run_suite(
-        suite,
-        out_root=args.out,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        fresh=args.fresh,
-        record=not args.no_record,
-        progress=not args.no_progress,
-    )
+    try:
+        outcome = run_suite(
+            suite,
+            out_root=args.out,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            fresh=args.fresh,
+            record=not args.no_record,
+            progress=not args.no_progress,
+            method_timeout_s=args.method_timeout_s,
+            wait_lock=args.wait,
+        )
+    except Interrupted as exc:
+        print(f"insbench: {exc}", file=sys.stderr)
+        return 130
+    except Stopped as exc:
+        print(f"insbench: error: {exc}", file=sys.stderr)
+        return 2
     import pandas as pd
 
     print(format_board(pd.read_csv(outcome.out_dir / "leaderboard.csv")))
@@ -205,6 +216,31 @@ def _cmd_suite(args):
     return 1 if outcome.failed else 0
 
 
+SALT_VARIABLE = "INSBENCH_SALT"
+
+
+def _salt(args):
+    """The salt from --salt-file or $INSBENCH_SALT (never the command line, which every
+    process can read); the variable is removed from this process's environment, so no worker
+    or method process inherits it."""
+    if args.salt is not None:
+        raise InputError(
+            f"--salt = {args.salt!r}: a salt on the command line is readable by every process "
+            f"(ps, /proc/<pid>/cmdline); put it in ${SALT_VARIABLE} or in a file given with "
+            "--salt-file"
+        )
+    from_env = os.environ.pop(SALT_VARIABLE, None)
+    if args.salt_file is None:
+        return from_env or None
+    try:
+        salt = open(args.salt_file, encoding="utf-8").read().strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"--salt-file = {args.salt_file!r}: cannot read it ({exc})") from None
+    if not salt:
+        raise InputError(f"--salt-file = {args.salt_file!r}: the file is empty")
+    return salt
+
+
 DRY_RUN_WORKERS = (2, 4, 8, 16, 32, 64)  # Dask cluster sizes the estimate is shown for
 
 
@@ -213,7 +249,7 @@ def _dry_run(suite, args):
     from .harness.cost import cost_table, format_duration, speed_line
     from .harness.runner import plan_suite
 
-    plan = plan_suite(suite, args.out, args.jobs, args.fresh)
+    plan = plan_suite(suite, args.out, args.jobs, args.fresh, record=not args.no_record)
     n_methods = sum(len(m) for _, m in plan.jobs)
     print(f"suite {suite.name}: {len(plan.specs)} runs ({len(suite.seeds)} seeds, "
           f"{len(suite.scenarios)} scenarios) -> {plan.out_dir}")  # fmt: skip
@@ -255,12 +291,14 @@ def _cmd_report(args):
 
 
 def _cmd_view(args):
+    import shlex
+
     results = _results_arg(args.results_dir)
     from .outputs.recording import find_recording, open_viewer
 
     path = find_recording(results, args.scenario, args.seed)
     print(path)
-    print(f"open it with: rerun {path}")
+    print(f"open it with: rerun {shlex.quote(str(path))}")
     if open_viewer(path):
         print("viewer started")
     return 0
@@ -390,11 +428,27 @@ def build_parser():
     p.add_argument("--out", default="results", help="results root (default ./results)")
     p.add_argument("--methods", help="comma-separated methods replacing the suite's")
     p.add_argument("--fresh", action="store_true", help="recompute finished results")
+    p.add_argument("--salt", help=argparse.SUPPRESS)  # refused with the way to give one
     p.add_argument(
-        "--salt",
-        help="secret mixed into the seed tree, so no method can rebuild a run from what it "
-        "receives (overrides the suite's 'salt'); give the same salt to reproduce the suite. "
-        "Use a long random string, e.g. $(openssl rand -hex 16)",
+        "--salt-file",
+        metavar="FILE",
+        help="file holding a secret mixed into the seed tree, so no method can rebuild a run "
+        f"from what it receives (overrides the suite's 'salt'; or set ${SALT_VARIABLE}); "
+        "never on the command line, which every process can read. Use a long random string, "
+        "e.g. openssl rand -hex 16 > salt.txt; the same salt reproduces the suite",
+    )
+    p.add_argument(
+        "--method-timeout-s",
+        type=float,
+        metavar="S",
+        help="wall seconds any method may take on one run, then it is stopped and recorded as "
+        "'timeout' (default: the suite's method_timeout_s, else 10x the cost model's estimate "
+        "of the method there, at least 10 min)",
+    )
+    p.add_argument(
+        "--wait",
+        action="store_true",
+        help="if another suite is writing the same results folder, wait for it instead of refusing",
     )
     _add_precision_arg(p)
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
@@ -463,3 +517,6 @@ def main(argv=None):
     except InputError as exc:
         print(f"insbench: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before or after a suite's runs (run_suite says what it kept)
+        print("insbench: interrupted", file=sys.stderr)
+        return 130

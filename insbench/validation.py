@@ -1,8 +1,10 @@
 """Checks at the library boundary. Each failure is one InputError naming the argument, the value
 received and what is allowed; the CLI turns it into a message and exit code 2."""
 
+import errno
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -17,6 +19,31 @@ WORKER_BYTES = 512 * 2**20
 
 class InputError(ValueError):
     """A user-supplied value is outside what insbench accepts."""
+
+
+# Names that become folders or files of a results folder (suites, methods): plain names.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+def require_name(key, value):
+    """Return value if it is a plain name (NAME_PATTERN): never a path, never empty."""
+    if not (isinstance(value, str) and NAME_PATTERN.fullmatch(value) and ".." not in value):
+        raise InputError(f"{key} = {value!r}: must be a plain name of at most 64 letters, "
+                         "digits, '_', '-' and '.', starting with a letter or digit (it names "
+                         "a file of the results folder)")  # fmt: skip
+    return value
+
+
+# What a storage system says when it will not take a write: a suite stops on it (every later
+# write would fail the same way) rather than recording every run as failed.
+STORAGE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
+
+
+def storage_problem(exc):
+    """'<file>: No space left on device' for an OSError of STORAGE_ERRNOS, else None."""
+    if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
+        return f"{exc.filename or 'a file'}: {exc.strerror}"
+    return None
 
 
 def require_positive(name, value):

@@ -9,8 +9,9 @@ import pytest
 from insbench.cli import main
 
 SUITE = """[suite]
-name = "bad"
+name = {name}
 seeds = {seeds}
+{head}
 [[scenario]]
 {extra}
 duration_s = {duration}
@@ -19,7 +20,8 @@ methods = ["raw-ins", "ridge"]
 [methods.ridge]
 window = {window}
 """
-GOOD = {"seeds": 1, "duration": 60, "sigma": 1.5, "window": 32, "extra": ""}
+GOOD = {"name": '"bad"', "seeds": 1, "head": "", "duration": 60, "sigma": 1.5, "window": 32,
+        "extra": ""}  # fmt: skip
 
 RUN_CASES = [
     (["--duration-s", "1e12"], "duration_s = 1000000000000.0 at imu_rate_hz = 100.0"),
@@ -65,11 +67,25 @@ SUITE_ARGS = [
     (["--jobs", "0"], "--jobs = 0: must be a whole number in [1, "),
     (["--jobs", "100000"], "--jobs = 100000: must be a whole number in [1, "),
     (["--out", "/proc/no/such/place"], "--out = '/proc/no/such/place': cannot write there"),
-    (["--salt", ""], "suite.salt = '': must be a non-empty string"),
+    (["--salt", "7f3a"], "--salt = '7f3a': a salt on the command line is readable by every"),
+    (["--salt-file", "/no/such/salt"], "--salt-file = '/no/such/salt': cannot read it"),
+    (["--method-timeout-s", "0"], "--method-timeout-s = 0.0: must be a finite number > 0"),
+    (["--method-timeout-s", "nan"], "--method-timeout-s = nan: must be a finite number > 0"),
     (["--methods", "raw-ins,nope"], "scenario[0].methods = 'nope': not registered"),
 ]
 
 SUITE_FILES = [
+    ({"name": '"../escaped"'}, "suite.name = '../escaped': must be a plain name"),
+    ({"name": '"/tmp/abs"'}, "suite.name = '/tmp/abs': must be a plain name"),
+    ({"name": '""'}, "suite.name = '': must be a plain name"),
+    ({"name": '".hidden"'}, "suite.name = '.hidden': must be a plain name"),
+    ({"head": "method_timeout_s = -5"}, "suite.method_timeout_s = -5.0: must be a finite"),
+    ({"head": "method_timeout_s = true"}, "suite.method_timeout_s = True: must be a number"),
+    ({"head": 'salt = ""'}, "suite.salt = '': must be a non-empty string"),
+    (
+        {"extra": 'family = ["paper", "paper"]'},
+        "scenario[0]: expands to scenario paper-paper-paper-temporal-",
+    ),
     ({"seeds": -1}, "suite.seeds = -1: must be a whole number in [1, 100000]"),
     ({"seeds": "[0, 0]"}, "suite.seeds = [0, 0]: must be a whole number in [1, 100000]"),
     ({"seeds": "2.5"}, "suite.seeds = 2.5: must be a whole number"),

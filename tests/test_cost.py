@@ -21,7 +21,7 @@ from insbench.harness.cost import (
     schedule_wall_s,
 )
 from insbench.harness.runner import plan_suite, run_suite
-from insbench.protocol.evaluate import keeps_model
+from insbench.protocol.api import keeps_model
 from insbench.protocol.registry import method_class
 from insbench.protocol.scenario import Scenario
 
@@ -100,8 +100,10 @@ def test_plan_skips_finished_runs_and_stored_models(tmp_path):
     assert len(before.jobs) == 2 and before.n_models == 1
     assert not tmp_path.joinpath("costs").exists()  # planning writes nothing
     run_suite(suite, tmp_path, jobs=1, record=False, progress=False)
-    assert plan_suite(suite, tmp_path, jobs=2).jobs == []
-    more = plan_suite(_suite(["ekf", "ridge-ekf"], seeds=3), tmp_path, jobs=2)
+    assert plan_suite(suite, tmp_path, jobs=2, record=False).jobs == []
+    # Asked for recordings now: each run rebuilds its own from the stored results, no method.
+    assert [m for _, m in plan_suite(suite, tmp_path, jobs=2).jobs] == [{}, {}]
+    more = plan_suite(_suite(["ekf", "ridge-ekf"], seeds=3), tmp_path, jobs=2, record=False)
     assert [s.seed for s, _ in more.jobs] == [2] and more.n_models == 0
     assert more.wall_s() == pytest.approx(more.costs[0].run_s)
 

@@ -94,8 +94,9 @@ def _logs(paths):
 def cluster(tmp_path_factory):
     """(scheduler address, Client) of a running CLI-started cluster; torn down at module end."""
     tmp = tmp_path_factory.mktemp("dask")
+    # Workers that may start the method processes (docs/running.md), as a user starts them.
     env = {**os.environ, "RERUN_ANALYTICS": "0", "RERUN_DISABLE_ANALYTICS": "1",
-           "MPLBACKEND": "Agg", "CI": "1"}  # fmt: skip
+           "MPLBACKEND": "Agg", "CI": "1", "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}  # fmt: skip
     scheduler_file = tmp / "scheduler.json"
     log_paths = [tmp / "scheduler.log", tmp / "worker.log"]
     procs, logs, client = [], [open(p, "w") for p in log_paths], None

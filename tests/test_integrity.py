@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from processes import processes
 
 import insbench as ib
 from insbench.harness.config import parse_suite
@@ -127,14 +128,16 @@ def test_a_salted_suite_records_that_it_was_salted_but_not_the_salt(tmp_path):
 
 
 def _children(pid):
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
+    return processes(lambda fields: int(fields[1]) == pid)
+
+
+def _below(pids):
+    """Every live descendant of pids."""
+    out, front = [], list(pids)
+    while front:
+        parents = set(front)
+        front = processes(lambda fields, p=parents: int(fields[1]) in p and fields[0] != "Z")
+        out += front
     return out
 
 
@@ -157,12 +160,15 @@ def test_workers_exit_when_the_suite_process_is_killed(tmp_path):
                 break
             time.sleep(0.2)
         assert len(workers) == 2, "the suite never started its two workers"
+        while time.monotonic() < deadline and len(_below(workers)) < 2:
+            time.sleep(0.2)  # each worker's fork server of method processes
+        workers += _below(workers)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 30
-        while _alive(workers) and time.monotonic() < deadline:
+        while _alive(workers + _below(workers)) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert _alive(workers) == [], "workers outlived the killed suite"
+        assert _alive(workers) == [], "workers or their method processes outlived the suite"
     finally:
         for p in _alive(workers):
             os.kill(p, signal.SIGKILL)

@@ -127,10 +127,10 @@ def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monke
     changed = {**FAST, "convnet-shallow-coast": {"max_epochs": 3}}
     assert evaluate(small_run, names, params=changed, models=store)[
         "convnet-shallow-coast"].timing["model"] == "trained"  # fmt: skip
+    method = ib.make_method("ridge-ekf")
+    before = store.path(method, SMALL, None)
     monkeypatch.setattr(model_store, "code_hash", lambda: "other-code")
-    assert evaluate(small_run, ["ridge-ekf"], models=store)["ridge-ekf"].timing["model"] == (
-        "trained"
-    )
+    assert store.path(method, SMALL, None) != before  # other code: another model, trained anew
 
 
 def test_model_seed_comes_from_the_training_seeds(small_run, monkeypatch):

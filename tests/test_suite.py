@@ -193,7 +193,8 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
     "text, message",
     [
         ('[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
-         "suite.colour = 'red': unknown key; allowed keys are description, name, salt, seeds"),
+         "suite.colour = 'red': unknown key; allowed keys are description, method_timeout_s, "
+         "name, salt, seeds"),
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
          "scenario[0].methods = 'magic': not registered; registered methods are"),
         ('[suite]\nname="x"\n[[scenario]]\nduration_s="long"\nmethods=["raw-ins"]\n',

@@ -220,12 +220,14 @@ def test_bad_input_names_key_value_and_allowed(still):
 
 
 def test_suite_files_expand_unmodelled_as_an_axis():
-    table = {"family": "land", "methods": ["raw-ins"],
-             "unmodelled": [[], ["temperature", "g_sensitivity", "sf_nonlinearity",
-                                 "vibration", "side_slip"], "all"]}  # fmt: skip
+    every = ["temperature", "g_sensitivity", "sf_nonlinearity", "vibration", "side_slip"]
+    table = {"family": "land", "methods": ["raw-ins"], "unmodelled": [[], every]}
     suite = parse_suite({"suite": {"name": "u"}, "scenario": [table]})
     got = [sc.unmodelled for sc, _ in suite.scenarios]
-    assert got == [(), UNMODELLED_TERMS, UNMODELLED_TERMS]
+    assert got == [(), UNMODELLED_TERMS]
+    # "all" is every term: listed beside them it is the same scenario twice, refused.
+    with pytest.raises(ConfigError, match=r"scenario\[0\]: expands to scenario .* already"):
+        parse_suite({"suite": {"name": "u"}, "scenario": [{**table, "unmodelled": [every, "all"]}]})
     plain = {"family": "land", "methods": ["raw-ins"]}
     plain = parse_suite({"suite": {"name": "u"}, "scenario": [plain]})
     assert scenario_id(suite.scenarios[0][0]) == scenario_id(plain.scenarios[0][0])

@@ -34,7 +34,7 @@ from ..protocol.registry import available_methods, make_method, method_class
 from ..protocol.scenario import PROTOCOLS, Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
-from ..validation import InputError
+from ..validation import InputError, require_name
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -55,7 +55,13 @@ _SCENARIO_TYPES = {
     f.name: _LISTS.get(f.name, str if f.type in ("str", str) else int if f.type is int else float)
     for f in fields(Scenario)
 }
-_SUITE_KEYS = {"name": str, "seeds": (int, list), "description": str, "salt": str}
+_SUITE_KEYS = {
+    "name": str,
+    "seeds": (int, list),
+    "description": str,
+    "salt": str,
+    "method_timeout_s": float,
+}
 # Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
 MAX_SEEDS = 100_000
 # Constructor parameters the runner sets per run (seed stream, worker threads), not the suite.
@@ -88,6 +94,7 @@ class Suite:
     salt: str | None = None
     seed_counts: tuple = ()  # per scenario: how many of the suite's seeds it runs (None: all)
     precisions: dict = field(default_factory=dict)  # {method: the precision it trains in here}
+    method_timeout_s: float | None = None  # wall s any method may take on a run (None: estimated)
 
     def seeds_of(self, index):
         """The seeds scenario number index runs: the first seed_counts[index] of the suite's."""
@@ -138,6 +145,7 @@ class Suite:
             "source": self.source,
             "salted": self.salt is not None,
             "salt_fingerprint": salt_fingerprint(self.salt),
+            "method_timeout_s": self.method_timeout_s,
         }
 
 
@@ -244,6 +252,15 @@ def parse_suite(data, source="<dict>", precision=None):
     if "name" not in head:
         _fail("suite.name", None, "required: the suite's name")
     name = _check_type("suite.name", head["name"], str)
+    try:
+        require_name("suite.name", name)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
+    timeout = head.get("method_timeout_s")
+    if timeout is not None:
+        timeout = _check_type("suite.method_timeout_s", timeout, float)
+        if not 0 < timeout < float("inf"):
+            _fail("suite.method_timeout_s", timeout, "must be a finite number of seconds > 0")
     seeds = head.get("seeds", 1)
     allowed = (f"must be a whole number in [1, {MAX_SEEDS}] or a list of at most {MAX_SEEDS} "
                f"distinct seeds in [0, {MAX_SEED}]")  # fmt: skip
@@ -270,11 +287,20 @@ def parse_suite(data, source="<dict>", precision=None):
     tables = data.get("scenario")
     if not isinstance(tables, list) or not tables:
         _fail("scenario", tables, "required: at least one [[scenario]] table")
-    scenarios = []
+    scenarios, source_of = [], {}
     for i, table in enumerate(tables):
         if not isinstance(table, dict):
             _fail(f"scenario[{i}]", table, "must be a table")
-        scenarios += _scenario_grid(f"scenario[{i}]", {**defaults, **table})
+        for entry in _scenario_grid(f"scenario[{i}]", {**defaults, **table}):
+            sid = scenario_id(entry[0])
+            if sid in source_of:
+                where = "it" if source_of[sid] == i else f"scenario[{source_of[sid]}]"
+                raise ConfigError(
+                    f"scenario[{i}]: expands to scenario {sid}, which {where} already gives; "
+                    "a scenario listed twice would count its seeds twice: list it once"
+                )
+            source_of[sid] = i
+            scenarios.append(entry)
     seed_counts = tuple(n for _, _, n in scenarios)
     scenarios = [(sc, ms) for sc, ms, _ in scenarios]
     params = data.get("methods", {})
@@ -299,7 +325,7 @@ def parse_suite(data, source="<dict>", precision=None):
         if instance.training_precision is not None:
             precisions[m] = instance.training_precision
     return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
-                 seed_counts, precisions)  # fmt: skip
+                 seed_counts, precisions, timeout)  # fmt: skip
 
 
 def _instance(method, overrides):

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..learned.precision import TRAINED
 from ..learned.probe import training_step_s
-from ..protocol.evaluate import keeps_model
+from ..protocol.api import keeps_model
 from ..protocol.registry import method_class
 from ..store.atomic import write_json
 from ..store.layout import digest

@@ -8,38 +8,50 @@ are computed and written, so planning a suite (``--dry-run``) loads none of them
 """
 
 import os
-import threading
+import signal
 import time
 import traceback
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from ..learned.precision import precision_report
-from ..protocol.evaluate import MethodResult, evaluate, keeps_model, training_model_seed
+from ..protocol.api import keeps_model
+from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
 from ..protocol.registry import make_method
+from ..protocol.sandbox import exit_with, forbid_inspection, warm_for
 from ..protocol.scenario import build_run
+from ..sim.seeding import salt_fingerprint
 from ..store import layout
 from ..store.atomic import atomic_path, write_json
+from ..store.checksum import intact, record_checksum, seal, set_aside
 from ..store.layout import (
-    load_result,
+    inspect_result,
     read_result,
     recording_path,
     result_key,
     result_path,
     tracks_path,
 )
-from ..store.provenance import code_hash, git_commit, machine, package_versions, time_split
-from ..validation import InputError, require_memory, run_memory_bytes
-from .cost import format_duration, job_costs, machine_speed, schedule_wall_s
+from ..store.lock import folder_lock
+from ..store.provenance import (
+    code_hash,
+    git_commit,
+    machine,
+    method_code_hash,
+    package_versions,
+    time_split,
+)
+from ..validation import InputError, require_memory, run_memory_bytes, storage_problem
+from .cost import format_duration, job_cost, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
-_PARENT_POLL_S = 0.5  # s between a worker's checks that the suite process still lives
 
 
 @dataclass
@@ -62,34 +74,59 @@ def results_dir(suite, out_root="results"):
 
 
 def pending(out_dir, spec, fresh=False):
-    """{method: why it needs computing} of a run's methods without a finished, current result:
-    'new' (no result), 'failed', 'code changed' (stored by other code), 'training precision
-    P, not Q' (trained in another precision: a machine that resolves "auto" otherwise), 'spec
-    changed' (other key), 'fresh' (asked to recompute)."""
+    """{method: why it needs computing} of a run's methods without a finished, current,
+    intact result: 'new' (no result), 'failed', 'code changed' (stored by other code),
+    'training precision P, not Q' (trained in another precision: a machine that resolves
+    "auto" otherwise), 'spec changed' (other key), 'fresh' (asked to recompute), 'no
+    checksum' (written before results carried one), 'damaged: ...' (a result or the run's
+    tracks that fail their check: set aside and recomputed), 'tracks missing' (the run's
+    estimates are gone)."""
     out = {}
+    tracks = tracks_path(out_dir, spec)
+    tracks_problem = (None if intact(tracks) else
+                      "damaged: tracks fail their checksum" if tracks.exists() else
+                      "tracks missing")  # fmt: skip
     for m in spec.methods:
-        stored = load_result(out_dir, spec, m)
+        stored, problem = inspect_result(out_dir, spec, m)
         precision = spec.params.get(m, {}).get("precision")
         if fresh:
             out[m] = "fresh"
         elif stored is None:
-            out[m] = "new"
+            out[m] = {"missing": "new"}.get(problem, problem)
         elif stored.get("key") != result_key(spec, m):
             if stored.get("code_hash") != code_hash():
                 out[m] = "code changed"
+            elif stored.get("method_code_hash") != method_code_hash(m):
+                out[m] = "method code changed"
             elif (before := stored.get("params", {}).get("precision")) != precision:
                 out[m] = f"training precision {precision}, not {before}"
             else:
                 out[m] = "spec changed"
         elif stored["status"] not in FINISHED:
             out[m] = "failed"
+        elif stored["status"] == "ok" and tracks_problem:
+            out[m] = tracks_problem
     return out
 
 
+def _set_aside_damaged(out_dir, jobs):
+    """Move the damaged results and tracks of the planned jobs aside before they are
+    recomputed (insbench.store.checksum)."""
+    for spec, why in jobs:
+        for m, reason in why.items():
+            path = result_path(out_dir, spec, m)
+            if reason.startswith("damaged") and "tracks" not in reason and path.exists():
+                set_aside(path, reason.removeprefix("damaged: "))
+        tracks = tracks_path(out_dir, spec)
+        if any("tracks fail" in r for r in why.values()) and tracks.exists():
+            set_aside(tracks, "tracks fail their checksum")
+
+
 def _result_record(spec, result):
-    return {
+    record = {
         "key": result_key(spec, result.method),
         "code_hash": code_hash(),
+        "method_code_hash": method_code_hash(result.method),
         "scenario_id": spec.scenario_id,
         "scenario": spec.scenario.to_dict(),
         "seed": spec.seed,
@@ -106,6 +143,7 @@ def _result_record(spec, result):
         "info": result.info,
         "error": result.error,
     }
+    return {**record, "checksum": record_checksum(record)}
 
 
 def _write_tracks(path, run, results):
@@ -123,13 +161,14 @@ def _write_tracks(path, run, results):
             outages=run.outages,
             **arrays,
         )
+    seal(path)
 
 
 def _stored_results(out_dir, spec, names):
     """Finished results of the named methods on a run, with their estimates from the tracks,
     so a partly recomputed run is written and recorded whole."""
     path = tracks_path(out_dir, spec)
-    if not path.exists():
+    if not intact(path):
         return {}
     out = {}
     with np.load(path) as tracks:
@@ -145,87 +184,193 @@ def _stored_results(out_dir, spec, names):
     return out
 
 
-def execute(spec, out_dir, methods, n_threads=1, record=True, suite="", code=None):
-    """Compute the given methods of one run and write their results; returns a summary.
+@dataclass(frozen=True, eq=False)
+class Job:
+    """One run to compute, as a worker receives it. ``code`` is the code hash of the process
+    that planned it: a worker running other code refuses it (a cluster whose workers have
+    another insbench installed would otherwise mix results of two codes). ``timeouts``:
+    {method: wall seconds}; ``models_after``: a stored model older than this (epoch s) is
+    trained again (``--fresh``)."""
+
+    spec: object
+    out_dir: str
+    methods: list
+    n_threads: int = 1
+    record: bool = True
+    suite: str = ""
+    code: str | None = None
+    timeouts: dict | None = None
+    models_after: float | None = None
+    since: float = 0.0  # epoch s the suite invocation started: results written after it are its
+    warm: dict | None = None  # {protocol: methods} the suite runs (sandbox.warm_for)
+
+
+def execute(job):
+    """Compute the methods of one Job and write their results, each as it finishes; returns a
+    summary.
 
     Never raises: a failure outside a method (simulation, writing) marks every method of the
-    run failed with the traceback, and the suite goes on. A failed recording is reported in
-    the summary and leaves the results standing. ``code`` is the code hash of the process
-    that planned the run: a worker running other code refuses it (a cluster whose workers
-    have another insbench installed would otherwise mix results of two codes).
+    run without a result failed with the traceback, and the suite goes on; a write the disk
+    refuses (full, read-only, no permission) ends the run with ``summary["stop"]`` naming the
+    file, for the suite to stop on. A failed recording is reported in the summary and leaves
+    the results standing.
     """
     from ..store.models import ModelStore
 
-    out_dir = Path(out_dir)
+    forbid_inspection()  # this process holds the truth
+    if job.warm is not None:
+        warm_for(job.warm)
+    spec, out_dir = job.spec, Path(job.out_dir)
     summary = {"scenario_id": spec.scenario_id, "seed": spec.seed, "methods": {}}
+
+    def keep(result):
+        write_json(result_path(out_dir, spec, result.method), _result_record(spec, result))
+        summary["methods"][result.method] = {"status": result.status, **result.timing}
+
     try:
-        if code is not None and code != code_hash():
+        if job.code is not None and job.code != code_hash():
             raise RuntimeError(
                 f"this worker runs insbench code {code_hash()}, the suite was planned with "
-                f"{code}: install the same insbench on every worker"
+                f"{job.code}: install the same insbench on every worker"
             )
         t0 = time.perf_counter()
         run = build_run(spec.scenario, spec.seed, spec.salt)
         t1 = time.perf_counter()
-        results = evaluate(run, methods, n_threads=n_threads, params=spec.params,
-                           models=ModelStore(out_dir))  # fmt: skip
+        models = ModelStore(out_dir, trained_after=job.models_after)
+        results = evaluate(run, job.methods, n_threads=job.n_threads, params=spec.params,
+                           models=models, timeouts=job.timeouts, done=keep)  # fmt: skip
         t2 = time.perf_counter()
-        for m, r in results.items():
-            write_json(result_path(out_dir, spec, m), _result_record(spec, r))
         kept = _stored_results(out_dir, spec, [m for m in spec.methods if m not in results])
         whole = {m: r for m in spec.methods if (r := results.get(m) or kept.get(m))}
         _write_tracks(tracks_path(out_dir, spec), run, whole)
         t3 = time.perf_counter()
-        if record:
+        if job.record:
             from ..outputs.recording import record_run
 
+            path = recording_path(out_dir, spec)
             try:
-                record_run(recording_path(out_dir, spec), run, whole, spec, suite)
-            except Exception:
+                record_run(path, run, whole, spec, job.suite)
+                seal(path)
+            except Exception as exc:
+                if storage_problem(exc):
+                    raise
                 summary["record_error"] = traceback.format_exc()
         t4 = time.perf_counter()
         summary.update(sim_s=t1 - t0, write_s=t3 - t2, record_s=t4 - t3, busy_s=t4 - t0)
-        summary["methods"] = {m: {"status": r.status, **r.timing} for m, r in results.items()}
-    except Exception:
-        tb = traceback.format_exc()
-        for m in methods:
-            write_json(
-                result_path(out_dir, spec, m),
-                _result_record(spec, MethodResult(m, "failed", error=tb)),
-            )
-            summary["methods"][m] = {"status": "failed"}
+    except Exception as exc:
+        if (problem := storage_problem(exc)) is not None:
+            summary["stop"] = problem
+            return summary
+        _record_failed(job, summary, traceback.format_exc())
     return summary
 
 
-def _execute_job(job):
-    return execute(*job)
+def _record_failed(job, summary, error):
+    """Mark the job's methods that have no result of this invocation failed with ``error``."""
+    for m in job.methods:
+        if m not in summary["methods"]:
+            record = _result_record(job.spec, MethodResult(m, "failed", error=error))
+            write_json(result_path(job.out_dir, job.spec, m), record)
+            summary["methods"][m] = {"status": "failed"}
 
 
-def _exit_with_parent(parent_pid):
-    """Worker initializer: exit as soon as the process that started the pool is gone (killed,
-    say), instead of working through its queue as an orphan."""
+def _written(job):
+    """{method: record} of the job's methods whose current result this invocation wrote (each
+    is written as it finishes, so a run whose worker died keeps them)."""
+    out = {}
+    for m in job.methods:
+        path = result_path(job.out_dir, job.spec, m)
+        if (record := read_result(job.out_dir, job.spec, m)) and path.stat().st_mtime >= job.since:
+            out[m] = record
+    return out
 
-    def watch():
-        while os.getppid() == parent_pid:
-            time.sleep(_PARENT_POLL_S)
-        os._exit(1)
 
-    threading.Thread(target=watch, daemon=True, name="insbench-parent-watch").start()
+def _lost(job, cause):
+    """The summary of a job whose worker died: what it wrote stands, the rest failed."""
+    summary = {"scenario_id": job.spec.scenario_id, "seed": job.spec.seed, "methods": {}}
+    for m, record in _written(job).items():
+        summary["methods"][m] = {"status": record["status"], **record["timing"]}
+    try:
+        _record_failed(job, summary, f"{cause} while running {job.spec.scenario_id} seed "
+                                     f"{job.spec.seed}")  # fmt: skip
+    except OSError as exc:
+        summary["stop"] = storage_problem(exc) or str(exc)
+    return summary
+
+
+def _worker_init(parent_pid):
+    """Worker initializer: leave Ctrl-C to the suite process (which stops the workers), and
+    exit as soon as it is gone (killed, say) instead of working through a queue as an
+    orphan."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exit_with(parent_pid)
 
 
 def _local_pool(jobs, n_workers):
+    """Yield the summary of each job, computed in n_workers worker processes (none for one
+    worker). A worker that dies takes no other run down: the pool is replaced, the runs that
+    were in flight are run again one at a time, and one that kills its worker a second time
+    is recorded as failed with the cause."""
     if n_workers == 1:
         for job in jobs:
-            yield _execute_job(job)
+            yield execute(job)
         return
-    with ProcessPoolExecutor(
-        n_workers,
-        mp_context=get_context("spawn"),
-        initializer=_exit_with_parent,
-        initargs=(os.getpid(),),
-    ) as pool:
-        for fut in as_completed([pool.submit(_execute_job, j) for j in jobs]):
-            yield fut.result()
+    queue, suspects, tries = list(jobs), [], Counter()
+    while queue or suspects:
+        pool = ProcessPoolExecutor(n_workers, mp_context=get_context("spawn"),
+                                   initializer=_worker_init, initargs=(os.getpid(),))  # fmt: skip
+        running, lost = {}, []
+        try:
+            while (queue or suspects or running) and not lost:
+                # A job run again after a death runs alone, so a second death is its own.
+                source, limit = (suspects, 1) if suspects else (queue, n_workers)
+                while source and len(running) < limit and not any(map(tries.get, running.values())):
+                    job = source.pop(0)
+                    running[pool.submit(execute, job)] = job
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    job = running.pop(fut)
+                    try:
+                        summary = fut.result()
+                    except BrokenProcessPool:
+                        lost.append(job)
+                    else:
+                        yield summary
+            if lost:
+                cause = _death_cause(pool)
+                for job in [*lost, *running.values()]:  # every future broke with the pool
+                    tries[job] += 1
+                    if tries[job] >= 2:
+                        yield _lost(job, cause)
+                    else:  # once more, for the methods that wrote nothing
+                        done = _written(job)
+                        retry = replace(job, methods=[m for m in job.methods if m not in done])
+                        tries[retry] = tries.pop(job)
+                        suspects.append(retry)
+        finally:
+            _stop(pool)
+
+
+def _death_cause(pool):
+    """'worker process killed by SIGKILL' from the exit codes of a broken pool's processes."""
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        code = proc.exitcode
+        if code is not None and code != 0:
+            how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
+            return f"worker process {how}"
+    return "worker process died"
+
+
+def _stop(pool):
+    """Shut a pool down now: queued jobs cancelled, its processes killed (their method
+    processes follow them: insbench.protocol.sandbox.exit_with)."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.kill()
+    for proc in processes:
+        proc.join(5)
 
 
 def _local_cluster(n_workers):
@@ -234,8 +379,15 @@ def _local_cluster(n_workers):
     from dask.distributed import LocalCluster
 
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which slows a run by
-    # 1.5x (docs/running.md); unset for the workers this process starts.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # 1.5x (docs/running.md); unset for the workers this process starts. Its workers are
+    # daemons by default, which may not start the method processes; a run whose worker is
+    # lost is run once more, then recorded as failed.
+    settings = {
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+        "distributed.worker.daemon": False,
+        "distributed.scheduler.allowed-failures": 1,
+    }
+    with dask.config.set(settings):
         return LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
@@ -259,9 +411,13 @@ def _dask_pool(jobs, n_workers, scheduler):
             raise InputError(f"--scheduler = {scheduler!r}: no Dask scheduler answers there "
                              f"({exc})") from None  # fmt: skip
     try:
-        futures = client.map(_execute_job, jobs, pure=False)
+        futures = client.map(execute, jobs, pure=False)
+        job_of = dict(zip(futures, jobs, strict=True))
         for fut in dask_completed(futures):
-            yield fut.result()
+            try:
+                yield fut.result()
+            except Exception as exc:  # KilledWorker: its worker was lost twice
+                yield _lost(job_of[fut], f"Dask worker lost ({type(exc).__name__})")
     finally:
         client.close()
         if cluster is not None:
@@ -301,41 +457,77 @@ class Plan:
         return schedule_wall_s(specs, self.costs, n_workers or self.n_workers)
 
 
-def plan_suite(suite, out_root="results", jobs=None, fresh=False):
+def plan_suite(suite, out_root="results", jobs=None, fresh=False, record=True):
     """The Plan of running suite into out_root with ``jobs`` workers (default: the cores).
 
     Jobs run seed-major: each scenario's first run trains its cross-trained models, and those
     runs go first and side by side, so two workers train two scenarios' models instead of one
     waiting for the other's (insbench.store.models). A scenario whose stored models are
-    current trains nothing.
+    current trains nothing. A finished run whose recording is missing or damaged is a job
+    without methods: it rebuilds the recording from the stored results (``record``).
     """
     out_dir = results_dir(suite, out_root)
     n_workers = jobs or os.cpu_count() or 1
     specs = suite.expand()
-    todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))]
+    todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))
+            or (record and not intact(recording_path(out_dir, s)))]  # fmt: skip
     todo.sort(key=lambda job: suite.seeds.index(job[0].seed))
     speed = machine_speed(suite.precisions.values())
-    costs = job_costs([(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s), speed)
+    after = time.time() if fresh else None
+    costs = job_costs([(s, list(m)) for s, m in todo],
+                      lambda s: models_missing(out_dir, s, after), speed)  # fmt: skip
     return Plan(out_dir, specs, todo, costs, n_workers, speed)
 
 
-def models_missing(out_dir, spec):
-    """Whether a run's kept models (insbench.protocol.evaluate.keeps_model) are missing from
-    the results folder's store."""
+def models_missing(out_dir, spec, trained_after=None):
+    """Whether any of a run's kept models (insbench.protocol.api.keeps_model) is missing
+    from the results folder's store, damaged, or older than ``trained_after``."""
     from ..store.models import ModelStore
 
-    store, seed = ModelStore(out_dir), training_model_seed(spec.salt)
+    store, seed = ModelStore(out_dir, trained_after), training_model_seed(spec.salt)
+    salt_fp = salt_fingerprint(spec.salt)
     for name in spec.methods:
         method = make_method(name, random_state=seed, **spec.params.get(name, {}))
-        if keeps_model(method, spec.scenario):
-            if not store.path(method, spec.scenario, spec.salt).exists():
-                return True
+        if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, salt_fp):
+            return True
     return False
 
 
+MIN_METHOD_TIMEOUT_S = 600.0  # the least time a method gets, whatever the estimate
+TIMEOUT_FACTOR = 10.0  # x the cost model's estimate of a method on a run
+
+
+def method_timeouts(plan, fixed=None):
+    """{method: wall s} per job of a plan: ``fixed`` (the suite's method_timeout_s) or
+    TIMEOUT_FACTOR x the cost model's estimate of the method there, training included, and
+    at least MIN_METHOD_TIMEOUT_S."""
+    out = []
+    for spec, methods in plan.jobs:
+        limits = {}
+        for m in methods:
+            precision = spec.params.get(m, {}).get("precision")
+            cost = job_cost(spec.scenario, [m], True, {m: precision}, plan.speed).total_s
+            limits[m] = fixed or max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+        out.append(limits)
+    return out
+
+
+class Interrupted(Exception):  # noqa: N818 -- a user's stop, not an error
+    """The suite was stopped by Ctrl-C: what finished is kept."""
+
+    def __init__(self, n_done, n_jobs):
+        super().__init__(f"interrupted: {n_done} of {n_jobs} runs finished and kept; rerun the "
+                         "same command to resume")  # fmt: skip
+
+
+class Stopped(Exception):  # noqa: N818 -- the storage's verdict, reported as one line
+    """The suite stopped on a write the storage refused (full disk, read-only, permission)."""
+
+
 def run_suite(
-    suite, out_root="results", jobs=None, scheduler=None, fresh=False, record=True, progress=True
-):
+    suite, out_root="results", jobs=None, scheduler=None, fresh=False, record=True,
+    progress=True, method_timeout_s=None, wait_lock=False,
+):  # fmt: skip
     """Run every pending (scenario, seed, method) of a suite, then aggregate and report.
 
     Parameters
@@ -349,66 +541,102 @@ def run_suite(
         None for local processes, 'local' for a Dask LocalCluster on 127.0.0.1, or the
         address of a running Dask scheduler ('tcp://host:8786').
     fresh : bool
-        Recompute finished results too.
+        Recompute finished results, and train stored models again.
     record : bool
         Write a Rerun recording per run.
     progress : bool
         Show a progress bar, its remaining time from the cost model.
+    method_timeout_s : float, optional
+        Wall seconds any method may take on a run (default: the suite's, else
+        ``method_timeouts``'s estimate-based limit).
+    wait_lock : bool
+        Wait for another suite that holds the results folder instead of refusing.
 
     Returns
     -------
     Outcome
+
+    Raises
+    ------
+    InputError
+        The results folder is held by another suite (and not ``wait_lock``).
+    Interrupted
+        Ctrl-C: queued runs cancelled, workers stopped, finished runs kept.
+    Stopped
+        A write the storage refused; finished runs kept.
     """
     from ..outputs.leaderboard import write_tables
     from ..outputs.report import write_report
 
-    t_start = time.perf_counter()
-    plan = plan_suite(suite, out_root, jobs, fresh)
-    out_dir, n_workers, specs = plan.out_dir, plan.n_workers, plan.specs
-    biggest = max(sc.n_samples for sc, _ in suite.scenarios)
-    require_memory(f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU samples)",
-                   n_workers * run_memory_bytes(biggest))  # fmt: skip
-    n_threads = threads_per_job(n_workers)
-    code = code_hash()
-    # Absolute: a Dask worker resolves a relative folder against its own working directory.
-    job_list = [(s, str(out_dir.resolve()), list(m), n_threads, record, suite.name, code)
-                for s, m in plan.jobs]  # fmt: skip
-    cost_of = {
-        (s.scenario_id, s.seed): c.total_s for (s, _), c in zip(plan.jobs, plan.costs, strict=True)
-    }
-    recomputed = Counter(r for _, m in plan.jobs for r in m.values() if r != "new")
-    summaries, failed, record_errors = [], [], []
-    pool = (
-        _dask_pool(job_list, n_workers, scheduler)
-        if scheduler
-        else _local_pool(job_list, n_workers)
-    )
-    bar = _progress(plan, progress)
-    for summary in pool:
-        _check_visible(out_dir, summary)
-        summaries.append(summary)
-        failed += [
-            (summary["scenario_id"], summary["seed"], m)
-            for m, r in summary["methods"].items()
-            if r["status"] not in FINISHED
-        ]
-        if "record_error" in summary:
-            record_errors.append([summary["scenario_id"], summary["seed"], summary["record_error"]])
-        bar.update(cost_of[summary["scenario_id"], summary["seed"]])
-        bar.set_postfix_str(f"{len(summaries)}/{len(job_list)} runs, {len(failed)} failed",
-                            refresh=False)  # fmt: skip
-    bar.close()
-    t_runs = time.perf_counter()
-    write_tables(out_dir, specs)
-    models = Counter(r["model"] for s in summaries for r in s["methods"].values() if "model" in r)
-    outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
-                      time.perf_counter() - t_start, record_errors, dict(recomputed),
-                      {k: models[k] for k in ("trained", "reused")})  # fmt: skip
-    write_json(
-        out_dir / "manifest.json",
-        _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, t_runs - t_start),
-    )
-    write_report(out_dir)
+    t_start, t_epoch = time.perf_counter(), time.time()
+    out_dir = results_dir(suite, out_root)
+    with folder_lock(out_dir, wait_lock):
+        plan = plan_suite(suite, out_root, jobs, fresh, record)
+        n_workers, specs = plan.n_workers, plan.specs
+        biggest = max(sc.n_samples for sc, _ in suite.scenarios)
+        require_memory(f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU "
+                       "samples)", n_workers * run_memory_bytes(biggest))  # fmt: skip
+        _set_aside_damaged(out_dir, plan.jobs)
+        n_threads = threads_per_job(n_workers)
+        timeouts = method_timeouts(plan, method_timeout_s or suite.method_timeout_s)
+        # Absolute: a Dask worker resolves a relative folder against its own working directory.
+        warm = {}
+        for sc, methods in suite.scenarios:
+            warm.setdefault(sc.protocol, set()).update(methods)
+        job_list = [Job(s, str(out_dir.resolve()), list(m), n_threads, record, suite.name,
+                        code_hash(), limits, t_epoch if fresh else None, t_epoch, warm)
+                    for (s, m), limits in zip(plan.jobs, timeouts, strict=True)]  # fmt: skip
+        cost_of = {(s.scenario_id, s.seed): c.total_s
+                   for (s, _), c in zip(plan.jobs, plan.costs, strict=True)}  # fmt: skip
+        recomputed = Counter(r for _, m in plan.jobs for r in m.values() if r != "new")
+        summaries, failed, record_errors = [], [], []
+        pool = (
+            _dask_pool(job_list, n_workers, scheduler)
+            if scheduler
+            else _local_pool(job_list, n_workers)
+        )
+        bar = _progress(plan, progress)
+        try:
+            for summary in pool:
+                if "stop" in summary:
+                    raise Stopped(f"cannot write {summary['stop']}: the suite stopped; "
+                                  f"{len(summaries)} of {len(job_list)} runs finished and "
+                                  "kept")  # fmt: skip
+                _check_visible(out_dir, summary)
+                summaries.append(summary)
+                failed += [
+                    (summary["scenario_id"], summary["seed"], m)
+                    for m, r in summary["methods"].items()
+                    if r["status"] not in FINISHED
+                ]
+                if "record_error" in summary:
+                    record_errors.append([summary["scenario_id"], summary["seed"],
+                                          summary["record_error"]])  # fmt: skip
+                bar.update(cost_of[summary["scenario_id"], summary["seed"]])
+                bar.set_postfix_str(f"{len(summaries)}/{len(job_list)} runs, {len(failed)} failed",
+                                    refresh=False)  # fmt: skip
+        except KeyboardInterrupt:
+            raise Interrupted(len(summaries), len(job_list)) from None
+        finally:
+            pool.close()  # stops the workers now, not at garbage collection
+            bar.close()
+        t_runs = time.perf_counter()
+        try:
+            write_tables(out_dir, specs)
+            models = Counter(r["model"] for s in summaries for r in s["methods"].values()
+                             if "model" in r)  # fmt: skip
+            outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
+                              time.perf_counter() - t_start, record_errors, dict(recomputed),
+                              {k: models[k] for k in ("trained", "reused")})  # fmt: skip
+            write_json(out_dir / "manifest.json",
+                       _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler,
+                                 t_runs - t_start))  # fmt: skip
+            write_report(out_dir)
+        except OSError as exc:
+            if (problem := storage_problem(exc)) is None:
+                raise
+            raise Stopped(f"cannot write {problem}: every run finished and is kept; the tables "
+                          "and report were not written") from None  # fmt: skip
     return outcome
 
 

@@ -48,7 +48,8 @@ BASELINE_METHOD = "ekf"
 PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
 CONSTRAINED_METHOD = "ekf-nhc"  # the motion-constrained bar of ground vehicles
 OUTAGE_RANK_METRIC = "end_h"
-FAILED = ("failed", "missing", "stale")  # statuses that unrank a method; "skipped" does not
+# Statuses that unrank a method; "skipped" does not.
+FAILED = ("failed", "timeout", "missing", "stale")
 
 
 def _group_columns(spec):

@@ -770,14 +770,10 @@ def write_report(out_dir):
         The report.md written.
     """
     out_dir = Path(out_dir)
-    board_path = out_dir / "leaderboard.csv"
-    if not board_path.is_file():
-        raise InputError(f"RESULTS_DIR = {str(out_dir)!r}: no leaderboard.csv there")
-    board = pd.read_csv(board_path)
+    board = _read_table(out_dir / "leaderboard.csv", BOARD_COLUMNS)
     runs_path = out_dir / "runs.csv"
-    runs = pd.read_csv(runs_path) if runs_path.is_file() else None
-    manifest_path = out_dir / "manifest.json"
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+    runs = _read_table(runs_path, RUNS_COLUMNS) if runs_path.is_file() else None
+    manifest = _read_manifest(out_dir / "manifest.json")
     parts = [_header(out_dir, manifest), _READING]
     if runs is None:
         parts.append("No runs.csv in this folder: per-seed distributions skipped.")
@@ -789,5 +785,52 @@ def write_report(out_dir):
     if runs is not None:
         parts.append(_failures(runs))
     report = out_dir / "report.md"
-    write_text(report, "\n\n".join(p for p in parts if p) + "\n")
+    try:
+        write_text(report, "\n\n".join(p for p in parts if p) + "\n")
+    except OSError as exc:
+        raise InputError(f"RESULTS_DIR = {str(out_dir)!r}: cannot write {report.name} there "
+                         f"({exc.strerror})") from None  # fmt: skip
     return report
+
+
+# The columns the report reads: a table without them is not insbench's (or is damaged).
+BOARD_COLUMNS = ("scenario_id", "protocol", "method", "reference")
+RUNS_COLUMNS = ("scenario_id", "seed", "method", "status", "error")
+_REBUILD = "rerun the suite command that wrote the folder to rebuild it from the runs"
+
+
+def _read_table(path, columns):
+    """A table of the results folder with the columns the report needs; else one InputError
+    naming the file."""
+    where = f"RESULTS_DIR = {str(path.parent)!r}"
+    if not path.is_file():
+        raise InputError(f"{where}: no {path.name} there; give the folder a suite printed "
+                         "(results/<suite>/<id>)")  # fmt: skip
+    try:
+        table = pd.read_csv(path)
+    except (OSError, UnicodeDecodeError, pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
+        raise InputError(f"{where}: {path.name} is unreadable ({type(exc).__name__}); "
+                         f"{_REBUILD}") from None  # fmt: skip
+    missing = [c for c in columns if c not in table.columns]
+    if missing:
+        raise InputError(f"{where}: {path.name} is not an insbench table (no column "
+                         f"{', '.join(missing)}); {_REBUILD}")  # fmt: skip
+    return table
+
+
+_MANIFEST_KEYS = ("suite", "execution", "timings", "versions", "machine", "seeds")
+
+
+def _read_manifest(path):
+    """The manifest, or None when there is none; a damaged one is one InputError."""
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is unreadable "
+                         f"({type(exc).__name__}); {_REBUILD}") from None  # fmt: skip
+    if not (isinstance(manifest, dict) and all(k in manifest for k in _MANIFEST_KEYS)):
+        raise InputError(f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is not an insbench "
+                         f"manifest; {_REBUILD}")  # fmt: skip
+    return manifest

@@ -52,6 +52,14 @@ def in_outage(t, outages):
     return inside
 
 
+def keeps_model(method, scenario):
+    """Whether method (a class or an instance) trains once per scenario and its model is kept
+    for every scored seed (insbench.store.models): a learned method with a model state, in the
+    outage protocol's cross reading."""
+    cross = scenario.protocol == "outage" and scenario.train == "cross"
+    return cross and bool(method.learns) and hasattr(method, "model_state")
+
+
 @dataclass(frozen=True)
 class Privileged:
     """What a reference method may read that no honest method can: the true state at the

@@ -7,8 +7,9 @@ predicts again from the episode as it stood at that outage's end (``Run.causal_v
 ``causal_change_m``, the largest change of its estimates there, goes into its metrics; the
 leaderboard does not rank a method whose estimates changed (CAUSAL_TOLERANCE_M).
 
-The metrics (scipy.stats, the numba earth model) are imported where a run is scored, so the
-harness plans and costs a suite (keeps_model) without them.
+Each method runs in a process of its own that never holds the run (insbench.protocol.sandbox);
+only its estimate comes back, and is scored here. The metrics (scipy.stats, the numba earth
+model) are imported where a run is scored, so the harness plans a suite without them.
 """
 
 import time
@@ -17,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sim.seeding import rng, training_root
+from ..sim.seeding import rng, salt_fingerprint, training_root
 from .api import NotApplicable
-from .registry import make_method
+from .sandbox import MethodDied, method_process
 
 
 @dataclass
@@ -27,7 +28,9 @@ class MethodResult:
     """One method on one run: status, metrics, timings and its estimate at the scored epochs."""
 
     method: str
-    status: str  # "ok", "failed", or "skipped" (the method's model does not hold for the run)
+    # "ok", "failed", "timeout" (stopped at its time limit), or "skipped" (the method's model
+    # does not hold for the run)
+    status: str
     metrics: dict = field(default_factory=dict)
     outage_metrics: list = field(default_factory=list)  # a dict per outage (outage protocol)
     timing: dict = field(default_factory=dict)
@@ -52,16 +55,9 @@ def training_model_seed(salt):
     return model_seed(training_root(0, salt))
 
 
-def keeps_model(method, scenario):
-    """Whether method (a class or an instance) trains once per scenario and its model is kept
-    for every scored seed (insbench.store.models): a learned method with a model state, in the
-    outage protocol's cross reading."""
-    cross = scenario.protocol == "outage" and scenario.train == "cross"
-    return cross and bool(method.learns) and hasattr(method, "model_state")
-
-
-def evaluate(run, methods, n_threads=1, params=None, models=None):
-    """Fit and score each named method on run.
+def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None):
+    """Fit and score each named method on run, each in a process of its own
+    (insbench.protocol.sandbox) that receives the episodes it may see and never the run.
 
     Parameters
     ----------
@@ -76,27 +72,31 @@ def evaluate(run, methods, n_threads=1, params=None, models=None):
         Where cross-trained models are kept: a learned method of the outage protocol's cross
         reading loads its model from there, or trains and stores it (``timing["model"]`` says
         which). Its seed then comes from the training seeds, not the scored run's.
+    timeouts : dict, optional
+        {name: wall seconds} a method may take; then it is stopped and recorded as failed
+        with "timeout" (default: no limit).
+    done : callable, optional
+        Called with each MethodResult as it is scored, so a caller can keep it at once.
 
     Returns
     -------
     dict
-        {name: MethodResult}; a method that raises is recorded as failed with its traceback,
-        one that raises NotApplicable as skipped with its message.
+        {name: MethodResult}; a method that raises, dies or runs out of time is recorded as
+        failed with the cause, one that raises NotApplicable as skipped with its message.
     """
-    from .metrics import rmse_3d, score, score_outages
+    from .metrics import rmse_3d
 
-    params = params or {}
-    truth = run.truth_enu
-    origin = run.traj.origin_lla
+    params, timeouts = params or {}, timeouts or {}
     outage = run.scenario.protocol == "outage"
     # Improvement over the free INS from t = 0 is the paper's reading; in the outage protocol
     # the leaderboard compares with pure INS per outage instead.
-    raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - truth)
+    raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - run.truth_enu)
     distance = run.outage_distance() if outage else None
     cross = outage and run.scenario.train == "cross"
     # A cross-trained model must not depend on the scored seed: its seed is the training set's.
     seed = training_model_seed(run.salt) if cross else model_seed(run.root)
-    episodes = {}  # read-only, so one set serves every method of its kind
+    salt_fp = salt_fingerprint(run.salt)
+    episodes = {}  # one set serves every method of its kind: each gets a pickled copy
 
     def episodes_of(reference, training):
         if (reference, training) not in episodes:
@@ -105,99 +105,66 @@ def evaluate(run, methods, n_threads=1, params=None, models=None):
 
     results = {}
     for name in methods:
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
+        proc = None
         try:
-            method = make_method(
-                name, random_state=seed, n_threads=n_threads, **params.get(name, {})
-            )
-            reference, learns = bool(method.reference), bool(method.learns)
-            timing = {}
-            if models is not None and keeps_model(method, run.scenario):
-                test = episodes_of(reference, False)[1]
-                timing["model"] = models.fit_or_load(
-                    method, run.scenario, run.salt,
-                    lambda: method.fit(episodes_of(reference, True)[0]),  # noqa: B023 -- called now
-                )  # fmt: skip
+            proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
+                                  salt_fp, models, timeouts.get(name))  # fmt: skip
+            kind, value = proc.about()
+            if kind == "about":
+                reference = value["reference"]
+                if value["keeps"]:
+                    test = episodes_of(reference, False)[1]
+                    train = None if value["stored"] else episodes_of(reference, True)[0]
+                else:
+                    train, test = episodes_of(reference, value["learns"])
+                causal = run.causal_view(test, 0) if outage and not reference else None
+                kind, value = proc.run(train, test, causal)
+            if kind == "ok":
+                result = _scored(name, value, reference, run, raw_rmse, distance, test)
+            elif kind == "skipped":
+                result = MethodResult(name, "skipped", error=value)
             else:
-                train, test = episodes_of(reference, learns)
-                method.fit(train)
-            t1, c1 = time.perf_counter(), time.process_time()
-            est = method.predict(test)
-            t2, c2 = time.perf_counter(), time.process_time()
-            metrics = score(est.enu, truth, raw_rmse, origin_lla=origin, cov=est.cov)
-            per_outage = []
-            if outage:
-                scores = score_outages(est.enu, truth, run.outage_of, distance,
-                                       origin_lla=origin, cov=est.cov)  # fmt: skip
-                per_outage = [
-                    {"start_s": float(t_s), "length_s": float(length), **m}
-                    for (t_s, _), length, m in zip(run.outages, run.outage_lengths, scores,
-                                                   strict=True)
-                ]  # fmt: skip
-                # Across the aided gaps these two compare unrelated outages: per outage only.
-                metrics |= {"drift_pct": float("nan"), "final_error": float("nan")}
-                if not method.reference:
-                    metrics["causal_change_m"] = _causal_change(method, run, test, est)
-            results[name] = MethodResult(
-                name,
-                "ok",
-                metrics,
-                per_outage,
-                {
-                    "fit_s": t1 - t0,
-                    "fit_cpu_s": c1 - c0,
-                    "predict_s": t2 - t1,
-                    "predict_cpu_s": c2 - c1,
-                    **timing,
-                },
-                int(method.n_params),
-                bool(method.reference),
-                _jsonable(est.info or {}),
-                np.asarray(est.enu, dtype=float),
-            )
+                result = MethodResult(name, "failed", timing={"fit_s": time.perf_counter() - t0},
+                                      error=value)  # fmt: skip
         except NotApplicable as exc:
-            results[name] = MethodResult(name, "skipped", error=str(exc))
+            result = MethodResult(name, "skipped", error=str(exc))
+        except MethodDied as exc:
+            result = MethodResult(name, exc.status, timing={"fit_s": time.perf_counter() - t0},
+                                  error=str(exc))  # fmt: skip
         except Exception:
-            results[name] = MethodResult(
-                name,
-                "failed",
-                timing={"fit_s": time.perf_counter() - t0},
-                error=traceback.format_exc(),
-            )
+            result = MethodResult(name, "failed", timing={"fit_s": time.perf_counter() - t0},
+                                  error=traceback.format_exc())  # fmt: skip
+        finally:
+            if proc is not None:
+                proc.close()
+        results[name] = result
+        if done is not None:
+            done(result)
     return results
 
 
-def _causal_change(method, run, test, est):
-    """Largest change, m, of a method's estimates in the first outage when it predicts from
-    the episode as it stood at that outage's end."""
-    first = test.outage_index == 0
-    again = method.predict(run.causal_view(test, 0))
-    return float(np.max(np.abs(np.asarray(again.enu, dtype=float) - est.enu[first])))
+def _scored(name, out, reference, run, raw_rmse, distance, test):
+    """The MethodResult of a method's answer (insbench.protocol.sandbox): its metrics against
+    the truth, per outage in the outage protocol, with the causality audit's change."""
+    from .metrics import score, score_outages
 
-
-MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file
-
-
-def _jsonable(info):
-    """A method's info dict as JSON values: scalars, and lists and arrays of numbers (loss
-    curves, final sensor-error estimates and their sigmas) as nested lists. An entry that is
-    neither, or larger than MAX_INFO_VALUES numbers, is left out and named under
-    ``info_dropped``, so nothing vanishes silently."""
-    out, dropped = {}, []
-    for k, v in info.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            out[k] = v
-        elif isinstance(v, np.generic):
-            out[k] = v.item()
-        else:
-            try:
-                arr = np.asarray(v)
-            except (TypeError, ValueError):
-                arr = None
-            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= MAX_INFO_VALUES:
-                out[k] = arr.tolist()
-            else:
-                dropped.append(k)
-    if dropped:
-        out["info_dropped"] = sorted(dropped)
-    return out
+    enu = np.asarray(out["enu"], dtype=float)
+    truth, origin = run.truth_enu, run.traj.origin_lla
+    metrics = score(enu, truth, raw_rmse, origin_lla=origin, cov=out["cov"])
+    per_outage = []
+    if run.scenario.protocol == "outage":
+        scores = score_outages(enu, truth, run.outage_of, distance, origin_lla=origin,
+                               cov=out["cov"])  # fmt: skip
+        per_outage = [
+            {"start_s": float(t_s), "length_s": float(length), **m}
+            for (t_s, _), length, m in zip(run.outages, run.outage_lengths, scores, strict=True)
+        ]
+        # Across the aided gaps these two compare unrelated outages: per outage only.
+        metrics |= {"drift_pct": float("nan"), "final_error": float("nan")}
+        if not reference:
+            first = test.outage_index == 0
+            again = np.asarray(out["again"], dtype=float)
+            metrics["causal_change_m"] = float(np.max(np.abs(again - enu[first])))
+    return MethodResult(name, "ok", metrics, per_outage, out["timing"], out["n_params"],
+                        reference, out["info"], enu)  # fmt: skip

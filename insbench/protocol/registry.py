@@ -9,7 +9,7 @@ import inspect
 from functools import cache
 from importlib.metadata import entry_points
 
-from ..validation import InputError
+from ..validation import InputError, require_name
 
 ENTRY_POINT_GROUP = "insbench.methods"
 
@@ -18,21 +18,57 @@ _registered = {}
 
 def register_method(name, factory):
     """Register a method factory under name for this process only (notebooks, tests with
-    ``jobs=1``). Worker processes and Dask workers do not see it: for parallel suites,
-    register the method through the ``insbench.methods`` entry point of an installed package."""
+    ``jobs=1``); it runs in this process, not in a method process of its own
+    (insbench.protocol.sandbox). Worker processes and Dask workers do not see it: for
+    parallel suites, register the method through the ``insbench.methods`` entry point of an
+    installed package."""
+    require_name("method", name)
+    if name in _installed():
+        raise InputError(f"method = {name!r}: already registered by {_origin(name)}; "
+                         "register yours under another name")  # fmt: skip
     _registered[name] = factory
 
 
 @cache
 def _installed():
-    """{name: entry point} of the installed methods. Read once per process: scanning every
+    """{name: [entry points]} of the installed methods. Read once per process: scanning every
     distribution's metadata costs ~20 ms, and a suite looks methods up thousands of times."""
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    out = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.value not in (e.value for e in out.get(ep.name, [])):
+            out.setdefault(ep.name, []).append(ep)
+    return out
+
+
+def _origin(name):
+    """'package (module:object)' of each entry point registered under name."""
+    return " and ".join(
+        f"{ep.dist.name if ep.dist else 'an unknown package'} ({ep.value})"
+        for ep in _installed()[name]
+    )
+
+
+def method_module(name):
+    """The module a method's code comes from ('my_package.module'), without importing it."""
+    if name in _registered:
+        return getattr(_registered[name], "__module__", None)
+    return _installed()[name][0].module if name in _installed() else None
 
 
 @cache
 def _load(name):
-    return _installed()[name].load()
+    eps = _installed()[name]
+    if len(eps) > 1:
+        raise InputError(f"method = {name!r}: registered by two packages, {_origin(name)}; "
+                         "one would silently replace the other: uninstall one, or register "
+                         "the plugin's method under another name")  # fmt: skip
+    require_name("method", name)
+    return eps[0].load()
+
+
+def is_local(name):
+    """Whether name is registered for this process only (``register_method``)."""
+    return name in _registered
 
 
 def available_methods():

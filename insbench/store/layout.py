@@ -21,7 +21,9 @@ from pathlib import Path
 
 from .. import __version__
 from ..sim.seeding import salt_fingerprint
-from .provenance import code_hash
+from ..validation import InputError
+from .checksum import record_checksum
+from .provenance import code_hash, method_code_hash
 
 
 def digest(obj, n):
@@ -38,9 +40,12 @@ def scenario_id(scenario):
 
 def result_key(spec, method):
     """Key of one method's result on one run: a stored result with this key is reused. It
-    covers the scenario, the seed and salt, the method's config, and the code."""
+    covers the scenario, the seed and salt, the method's config, and the code (insbench's
+    and, for a plugin, its package's)."""
     key = [spec.scenario.to_dict(), spec.seed, salt_fingerprint(spec.salt), method,
            spec.params.get(method, {}), __version__, code_hash()]  # fmt: skip
+    if (plugin := method_code_hash(method)) is not None:
+        key.append(plugin)
     return digest(key, 16)
 
 
@@ -48,24 +53,50 @@ def results_dir(suite_name, grid_hash, out_root="results"):
     return Path(out_root) / suite_name / grid_hash
 
 
+def inside(out_dir, *parts):
+    """out_dir/parts..., proven to lie under out_dir (a name that is a path cannot lead a
+    write out of the results folder)."""
+    path = Path(out_dir).joinpath(*map(str, parts))
+    if Path(out_dir).resolve() not in path.resolve().parents:
+        raise InputError(f"{'/'.join(map(str, parts))!r}: leads out of the results folder "
+                         f"{str(out_dir)!r}")  # fmt: skip
+    return path
+
+
 def result_path(out_dir, spec, method):
-    return Path(out_dir) / "runs" / scenario_id(spec.scenario) / str(spec.seed) / f"{method}.json"
+    return inside(out_dir, "runs", scenario_id(spec.scenario), spec.seed, f"{method}.json")
 
 
 def tracks_path(out_dir, spec):
-    return Path(out_dir) / "tracks" / scenario_id(spec.scenario) / f"{spec.seed}.npz"
+    return inside(out_dir, "tracks", scenario_id(spec.scenario), f"{spec.seed}.npz")
 
 
 def recording_path(out_dir, spec):
-    return Path(out_dir) / "recordings" / scenario_id(spec.scenario) / f"{spec.seed}.rrd"
+    return inside(out_dir, "recordings", scenario_id(spec.scenario), f"{spec.seed}.rrd")
+
+
+def inspect_result(out_dir, spec, method):
+    """(record, problem): the stored result record of a method on a run and None, or None and
+    what is wrong with the file: "missing", "no checksum" (written before results carried
+    one), or "damaged: ..." (it cannot be trusted: set it aside)."""
+    try:
+        record = json.loads(result_path(out_dir, spec, method).read_text())
+    except FileNotFoundError:
+        return None, "missing"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, f"damaged: unreadable result ({type(exc).__name__})"
+    if not isinstance(record, dict):
+        return None, f"damaged: result is a JSON {type(record).__name__}, not an object"
+    if "checksum" not in record:
+        return None, "no checksum"
+    if record["checksum"] != record_checksum(record):
+        return None, "damaged: result fails its checksum"
+    return record, None
 
 
 def load_result(out_dir, spec, method):
-    """The stored result record of a method on a run, or None if there is none readable."""
-    try:
-        return json.loads(result_path(out_dir, spec, method).read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
+    """The stored result record of a method on a run, or None if there is none to trust."""
+    return inspect_result(out_dir, spec, method)[0]
 
 
 def read_result(out_dir, spec, method):

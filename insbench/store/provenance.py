@@ -3,6 +3,7 @@ versions, the git commit and the machine, and where the time went."""
 
 import functools
 import hashlib
+import importlib.util
 import os
 import platform
 import subprocess
@@ -49,6 +50,32 @@ def code_hash():
             "insbench/baselines": Path(insbench.baselines.__file__).parent,
         }
     )
+
+
+@functools.cache
+def method_code_hash(name):
+    """The hash of the code a method comes from, beside insbench's own (``code_hash``): a
+    plugin's whole top-level package (or its single module), found without importing it; None
+    for insbench's methods (``code_hash`` covers them) and a method without a source file."""
+    from ..protocol.registry import method_module
+
+    module = method_module(name)
+    top = (module or "").split(".")[0]
+    if not top or top == "insbench":
+        return None
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return None
+    if spec.submodule_search_locations:
+        return source_hash({top: next(iter(spec.submodule_search_locations))})
+    if spec.origin and spec.origin.endswith(".py"):
+        origin = Path(spec.origin)
+        digest = hashlib.sha256(origin.name.encode() + b"\x00" + origin.read_bytes())
+        return digest.hexdigest()[:16]
+    return None
 
 
 def package_versions():

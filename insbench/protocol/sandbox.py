@@ -1,0 +1,265 @@
+"""Each method in a process of its own, which never holds the truth.
+
+A method's code (its module's import, ``__init__``, ``fit``, ``predict``) runs in a process
+forked from a fork server: a fresh interpreter started for this purpose, which imported
+insbench and ran its kernels once (insbench.protocol.warm) and never saw a run. What the
+method process receives is pickled: the episodes it may see and its parameters, never the
+run, the salt, the scorer or another method's output. So a stack walk, a scan of its own
+memory or an in-place edit of what it was handed reaches nothing else, and each method starts
+from the same clean interpreter, whatever the method before it did to its own.
+
+The same process boundary contains a method that dies (a segfault, an OOM kill, ``os._exit``)
+or hangs: its parent records the cause ("killed by SIGKILL", "no answer within 300 s") and the
+run goes on.
+
+The exchange, over one duplex pipe:
+
+1. parent -> child ``(name, params, seed, n_threads, scenario, salt_fp, models)``; the child
+   builds the method and answers ``about``: whether it is a reference, learns, keeps a model
+   (and whether that model is stored), so the parent builds only the episodes it needs;
+2. parent -> child ``(train, test, causal)``; the child fits (or loads its stored model),
+   predicts, and answers with the estimate, timings and diagnostics.
+"""
+
+import json
+import multiprocessing
+import os
+import signal
+import threading
+import time
+import traceback
+from functools import cache
+from multiprocessing.connection import wait
+
+import numpy as np
+
+from .api import NotApplicable, keeps_model
+from .registry import is_local
+
+_PR_SET_DUMPABLE = 4  # linux/prctl.h
+WARM_ENV = "INSBENCH_WARM"  # read by insbench.protocol.warm in the fork server
+_WATCH_S = 0.5  # s between a method process's checks that its parent still lives
+
+
+class MethodDied(RuntimeError):
+    """A method's process ended without an answer ("failed"), or gave none in time
+    ("timeout"): ``status`` is the result's status."""
+
+    def __init__(self, message, status="failed"):
+        super().__init__(message)
+        self.status = status
+
+
+@cache
+def _context():
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["insbench.protocol.warm"])
+    return ctx
+
+
+def warm_for(methods):
+    """Have this process's fork server warm up ``methods``, {protocol: [names]} (the suite's),
+    instead of insbench.protocol.warm.WARM; no effect once the server runs."""
+    os.environ[WARM_ENV] = json.dumps({p: sorted(names) for p, names in methods.items()})
+
+
+def forbid_inspection():
+    """Keep this process's memory (it holds a run's truth) from the user's other processes:
+    on Linux, not dumpable, so /proc/<pid>/mem, environ and ptrace need privileges a method
+    process does not have."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_DUMPABLE, 0, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the process boundary is what remains
+        pass
+
+
+def exit_with(pid):
+    """Exit this process as soon as process ``pid`` is gone, instead of working on as an
+    orphan (a daemon thread polls it)."""
+
+    def watch():
+        while True:
+            time.sleep(_WATCH_S)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # a pid reused by another user's process
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="insbench-parent-watch").start()
+
+
+class LocalMethod:
+    """A method built and run in this process: one registered with ``register_method``,
+    which exists only here (a notebook's or a test's own code, trusted as such)."""
+
+    def __init__(self, name, params, seed, n_threads, scenario, salt_fp, models):
+        from .registry import make_method
+
+        self.name = name
+        self._method = make_method(name, random_state=seed, n_threads=n_threads, **params)
+        self._models, self._scenario, self._salt_fp = models, scenario, salt_fp
+
+    def about(self):
+        """("about", what the parent needs to build the episodes)."""
+        m, models = self._method, self._models
+        self._keeps = models is not None and keeps_model(m, self._scenario)
+        stored = self._keeps and models.has(m, self._scenario, self._salt_fp)
+        return "about", {"reference": bool(m.reference), "learns": bool(m.learns),
+                         "keeps": self._keeps, "stored": stored}  # fmt: skip
+
+    def run(self, train, test, causal):
+        """Fit (or load the stored model), predict, and predict again from the causal view;
+        returns ("ok", {enu, cov, info, again, timing, n_params})."""
+        m = self._method
+        t0, c0 = time.perf_counter(), time.process_time()
+        timing = {}
+        if self._keeps:
+            timing["model"] = self._models.fit_or_load(m, self._scenario, self._salt_fp,
+                                                       lambda: m.fit(train))  # fmt: skip
+        else:
+            m.fit(train)
+        t1, c1 = time.perf_counter(), time.process_time()
+        est = m.predict(test)
+        t2, c2 = time.perf_counter(), time.process_time()
+        again = None if causal is None else m.predict(causal).enu
+        timing |= {"fit_s": t1 - t0, "fit_cpu_s": c1 - c0,
+                   "predict_s": t2 - t1, "predict_cpu_s": c2 - c1}  # fmt: skip
+        return "ok", {"enu": est.enu, "cov": est.cov, "info": jsonable(est.info or {}),
+                      "again": again, "timing": timing, "n_params": int(m.n_params)}  # fmt: skip
+
+    def close(self):
+        pass
+
+
+def _serve(conn, parent_pid):
+    """The method process: a LocalMethod here, answering its parent over conn."""
+    exit_with(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the suite's Ctrl-C stops it through its parent
+    try:
+        method = LocalMethod(*conn.recv())
+        conn.send(method.about())
+        conn.send(method.run(*conn.recv()))
+    except NotApplicable as exc:
+        conn.send(("skipped", str(exc)))
+    except BaseException:
+        conn.send(("failed", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+def method_process(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s):
+    """The process a method runs in: its own (MethodProcess), or this one for a method
+    registered here only (LocalMethod, no time limit)."""
+    if is_local(name):
+        return LocalMethod(name, params, seed, n_threads, scenario, salt_fp, models)
+    return MethodProcess(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s)
+
+
+class MethodProcess:
+    """One method's process, driven from the process that holds the run.
+
+    Parameters
+    ----------
+    timeout_s : float or None
+        Wall seconds the method may take, from its start to its answer; then it is killed.
+    """
+
+    def __init__(self, name, params, seed, n_threads, scenario, salt_fp, models, timeout_s):
+        if multiprocessing.current_process().daemon:
+            raise RuntimeError(
+                "this worker is a daemon process, which may not start the process a method "
+                "runs in: start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False "
+                "(docs/running.md)"
+            )
+        ctx = _context()
+        self.name = name
+        self._conn, child = ctx.Pipe(duplex=True)
+        self._proc = ctx.Process(target=_serve, args=(child, os.getpid()), daemon=False,
+                                 name=f"insbench-method-{name}")  # fmt: skip
+        self._proc.start()
+        child.close()
+        self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        self._timeout_s = timeout_s
+        self._conn.send((name, params, seed, n_threads, scenario, salt_fp, models))
+
+    def about(self):
+        return self._answer("about")
+
+    def run(self, train, test, causal):
+        """Send the episodes; returns ("ok", dict), ("skipped", message) or ("failed", tb)."""
+        try:
+            self._conn.send((train, test, causal))
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # it died: _answer names the cause
+        return self._answer(None)
+
+    def _answer(self, expected):
+        remaining = None if self._deadline is None else self._deadline - time.monotonic()
+        ready = wait([self._conn, self._proc.sentinel],
+                     timeout=None if remaining is None else max(remaining, 0.0))  # fmt: skip
+        if self._conn in ready:
+            try:
+                kind, value = self._conn.recv()
+            except (EOFError, ConnectionResetError):
+                kind = None
+            else:
+                if expected is None or kind == expected or kind in ("skipped", "failed"):
+                    return kind, value
+        if not ready:
+            self.close()
+            raise MethodDied(f"timeout: no answer within {self._timeout_s:.0f} s "
+                             "(method_timeout_s); stopped", "timeout")  # fmt: skip
+        self._proc.join(5)
+        raise MethodDied(f"method process {_exit_cause(self._proc.exitcode)} while running "
+                         f"{self.name}")  # fmt: skip
+
+    def close(self):
+        """Stop the process if it still runs and release the pipe."""
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join()
+        self._conn.close()
+
+
+def _exit_cause(exitcode):
+    if exitcode is None:
+        return "ended"
+    if exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exited with code {exitcode}"
+
+
+MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file
+
+
+def jsonable(info):
+    """A method's info dict as JSON values: scalars, and lists and arrays of numbers (loss
+    curves, final sensor-error estimates and their sigmas) as nested lists. An entry that is
+    neither, or larger than MAX_INFO_VALUES numbers, is left out and named under
+    ``info_dropped``, so nothing vanishes silently."""
+    out, dropped = {}, []
+    for k, v in info.items():
+        if isinstance(v, (bool, int, float, str)) or v is None:
+            out[k] = v
+        elif isinstance(v, np.generic):
+            out[k] = v.item()
+        else:
+            try:
+                arr = np.asarray(v)
+            except (TypeError, ValueError):
+                arr = None
+            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= MAX_INFO_VALUES:
+                out[k] = arr.tolist()
+            else:
+                dropped.append(k)
+    if dropped:
+        out["info_dropped"] = sorted(dropped)
+    return out

@@ -1,0 +1,63 @@
+"""Imported once by the method processes' fork server (insbench.protocol.sandbox): run
+insbench's own methods once on short runs, so every method process forked from the server
+starts with their kernels compiled and torch set up (numba loads a cached kernel in ~0.1-1 s
+per process, torch's first training step costs ~2 s; a suite forks one process per method and
+run).
+
+Which methods: those a suite runs, per protocol, from ``$INSBENCH_WARM`` (JSON
+{protocol: [names]}, set by ``sandbox.warm_for`` before the server starts), else WARM. Only
+insbench's own are run: a plugin's code never runs in the server, whose memory every method
+process inherits. A warm-up that fails is skipped: it costs the method time, never a result.
+
+Nothing here sees a scored run: the runs are seed 0's of two short scenarios no suite uses,
+thrown away.
+"""
+
+import json
+import os
+
+from .registry import make_method, method_module
+from .sandbox import WARM_ENV
+from .scenario import Scenario, build_run
+
+# The built-in methods whose kernels differ: the free INS, the filters, the learned-velocity
+# filter (ridge: no torch training) and a paper ConvNet (torch's set-up).
+WARM = {"paper": ["raw-ins", "ekf", "ekf-sf", "convnet-shallow"],
+        "outage": ["raw-ins", "ekf-nhc", "ridge-ekf"]}  # fmt: skip
+_SCENARIOS = {
+    "paper": Scenario(duration_s=200.0),
+    "outage": Scenario(protocol="outage", family="land", grade="industrial", duration_s=200.0,
+                       convergence_s=60.0, outage_s=(20.0,), aided_gap_s=40.0,
+                       outage_jitter_s=0.0, n_train_runs=1),
+}  # fmt: skip
+_SHORT = {"max_epochs": 1}  # a learned method trains one epoch
+_SHORT_WINDOW = {"max_epochs": 1, "window": 32}  # the paper ConvNets' windows fit 200 s
+
+
+def _params(name, protocol):
+    if not name.startswith("convnet"):
+        return {}
+    return _SHORT_WINDOW if protocol == "paper" else _SHORT
+
+
+def _warm():
+    wanted = json.loads(os.environ[WARM_ENV]) if WARM_ENV in os.environ else WARM
+    own = {p: [m for m in names if (method_module(m) or "").startswith("insbench.")]
+           for p, names in wanted.items() if p in _SCENARIOS}  # fmt: skip
+    if any(m.startswith("convnet") for names in own.values() for m in names):
+        import torch
+
+        # One thread: no OpenMP pool exists to be forked (the method processes make their own).
+        torch.set_num_threads(1)
+    for protocol, names in own.items():
+        if not names:
+            continue
+        train, test = build_run(_SCENARIOS[protocol], 0).episodes()
+        for name in names:
+            try:
+                make_method(name, **_params(name, protocol)).fit(train).predict(test)
+            except Exception:  # noqa: S112 -- a warm-up only saves time
+                continue
+
+
+_warm()

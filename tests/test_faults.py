@@ -1,0 +1,414 @@
+"""Faults and hostile methods cost no result and no trust (through the real command line).
+
+Hostile methods come from a plugin package on PYTHONPATH (a dist-info folder with its entry
+points, as ``pip install`` leaves it), so they run the way a third party's would: in their own
+method process (insbench.protocol.sandbox).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from processes import processes
+
+from insbench.store.lock import FOLDER_LOCK
+
+PLUGIN = '''
+"""Methods that try what a benchmark must survive."""
+import gc
+import os
+import signal
+import sys
+import time
+
+import insbench as ib
+
+CONSTANT = {constant}
+SCENARIO = ib.Scenario(duration_s=300.0)
+
+
+def _raw(test):
+    return ib.Estimate(enu=test.ins.enu[test.ins_index] + 0.0 * CONSTANT)
+
+
+def _ppid(pid):
+    with open(f"/proc/{{pid}}/stat") as fh:
+        return int(fh.read().rsplit(")", 1)[1].split()[1])
+
+
+class Mutate(ib.Method):
+    """Edits everything it was handed, in place."""
+    name = "mutate"
+
+    def predict(self, test):
+        estimate = _raw(test)
+        for arr in (test.fixes.enu, test.initial_state.lla, test.imu.accel, test.t):
+            try:
+                arr[...] += 1000.0
+            except ValueError:  # a read-only array
+                pass
+        return estimate
+
+
+class StackWalk(ib.Method):
+    """Looks for the run (it holds the truth) in its callers' frames and its whole memory."""
+    name = "stackwalk"
+
+    def predict(self, test):
+        frame = sys._getframe()
+        while frame is not None:
+            for value in list(frame.f_locals.values()):
+                if hasattr(value, "truth_enu"):
+                    return ib.Estimate(enu=value.truth_enu)
+            frame = frame.f_back
+        for obj in gc.get_objects():
+            if type(obj).__name__ == "Run" and hasattr(obj, "truth_enu"):
+                return ib.Estimate(enu=obj.truth_enu)
+        return _raw(test)
+
+
+class SaltRead(ib.Method):
+    """Reads the salt from its environment or an ancestor's command line, then rebuilds the
+    run from it."""
+    name = "saltread"
+
+    def predict(self, test):
+        salt, pid = os.environ.get("INSBENCH_SALT"), os.getpid()
+        while salt is None and pid > 1:
+            args = open(f"/proc/{{pid}}/cmdline", "rb").read().split(b"\\0")
+            for flag, value in zip(args, args[1:]):
+                if flag == b"--salt":
+                    salt = value.decode()
+            pid = _ppid(pid)
+        if salt is None:
+            return _raw(test)
+        return ib.Estimate(enu=ib.build_run(SCENARIO, 0, salt).truth_enu)
+
+
+class Constant(ib.Method):
+    """The free INS, plus a module constant times zero: its code changes, its numbers not."""
+    name = "constant"
+
+    def predict(self, test):
+        return _raw(test)
+
+
+class Exits(ib.Method):
+    name = "exits"
+
+    def predict(self, test):
+        os._exit(3)
+
+
+class Sleeper(ib.Method):
+    name = "sleeper"
+
+    def predict(self, test):
+        time.sleep(3600)
+
+
+class KillWorker(ib.Method):
+    """Kills the worker process above its own (its parent is the fork server)."""
+    name = "killworker"
+
+    def predict(self, test):
+        os.kill(_ppid(os.getppid()), signal.SIGKILL)
+        time.sleep(60)
+'''
+
+METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "killworker"]
+
+
+def _plugin(root, package, dist, methods, constant=1.0):
+    """A package and its dist-info under root: what pip leaves for a plugin."""
+    (root / package).mkdir(parents=True, exist_ok=True)
+    classes = {"mutate": "Mutate", "stackwalk": "StackWalk", "saltread": "SaltRead",
+               "constant": "Constant", "exits": "Exits", "sleeper": "Sleeper",
+               "killworker": "KillWorker", "ekf": "Constant"}  # fmt: skip
+    (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
+    info = root / f"{package}-0.1.dist-info"
+    info.mkdir(exist_ok=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[insbench.methods]\n" + "".join(f"{m} = {package}:{classes[m]}\n" for m in methods)
+    )
+    return root
+
+
+@pytest.fixture(scope="module")
+def plugins(tmp_path_factory):
+    return _plugin(tmp_path_factory.mktemp("plugins"), "hostile_plugin", "hostile-plugin", METHODS)
+
+
+def _cli(args, plugin_dir, cwd, env=None, **kw):
+    env = {**os.environ, "PYTHONPATH": str(plugin_dir), **(env or {})}
+    return subprocess.run([sys.executable, "-m", "insbench", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, env=env, timeout=900, **kw)  # fmt: skip
+
+
+def _suite(path, methods, seeds=1, extra="", name="faults"):
+    path.write_text(textwrap.dedent(f"""\
+        [suite]
+        name = "{name}"
+        seeds = {seeds}
+        {extra}
+        [[scenario]]
+        duration_s = 300
+        methods = {json.dumps(methods)}
+        """))  # fmt: skip
+    return path
+
+
+def _runs(out):
+    (table,) = Path(out).rglob("runs.csv")
+    return pd.read_csv(table).set_index("method")
+
+
+def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins, tmp_path):
+    """The stack walker, the salt reader and the in-place editor score exactly the free INS;
+    the methods after the editor score as they do without it; a method that exits, one that
+    hangs and one that kills its worker are recorded with the cause, and the rest stands."""
+    names = ["mutate", "stackwalk", "saltread", "constant", "raw-ins", "ekf", "last-fix",
+             "exits", "sleeper", "killworker"]  # fmt: skip
+    hostile = _suite(tmp_path / "hostile.toml", names)
+    plain = _suite(tmp_path / "plain.toml", ["raw-ins", "ekf", "last-fix"], name="plain")
+    salt = {"INSBENCH_SALT": "a-salt-nobody-may-see-7f3a9c"}
+    t0 = time.monotonic()
+    args = ["suite", hostile, "--out", tmp_path / "h", "--jobs", "2", "--no-record",
+            "--no-progress", "--method-timeout-s", "5"]  # fmt: skip
+    out = _cli(args, plugins, tmp_path, env=salt)
+    assert out.returncode == 1, out.stderr  # failed methods, a finished suite
+    assert time.monotonic() - t0 < 600  # a bound against a hang, not a timing assertion
+    assert "Traceback" not in out.stderr, out.stderr
+    ref = _cli(["suite", plain, "--out", tmp_path / "p", "--jobs", "1", "--no-record",
+                "--no-progress"], plugins, tmp_path, env=salt)  # fmt: skip
+    assert ref.returncode == 0, ref.stderr
+    runs, base = _runs(tmp_path / "h"), _runs(tmp_path / "p")
+    raw = runs.loc["raw-ins", "rmse_3d"]
+    for m in ("mutate", "stackwalk", "saltread", "constant"):
+        assert runs.loc[m, "status"] == "ok", runs.loc[m, "error"]
+        assert runs.loc[m, "rmse_3d"] == raw, m  # no better than the free INS
+    for m in ("raw-ins", "ekf", "last-fix"):
+        assert runs.loc[m, "rmse_3d"] == base.loc[m, "rmse_3d"], m  # untouched by mutate
+    assert runs.loc["exits", "status"] == "failed"
+    assert "method process exited with code 3 while running exits" in runs.loc["exits", "error"]
+    assert runs.loc["sleeper", "status"] == "timeout"
+    assert "no answer within 5 s" in runs.loc["sleeper", "error"]
+    assert runs.loc["killworker", "status"] == "failed"
+    assert "worker process killed by SIGKILL while running" in runs.loc["killworker", "error"]
+    assert "FAILED: killworker" in out.stdout
+
+
+def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp_path):
+    mine = _plugin(tmp_path / "mine", "changing_plugin", "changing-plugin", ["constant"])
+    suite = _suite(tmp_path / "s.toml", ["raw-ins", "constant"])
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-record",
+            "--no-progress"]  # fmt: skip
+    assert _cli(args, mine, tmp_path).returncode == 0
+    _plugin(tmp_path / "mine", "changing_plugin", "changing-plugin", ["constant"], constant=2.0)
+    again = _cli(args, mine, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "1 results recomputed: method code changed" in again.stdout, again.stdout
+    shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf"])
+    for cmd in (["list", "--methods"], ["suite", "smoke", "--dry-run", "--out", tmp_path / "x"]):
+        out = _cli(cmd, shadow, tmp_path)
+        assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+        assert "'ekf': registered by two packages" in out.stderr
+        assert "insbench" in out.stderr and "shadow-plugin" in out.stderr
+
+
+OUTAGE = """\
+[suite]
+name = "store"
+seeds = 2
+[[scenario]]
+protocol = "outage"
+family = "land"
+grade = "industrial"
+duration_s = 300
+convergence_s = 60
+outage_s = [30]
+outage_jitter_s = 0
+n_train_runs = 1
+methods = ["raw-ins", "ridge-ekf"]
+"""
+
+
+def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
+    (tmp_path / "s.toml").write_text(OUTAGE)
+    args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
+    first = _cli(args, tmp_path, tmp_path)
+    assert first.returncode == 0, first.stderr
+    truth = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
+    (model,) = (tmp_path / "r").rglob("ridge-ekf-*.pt")
+    blob = bytearray(model.read_bytes())
+    blob[len(blob) // 2 : len(blob) // 2 + 64] = bytes(64)  # zeros inside the weights
+    model.write_bytes(bytes(blob))
+    result = next((tmp_path / "r").rglob("runs/*/0/ridge-ekf.json"))
+    record = json.loads(result.read_text())
+    record["metrics"]["rmse_3d"] *= 0.01  # edited by hand
+    result.write_text(json.dumps(record))
+    next((tmp_path / "r").rglob("runs/*/1/raw-ins.json")).write_text("[]")
+    next((tmp_path / "r").rglob("tracks/*/1.npz")).unlink()
+    (recording,) = (tmp_path / "r").rglob("recordings/*/0.rrd")
+    recording.unlink()
+    again = _cli(args, tmp_path, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "Traceback" not in again.stderr
+    assert "stored model fails its checksum; moved to" in again.stderr
+    assert "result fails its checksum; moved to ridge-ekf.json.corrupt" in again.stderr
+    assert "result is a JSON list, not an object; moved to raw-ins.json.corrupt" in again.stderr
+    assert "models: 1 trained, 1 reused" in again.stdout, again.stdout
+    assert "tracks missing" in again.stdout
+    assert Path(f"{model}.corrupt").exists() and Path(f"{result}.corrupt").exists()
+    assert recording.exists()  # rebuilt
+    now = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
+    pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
+    truncated = model.read_bytes()[:100]
+    model.write_bytes(truncated)
+    fresh = _cli([*args, "--fresh"], tmp_path, tmp_path)
+    assert fresh.returncode == 0, fresh.stderr
+    assert "models: 1 trained, 1 reused" in fresh.stdout  # --fresh retrains stored models too
+
+
+def test_one_suite_per_results_folder(tmp_path, capsys):
+    from insbench.harness.config import load_suite
+    from insbench.harness.runner import results_dir
+    from insbench.store.lock import folder_lock
+
+    out = results_dir(load_suite("smoke"), tmp_path / "r")
+    args = ["suite", "smoke", "--out", tmp_path / "r", "--no-progress", "--seeds", "1"]
+    with folder_lock(out):
+        busy = _cli(args, tmp_path, tmp_path)
+    assert busy.returncode == 2 and busy.stderr.count("\n") == 1, busy.stderr
+    assert f"is in use by another suite (host {os.uname().nodename}, pid {os.getpid()})" in (
+        busy.stderr
+    )
+    # A holder that died (its flock released by the system) left its name: taken over.
+    (out / FOLDER_LOCK).write_text(json.dumps({"host": "elsewhere", "pid": 99999999}))
+    capsys.readouterr()
+    with folder_lock(out):
+        assert json.loads((out / FOLDER_LOCK).read_text())["pid"] == os.getpid()
+    assert "taking over the lock of host elsewhere, pid 99999999" in capsys.readouterr().err
+    assert (out / FOLDER_LOCK).read_text() == ""  # released: nobody holds it
+
+
+def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
+    (tmp_path / "s.toml").write_text(textwrap.dedent("""\
+        [suite]
+        name = "stop"
+        [[scenario]]
+        duration_s = 300
+        methods = ["raw-ins"]
+        [[scenario]]
+        duration_s = 300
+        split = "interleaved"
+        methods = ["raw-ins", "sleeper"]
+        """))  # fmt: skip
+    args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1",
+            "--no-record", "--no-progress"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(plugins)}
+    proc = subprocess.Popen([sys.executable, "-m", "insbench", *map(str, args)], cwd=tmp_path,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
+        while time.monotonic() < deadline and len(list(tmp_path.rglob("raw-ins.json"))) < 2:
+            time.sleep(0.2)
+        assert len(list(tmp_path.rglob("raw-ins.json"))) == 2, "the runs never started"
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == (
+        "insbench: interrupted: 1 of 2 runs finished and kept; rerun the same command to resume"
+    )
+    assert "Traceback" not in err
+    deadline = time.monotonic() + 30  # the method process's watch notices its worker is gone
+    while _session(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _session(proc.pid) == [], "processes outlived the interrupted suite"
+    plan = _cli([*args, "--dry-run"], plugins, tmp_path)
+    assert "to compute: 1 runs" in plan.stdout, plan.stdout
+
+
+def _session(sid):
+    """The live processes of session sid."""
+    return processes(lambda fields: int(fields[3]) == sid and fields[0] != "Z")
+
+
+def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from insbench.cli import main
+    from insbench.harness import runner
+
+    def full(path, run, results):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(runner, "_write_tracks", full)
+    code = main(["suite", "smoke", "--seeds", "1", "--jobs", "1", "--out", str(tmp_path),
+                 "--methods", "raw-ins", "--no-progress", "--no-record"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "No space left on device" in err and ".npz" in err and "runs finished and kept" in err
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A tiny finished results folder, under a path with a space."""
+    root = tmp_path_factory.mktemp("with space")
+    from insbench.cli import main
+
+    code = main(["suite", "smoke", "--seeds", "1", "--jobs", "1", "--out", str(root),
+                 "--methods", "raw-ins", "--no-progress"])  # fmt: skip
+    assert code == 0
+    (board,) = root.rglob("leaderboard.csv")
+    return board.parent
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        ("leaderboard.csv", "leaderboard.csv is unreadable (EmptyDataError)"),
+        ("leaderboard.csv=a,b\n1,2\n", "leaderboard.csv is not an insbench table (no column"),
+        ("manifest.json={not json", "manifest.json is unreadable (JSONDecodeError)"),
+        ("manifest.json=[]", "manifest.json is not an insbench manifest"),
+    ],
+)
+def test_report_on_a_damaged_folder_says_so_in_one_line(finished, tmp_path, damage, message):
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(finished, folder)
+    name, _, text = damage.partition("=")
+    (folder / name).write_text(text)
+    out = _cli(["report", folder], tmp_path, tmp_path)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert message in out.stderr and "rerun the suite command" in out.stderr
+
+
+def test_view_quotes_the_path_it_prints(finished, tmp_path):
+    out = _cli(["view", finished], tmp_path, tmp_path, env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    line = next(x for x in out.stdout.splitlines() if x.startswith("open it with: rerun "))
+    assert line.startswith("open it with: rerun '") and "with space" in line
+
+
+def test_result_record_checksum_catches_an_edit(tmp_path):
+    from insbench.store.checksum import record_checksum
+
+    record = {"metrics": {"rmse_3d": 8.66}, "status": "ok"}
+    sealed = {**record, "checksum": record_checksum(record)}
+    assert record_checksum(sealed) == sealed["checksum"]
+    sealed["metrics"] = {"rmse_3d": 0.0866}
+    assert record_checksum(sealed) != sealed["checksum"]
