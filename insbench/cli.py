@@ -427,7 +427,8 @@ def build_parser():
     )
     p.add_argument("--out", default="results", help="results root (default ./results)")
     p.add_argument("--methods", help="comma-separated methods replacing the suite's")
-    p.add_argument("--fresh", action="store_true", help="recompute finished results")
+    p.add_argument("--fresh", action="store_true",
+                   help="recompute finished results and retrain the stored models")  # fmt: skip
     p.add_argument("--salt", help=argparse.SUPPRESS)  # refused with the way to give one
     p.add_argument(
         "--salt-file",

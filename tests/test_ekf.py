@@ -261,6 +261,6 @@ def test_ekf_stays_near_the_inertial_floor_on_every_grade_and_family(grade):
         ratios = []
         for seed in range(8):
             run = ib.build_run(ib.Scenario(family=family, grade=grade, duration_s=1200.0), seed)
-            res = evaluate(run, ["ekf", "oracle"])
+            res = evaluate(run, ["ekf", "oracle"], isolate=False)  # numerics, not isolation
             ratios.append(res["ekf"].metrics["rmse_3d"] / res["oracle"].metrics["rmse_3d"])
         assert np.median(ratios) < EKF_OVER_FLOOR_BOUND, (grade, family, np.round(ratios, 2))

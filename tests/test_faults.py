@@ -18,6 +18,8 @@ import pandas as pd
 import pytest
 from processes import processes
 
+import insbench as ib
+from insbench.protocol.evaluate import evaluate
 from insbench.store.lock import FOLDER_LOCK
 
 PLUGIN = '''
@@ -178,7 +180,6 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     names = ["mutate", "stackwalk", "saltread", "constant", "raw-ins", "ekf", "last-fix",
              "exits", "sleeper", "killworker"]  # fmt: skip
     hostile = _suite(tmp_path / "hostile.toml", names)
-    plain = _suite(tmp_path / "plain.toml", ["raw-ins", "ekf", "last-fix"], name="plain")
     salt = {"INSBENCH_SALT": "a-salt-nobody-may-see-7f3a9c"}
     t0 = time.monotonic()
     args = ["suite", hostile, "--out", tmp_path / "h", "--jobs", "2", "--no-record",
@@ -187,16 +188,17 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     assert out.returncode == 1, out.stderr  # failed methods, a finished suite
     assert time.monotonic() - t0 < 600  # a bound against a hang, not a timing assertion
     assert "Traceback" not in out.stderr, out.stderr
-    ref = _cli(["suite", plain, "--out", tmp_path / "p", "--jobs", "1", "--no-record",
-                "--no-progress"], plugins, tmp_path, env=salt)  # fmt: skip
-    assert ref.returncode == 0, ref.stderr
-    runs, base = _runs(tmp_path / "h"), _runs(tmp_path / "p")
+    plain = ["raw-ins", "ekf", "last-fix"]
+    run = ib.build_run(ib.Scenario(duration_s=300.0), 0, salt["INSBENCH_SALT"])
+    base = {m: r.metrics["rmse_3d"] for m, r in evaluate(run, plain).items()}
+    runs = _runs(tmp_path / "h")
     raw = runs.loc["raw-ins", "rmse_3d"]
     for m in ("mutate", "stackwalk", "saltread", "constant"):
         assert runs.loc[m, "status"] == "ok", runs.loc[m, "error"]
         assert runs.loc[m, "rmse_3d"] == raw, m  # no better than the free INS
-    for m in ("raw-ins", "ekf", "last-fix"):
-        assert runs.loc[m, "rmse_3d"] == base.loc[m, "rmse_3d"], m  # untouched by mutate
+    for m in plain:
+        # untouched by mutate (runs.csv keeps 6 significant digits)
+        assert runs.loc[m, "rmse_3d"] == pytest.approx(base[m], rel=1e-5), m
     assert runs.loc["exits", "status"] == "failed"
     assert "method process exited with code 3 while running exits" in runs.loc["exits", "error"]
     assert runs.loc["sleeper", "status"] == "timeout"
@@ -271,11 +273,61 @@ def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     assert recording.exists()  # rebuilt
     now = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
     pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
-    truncated = model.read_bytes()[:100]
-    model.write_bytes(truncated)
-    fresh = _cli([*args, "--fresh"], tmp_path, tmp_path)
-    assert fresh.returncode == 0, fresh.stderr
-    assert "models: 1 trained, 1 reused" in fresh.stdout  # --fresh retrains stored models too
+    model.write_bytes(model.read_bytes()[:100])  # truncated
+    next((tmp_path / "r").rglob("runs/*/1/ridge-ekf.json")).unlink()
+    third = _cli(args, tmp_path, tmp_path)
+    assert third.returncode == 0, third.stderr
+    assert "stored model fails its checksum" in third.stderr and "models: 1 trained" in third.stdout
+    now = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
+    pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
+
+
+class _Stub:
+    """The parts of a learned method the model store reads."""
+
+    name, training_precision = "stub", None
+
+    def get_config(self):
+        return {"width": 3}
+
+    def model_state(self):
+        return {"weights": [1.0, 2.0]}
+
+    def load_model_state(self, state):
+        self.loaded = state
+
+
+def test_fresh_retrains_a_stored_model(tmp_path):
+    from insbench.protocol.scenario import Scenario
+    from insbench.store.models import ModelStore
+
+    scenario, fits = Scenario(), []
+    store = ModelStore(tmp_path)
+    assert store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1)) == "trained"
+    stub = _Stub()
+    assert store.fit_or_load(stub, scenario, None, lambda: fits.append(2)) == "reused"
+    assert stub.loaded == {"weights": [1.0, 2.0]} and fits == [1]
+    fresh = ModelStore(tmp_path, trained_after=time.time() + 1.0)
+    assert not fresh.has(_Stub(), scenario, None)
+    assert fresh.fit_or_load(_Stub(), scenario, None, lambda: fits.append(3)) == "trained"
+    assert fits == [1, 3]
+
+
+def test_a_refused_write_of_the_report_is_one_line(finished, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    from insbench.cli import main
+    from insbench.outputs import report
+
+    def refused(path, text):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    folder = tmp_path / "copy"
+    shutil.copytree(finished, folder)
+    monkeypatch.setattr(report, "write_text", refused)  # a read-only folder, even for root
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot write report.md there (Permission denied)" in err
 
 
 def test_one_suite_per_results_folder(tmp_path, capsys):
@@ -370,8 +422,8 @@ def finished(tmp_path_factory):
     root = tmp_path_factory.mktemp("with space")
     from insbench.cli import main
 
-    code = main(["suite", "smoke", "--seeds", "1", "--jobs", "1", "--out", str(root),
-                 "--methods", "raw-ins", "--no-progress"])  # fmt: skip
+    suite = _suite(root / "tiny.toml", ["raw-ins"], name="tiny")
+    code = main(["suite", str(suite), "--jobs", "1", "--out", str(root), "--no-progress"])
     assert code == 0
     (board,) = root.rglob("leaderboard.csv")
     return board.parent
@@ -386,16 +438,20 @@ def finished(tmp_path_factory):
         ("manifest.json=[]", "manifest.json is not an insbench manifest"),
     ],
 )
-def test_report_on_a_damaged_folder_says_so_in_one_line(finished, tmp_path, damage, message):
+def test_report_on_a_damaged_folder_says_so_in_one_line(finished, tmp_path, capsys, damage,
+                                                        message):  # fmt: skip
     import shutil
+
+    from insbench.cli import main
 
     folder = tmp_path / "copy"
     shutil.copytree(finished, folder)
     name, _, text = damage.partition("=")
     (folder / name).write_text(text)
-    out = _cli(["report", folder], tmp_path, tmp_path)
-    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
-    assert message in out.stderr and "rerun the suite command" in out.stderr
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert message in err and "rerun the suite command" in err
 
 
 def test_view_quotes_the_path_it_prints(finished, tmp_path):

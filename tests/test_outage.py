@@ -32,7 +32,7 @@ def results():
     out = {}
     for seed in SEEDS:
         run = ib.build_run(SHORT, seed)
-        out[seed] = run, evaluate(run, ["ekf", "ekf-nhc", "oracle"])
+        out[seed] = run, evaluate(run, ["ekf", "ekf-nhc", "oracle"], isolate=False)
     return out
 
 

@@ -55,7 +55,8 @@ def training_model_seed(salt):
     return model_seed(training_root(0, salt))
 
 
-def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None):
+def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None,
+             isolate=True):  # fmt: skip
     """Fit and score each named method on run, each in a process of its own
     (insbench.protocol.sandbox) that receives the episodes it may see and never the run.
 
@@ -77,6 +78,10 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
         with "timeout" (default: no limit).
     done : callable, optional
         Called with each MethodResult as it is scored, so a caller can keep it at once.
+    isolate : bool
+        False runs the methods in this process, without time limits: for one's own trusted
+        methods, where the process boundary's ~0.1-0.3 s per method counts (the numerical
+        tests); a suite always isolates.
 
     Returns
     -------
@@ -109,7 +114,7 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
         proc = None
         try:
             proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
-                                  salt_fp, models, timeouts.get(name))  # fmt: skip
+                                  salt_fp, models, timeouts.get(name), isolate)  # fmt: skip
             kind, value = proc.about()
             if kind == "about":
                 reference = value["reference"]

@@ -152,10 +152,11 @@ def _serve(conn, parent_pid):
         conn.close()
 
 
-def method_process(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s):
-    """The process a method runs in: its own (MethodProcess), or this one for a method
-    registered here only (LocalMethod, no time limit)."""
-    if is_local(name):
+def method_process(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s,
+                   isolate=True):  # fmt: skip
+    """The process a method runs in: its own (MethodProcess), or this one (LocalMethod, no
+    time limit) for a method registered here only or when not ``isolate``."""
+    if is_local(name) or not isolate:
         return LocalMethod(name, params, seed, n_threads, scenario, salt_fp, models)
     return MethodProcess(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s)
 
@@ -184,6 +185,7 @@ class MethodProcess:
         self._proc.start()
         child.close()
         self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        self._answered = False
         self._timeout_s = timeout_s
         self._conn.send((name, params, seed, n_threads, scenario, salt_fp, models))
 
@@ -209,6 +211,7 @@ class MethodProcess:
                 kind = None
             else:
                 if expected is None or kind == expected or kind in ("skipped", "failed"):
+                    self._answered = expected is None or kind != expected
                     return kind, value
         if not ready:
             self.close()
@@ -219,10 +222,12 @@ class MethodProcess:
                          f"{self.name}")  # fmt: skip
 
     def close(self):
-        """Stop the process if it still runs and release the pipe."""
-        if self._proc.is_alive():
+        """Release the pipe; stop the process unless it gave its last answer (it is then
+        exiting, and multiprocessing reaps it at the next start: waiting would cost ~25 ms of
+        a large process's teardown per method)."""
+        if not self._answered and self._proc.is_alive():
             self._proc.kill()
-        self._proc.join()
+            self._proc.join()
         self._conn.close()
 
 

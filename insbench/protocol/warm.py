@@ -40,16 +40,35 @@ def _params(name, protocol):
     return _SHORT_WINDOW if protocol == "paper" else _SHORT
 
 
+def _stand_ins(name, protocol):
+    """(protocol, method) pairs whose warm-up sets up what ``name`` needs there: the method
+    itself, or for a learned one the cheapest method that shares its libraries and kernels
+    (torch's training step, the learned-velocity filter, the coasting filter), since what
+    costs is a library's first use, not each method's."""
+    if name.startswith("convnet") or name.endswith(("-ekf", "-coast")):
+        pairs = {("paper", "convnet-shallow")} if name.startswith("convnet") else set()
+        if name.endswith("-ekf"):
+            pairs.add(("outage", "ridge-ekf"))
+        if name.endswith("-coast"):
+            pairs.add(("outage", "ekf"))
+        return pairs
+    return {(protocol, name)}
+
+
 def _warm():
     wanted = json.loads(os.environ[WARM_ENV]) if WARM_ENV in os.environ else WARM
-    own = {p: [m for m in names if (method_module(m) or "").startswith("insbench.")]
-           for p, names in wanted.items() if p in _SCENARIOS}  # fmt: skip
-    if any(m.startswith("convnet") for names in own.values() for m in names):
+    pairs = set()
+    for protocol, names in wanted.items():
+        for name in names:
+            if (method_module(name) or "").startswith("insbench.") and protocol in _SCENARIOS:
+                pairs |= _stand_ins(name, protocol)
+    if any(name.startswith("convnet") for _, name in pairs):
         import torch
 
         # One thread: no OpenMP pool exists to be forked (the method processes make their own).
         torch.set_num_threads(1)
-    for protocol, names in own.items():
+    for protocol in _SCENARIOS:
+        names = sorted(name for p, name in pairs if p == protocol)
         if not names:
             continue
         train, test = build_run(_SCENARIOS[protocol], 0).episodes()
