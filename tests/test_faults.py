@@ -273,13 +273,6 @@ def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     assert recording.exists()  # rebuilt
     now = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
     pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
-    model.write_bytes(model.read_bytes()[:100])  # truncated
-    next((tmp_path / "r").rglob("runs/*/1/ridge-ekf.json")).unlink()
-    third = _cli(args, tmp_path, tmp_path)
-    assert third.returncode == 0, third.stderr
-    assert "stored model fails its checksum" in third.stderr and "models: 1 trained" in third.stdout
-    now = _runs(tmp_path / "r").reset_index().set_index(["seed", "method"]).rmse_3d
-    pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
 
 
 class _Stub:
@@ -311,6 +304,21 @@ def test_fresh_retrains_a_stored_model(tmp_path):
     assert not fresh.has(_Stub(), scenario, None)
     assert fresh.fit_or_load(_Stub(), scenario, None, lambda: fits.append(3)) == "trained"
     assert fits == [1, 3]
+
+
+def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
+    from insbench.protocol.scenario import Scenario
+    from insbench.store.models import ModelStore
+
+    scenario, store, fits = Scenario(), ModelStore(tmp_path), []
+    store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1))
+    path = store.path(_Stub(), scenario, None)
+    path.write_bytes(path.read_bytes()[:100])  # torch alone fails with a stream error, no path
+    assert not store.has(_Stub(), scenario, None)
+    assert store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(2)) == "trained"
+    assert fits == [1, 2] and Path(f"{path}.corrupt").exists()
+    err = capsys.readouterr().err
+    assert f"{path}: stored model fails its checksum; moved to {path.name}.corrupt" in err
 
 
 def test_a_refused_write_of_the_report_is_one_line(finished, tmp_path, monkeypatch, capsys):
