@@ -11,6 +11,7 @@ import json
 import os
 import sys
 from dataclasses import fields
+from pathlib import Path
 
 import numpy as np
 
@@ -233,7 +234,7 @@ def _salt(args):
     if args.salt_file is None:
         return from_env or None
     try:
-        salt = open(args.salt_file, encoding="utf-8").read().strip()
+        salt = Path(args.salt_file).read_text(encoding="utf-8").strip()
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"--salt-file = {args.salt_file!r}: cannot read it ({exc})") from None
     if not salt:
@@ -273,8 +274,6 @@ def _dry_run(suite, args):
 
 
 def _results_arg(path):
-    from pathlib import Path
-
     out = Path(path)
     if not (out / "leaderboard.csv").is_file():
         raise InputError(f"RESULTS_DIR = {str(path)!r}: no leaderboard.csv there; give the folder "

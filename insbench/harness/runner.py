@@ -24,7 +24,7 @@ from ..learned.precision import precision_report
 from ..protocol.api import keeps_model
 from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
 from ..protocol.registry import make_method
-from ..protocol.sandbox import exit_with, forbid_inspection, warm_for
+from ..protocol.sandbox import exit_cause, exit_with, forbid_inspection, warm_for
 from ..protocol.scenario import build_run
 from ..sim.seeding import salt_fingerprint
 from ..store import layout
@@ -51,6 +51,8 @@ from ..validation import InputError, require_memory, run_memory_bytes, storage_p
 from .cost import format_duration, job_cost, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
+DAMAGED = "damaged: "  # a reason whose file fails its check (insbench.store.layout)
+TRACKS_DAMAGED = DAMAGED + "tracks fail their checksum"
 _CONNECT_TIMEOUT_S = 10  # s to reach a Dask scheduler before the address is refused
 
 
@@ -83,9 +85,9 @@ def pending(out_dir, spec, fresh=False):
     estimates are gone)."""
     out = {}
     tracks = tracks_path(out_dir, spec)
-    tracks_problem = (None if intact(tracks) else
-                      "damaged: tracks fail their checksum" if tracks.exists() else
-                      "tracks missing")  # fmt: skip
+    tracks_problem = (
+        None if intact(tracks) else TRACKS_DAMAGED if tracks.exists() else "tracks missing"
+    )
     for m in spec.methods:
         stored, problem = inspect_result(out_dir, spec, m)
         precision = spec.params.get(m, {}).get("precision")
@@ -115,11 +117,11 @@ def _set_aside_damaged(out_dir, jobs):
     for spec, why in jobs:
         for m, reason in why.items():
             path = result_path(out_dir, spec, m)
-            if reason.startswith("damaged") and "tracks" not in reason and path.exists():
-                set_aside(path, reason.removeprefix("damaged: "))
+            if reason.startswith(DAMAGED) and reason != TRACKS_DAMAGED and path.exists():
+                set_aside(path, reason.removeprefix(DAMAGED))
         tracks = tracks_path(out_dir, spec)
-        if any("tracks fail" in r for r in why.values()) and tracks.exists():
-            set_aside(tracks, "tracks fail their checksum")
+        if TRACKS_DAMAGED in why.values() and tracks.exists():
+            set_aside(tracks, TRACKS_DAMAGED.removeprefix(DAMAGED))
 
 
 def _result_record(spec, result):
@@ -189,8 +191,8 @@ class Job:
     """One run to compute, as a worker receives it. ``code`` is the code hash of the process
     that planned it: a worker running other code refuses it (a cluster whose workers have
     another insbench installed would otherwise mix results of two codes). ``timeouts``:
-    {method: wall seconds}; ``models_after``: a stored model older than this (epoch s) is
-    trained again (``--fresh``)."""
+    {method: wall seconds}; ``fresh``: a stored model older than the invocation is trained
+    again."""
 
     spec: object
     out_dir: str
@@ -200,7 +202,7 @@ class Job:
     suite: str = ""
     code: str | None = None
     timeouts: dict | None = None
-    models_after: float | None = None
+    fresh: bool = False
     since: float = 0.0  # epoch s the suite invocation started: results written after it are its
     warm: dict | None = None  # {protocol: methods} the suite runs (sandbox.warm_for)
 
@@ -236,7 +238,7 @@ def execute(job):
         t0 = time.perf_counter()
         run = build_run(spec.scenario, spec.seed, spec.salt)
         t1 = time.perf_counter()
-        models = ModelStore(out_dir, trained_after=job.models_after)
+        models = ModelStore(out_dir, trained_after=job.since if job.fresh else None)
         results = evaluate(run, job.methods, n_threads=job.n_threads, params=spec.params,
                            models=models, timeouts=job.timeouts, done=keep)  # fmt: skip
         t2 = time.perf_counter()
@@ -354,10 +356,8 @@ def _local_pool(jobs, n_workers):
 def _death_cause(pool):
     """'worker process killed by SIGKILL' from the exit codes of a broken pool's processes."""
     for proc in list(getattr(pool, "_processes", {}).values()):
-        code = proc.exitcode
-        if code is not None and code != 0:
-            how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
-            return f"worker process {how}"
+        if proc.exitcode not in (None, 0):
+            return f"worker process {exit_cause(proc.exitcode)}"
     return "worker process died"
 
 
@@ -584,7 +584,7 @@ def run_suite(
         for sc, methods in suite.scenarios:
             warm.setdefault(sc.protocol, set()).update(methods)
         job_list = [Job(s, str(out_dir.resolve()), list(m), n_threads, record, suite.name,
-                        code_hash(), limits, t_epoch if fresh else None, t_epoch, warm)
+                        code_hash(), limits, fresh, t_epoch, warm)
                     for (s, m), limits in zip(plan.jobs, timeouts, strict=True)]  # fmt: skip
         cost_of = {(s.scenario_id, s.seed): c.total_s
                    for (s, _), c in zip(plan.jobs, plan.costs, strict=True)}  # fmt: skip

@@ -112,6 +112,7 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
     for name in methods:
         t0 = time.perf_counter()
         proc = None
+
         try:
             proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
                                   salt_fp, models, timeouts.get(name), isolate)  # fmt: skip
@@ -130,16 +131,13 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
             elif kind == "skipped":
                 result = MethodResult(name, "skipped", error=value)
             else:
-                result = MethodResult(name, "failed", timing={"fit_s": time.perf_counter() - t0},
-                                      error=value)  # fmt: skip
+                result = _failed(name, t0, value)
         except NotApplicable as exc:
             result = MethodResult(name, "skipped", error=str(exc))
         except MethodDied as exc:
-            result = MethodResult(name, exc.status, timing={"fit_s": time.perf_counter() - t0},
-                                  error=str(exc))  # fmt: skip
+            result = _failed(name, t0, str(exc), exc.status)
         except Exception:
-            result = MethodResult(name, "failed", timing={"fit_s": time.perf_counter() - t0},
-                                  error=traceback.format_exc())  # fmt: skip
+            result = _failed(name, t0, traceback.format_exc())
         finally:
             if proc is not None:
                 proc.close()
@@ -147,6 +145,12 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
         if done is not None:
             done(result)
     return results
+
+
+def _failed(name, t0, error, status="failed"):
+    """The MethodResult of a method that gave no estimate, ``t0`` the perf_counter its try
+    started at."""
+    return MethodResult(name, status, timing={"fit_s": time.perf_counter() - t0}, error=error)
 
 
 def _scored(name, out, reference, run, raw_rmse, distance, test):

@@ -85,9 +85,7 @@ def exit_with(pid):
             time.sleep(_WATCH_S)
             try:
                 os.kill(pid, 0)
-            except ProcessLookupError:
-                os._exit(1)
-            except PermissionError:  # a pid reused by another user's process
+            except (ProcessLookupError, PermissionError):  # gone, or its pid reused by another user
                 os._exit(1)
 
     threading.Thread(target=watch, daemon=True, name="insbench-parent-watch").start()
@@ -218,7 +216,7 @@ class MethodProcess:
             raise MethodDied(f"timeout: no answer within {self._timeout_s:.0f} s "
                              "(method_timeout_s); stopped", "timeout")  # fmt: skip
         self._proc.join(5)
-        raise MethodDied(f"method process {_exit_cause(self._proc.exitcode)} while running "
+        raise MethodDied(f"method process {exit_cause(self._proc.exitcode)} while running "
                          f"{self.name}")  # fmt: skip
 
     def close(self):
@@ -231,7 +229,8 @@ class MethodProcess:
         self._conn.close()
 
 
-def _exit_cause(exitcode):
+def exit_cause(exitcode):
+    """'killed by SIGKILL', 'exited with code 3': what a process's exit code says."""
     if exitcode is None:
         return "ended"
     if exitcode < 0:

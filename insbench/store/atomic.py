@@ -29,7 +29,7 @@ def atomic_path(path):
 
 def write_json(path, obj):
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_default) + "\n")
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=json_value) + "\n")
 
 
 def write_text(path, text):
@@ -37,7 +37,9 @@ def write_text(path, text):
         tmp.write_text(text)
 
 
-def _default(obj):
+def json_value(obj):
+    """What json.dumps writes for a value it does not know: numpy scalars and arrays, tuples,
+    sets."""
     if hasattr(obj, "item"):
         return obj.item()
     if hasattr(obj, "tolist"):

@@ -13,7 +13,7 @@ import os
 import sys
 from pathlib import Path
 
-from .atomic import write_json
+from .atomic import json_value, write_json
 
 SIDECAR = ".sha256"
 CORRUPT = ".corrupt"
@@ -21,9 +21,10 @@ _CHUNK = 1 << 20
 
 
 def record_checksum(record):
-    """SHA-256 of a record's canonical JSON, its own ``checksum`` field left out."""
+    """SHA-256 of a record's canonical JSON, its own ``checksum`` field left out: the same
+    JSON whether the record is in memory (numpy values) or read back from its file."""
     body = {k: v for k, v in record.items() if k != "checksum"}
-    blob = json.dumps(body, sort_keys=True, default=str, allow_nan=True)
+    blob = json.dumps(body, sort_keys=True, default=json_value)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
