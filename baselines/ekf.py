@@ -1,4 +1,4 @@
-"""ekf, ekf-sf, ekf-nhc: a loosely coupled, closed-loop error-state EKF on GNSS position fixes.
+"""ekf, ekf-sf: a loosely coupled, closed-loop error-state EKF on GNSS position fixes.
 
 The nominal navigation state is the library's strapdown (``ib.mechanize``) driven by the IMU
 samples with the current sensor-error estimates removed; a ``filterpy`` KalmanFilter carries
@@ -12,8 +12,10 @@ misalignments of both triads), every component estimate minus truth. Between eve
 output epochs) the strapdown runs over the IMU chunk in numba, and ``error_transition``
 accumulates the transition matrix and system noise of that chunk at ``cov_rate_hz``. A fix
 updates the filter and the estimated error is fed back into the nominal state and the sensor
-corrections, so the error state is zero again (closed loop). The equations, their sources and
-the validation are in docs/ekf.md.
+corrections, so the error state is zero again (closed loop). Pseudo-measurements (a motion
+constraint, a zero-velocity update, a learned velocity: ekf_nhc, insbench.learned) enter as
+``Aid``s that a subclass's ``_aids`` returns; those due at one sample update together. The
+equations, their sources and the validation are in docs/ekf.md.
 
 The error state's layout is in ekf_states, its numba kernels in ekf_dynamics. They, filterpy
 (a second to import: it loads scipy.stats) and the navigation kernels are imported by the
@@ -22,6 +24,7 @@ command line lists every method).
 """
 
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -266,10 +269,12 @@ class Ekf(ib.Method):
         n_out = self._samples_to(imu, np.asarray(t_out, dtype=float), "output epochs")
         n_fix = self._samples_to(imu, fix_t[fix_t <= imu.t[-1] + 0.5 * dt], "fixes")
         fix_of = dict(zip(n_fix.tolist(), range(len(n_fix)), strict=True))
-        n_nhc = self._constraint_samples(episode, n_out.max())
-        events = np.union1d(np.union1d(n_out, n_fix[n_fix <= n_out.max()]), n_nhc)
+        aids = self._aids(episode, n_out.max())
+        due = [frozenset(aid.samples.tolist()) for aid in aids]
+        n_aid = np.unique(np.concatenate([np.zeros(0, dtype=int), *(a.samples for a in aids)]))
+        events = np.union1d(np.union1d(n_out, n_fix[n_fix <= n_out.max()]), n_aid)
         is_out = np.isin(events, n_out)
-        is_nhc = np.isin(events, n_nhc)
+        is_aid = np.isin(events, n_aid)
 
         p0, psd = self._noise_model(grade, imu.rate_hz, episode.initial_sigma)
         kf = KalmanFilter(dim_x=n, dim_z=3)
@@ -305,12 +310,13 @@ class Ekf(ib.Method):
                 i = fix_of[n_k]
                 kf.update(local_enu_offset(lla, fix_lla[i]), R=np.diag(fix_r[i]))
                 nis.append(float(kf.y[:, 0] @ kf.SI @ kf.y[:, 0]))
-                lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
+                lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], aids, lla, vel, quat, sensor)
                 kf.x[:] = 0.0
-            if is_nhc[k]:
-                z, r, h = self._constraint(episode, n_k, vel, quat, n)
-                kf.x, kf.P = update(kf.x, kf.P, z, r, h)
-                lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], lla, vel, quat, sensor)
+            if is_aid[k]:
+                parts = [aid.measure(n_k, vel, quat, n) for aid, d in zip(aids, due, strict=True)
+                         if n_k in d]  # fmt: skip
+                kf.x, kf.P = update(kf.x, kf.P, *stack_measurements(parts))
+                lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], aids, lla, vel, quat, sensor)
                 kf.x[:] = 0.0
             if is_out[k]:
                 rows.append((t, lla, vel, quat, sensor.copy(), kf.P.copy()))
@@ -342,13 +348,18 @@ class Ekf(ib.Method):
             nis=np.array(nis),
         )
 
-    def _feed_back(self, dx, lla, vel, quat, sensor):
-        """Closed-loop correction: subtract the estimated errors from the nominal state.
+    def _feed_back(self, dx, aids, lla, vel, quat, sensor):
+        """Closed-loop correction: subtract the estimated errors from the nominal state (and
+        the aids' own states).
 
         The attitude error is a rotation of the navigation frame, C_hat = exp([psi x]) C, so
         the correction is the quaternion of -psi applied on the left.
         """
         from insbench.nav import metres_per_radian, quat_from_rotvec, quat_mul, quat_normalize
+
+        for aid in aids:
+            if aid.feed_back is not None:
+                aid.feed_back(dx)
 
         m_lat, m_lon = metres_per_radian(lla[0], lla[2])
         dr, psi = dx[POS], dx[ATT]
@@ -367,16 +378,11 @@ class Ekf(ib.Method):
                 sensor.gyro_a[i, j] -= dx[GYRO_MIS][k]
         return lla - d_lla, vel - dx[VEL], np.array(quat_normalize(q)), sensor
 
-    def _constraint_samples(self, episode, last):
-        """Sample counts (up to last) at which a motion constraint or another
-        pseudo-measurement updates: none for ekf."""
-        return np.zeros(0, dtype=int)
-
-    def _constraint(self, episode, n_k, vel, quat, n):
-        """The pseudo-measurement after n_k IMU samples of the episode, at the nominal
-        velocity vel (3,) and attitude quat (4,): its innovation z (predicted minus measured),
-        covariance R and H (rows, n). Subclasses with ``_constraint_samples`` define it."""
-        raise NotImplementedError
+    def _aids(self, episode, last):
+        """The filter's pseudo-measurements over the first ``last`` IMU samples of the episode:
+        a tuple of Aid (none for ekf; a motion constraint, a zero-velocity update, a learned
+        velocity in the subclasses). Where several fall on one sample they update together."""
+        return ()
 
     @staticmethod
     def _samples_to(imu, t, what):
@@ -398,55 +404,27 @@ class EkfScaleFactor(Ekf):
     scale_factors = True
 
 
-class EkfNhc(Ekf):
-    """``ekf`` plus the non-holonomic constraint of a road vehicle: its rear axle's velocity
-    has no lateral and no vertical component in the vehicle frame.
+class Aid(NamedTuple):
+    """A pseudo-measurement of the filter: the sample counts (m,) int after which it updates,
+    and measure(n_k, vel, quat, n) -> (z, R, H) at the nominal velocity vel (3,) and
+    attitude quat (4,) of n states (z the innovation: predicted minus measured). One that
+    carries error states of its own takes its part of every correction dx (n,) in
+    ``feed_back(dx)``."""
 
-    The constraint is a pseudo-measurement z = (v_y^v, v_z^v) = 0 with sigma ``nhc_sigma_mps``
-    every 1 / ``nhc_rate_hz`` s, aided spans and outages alike (Dissanayake et al. 2001;
-    Shin 2001; Groves 2013, sec. 15.4.1), the IMU's velocity carried to the axle by the
-    episode's mounting, as the user measured it (lever arm r^v, rotation C_vb):
-    v^v = C_vb (C_bn v^n - omega_ib^b x r^b), r^b = C_bv r^v. On an aircraft it does not
-    hold: the run is skipped.
+    samples: np.ndarray
+    measure: object
+    feed_back: object = None
 
-    Parameters
-    ----------
-    nhc_rate_hz : float
-        Rate of the constraint updates, Hz (at most the IMU rate).
-    nhc_sigma_mps : float
-        1-sigma of the lateral and vertical axle velocity the constraint allows, m/s: what
-        tyre slip, suspension travel and the mounting's survey error give a real car.
-    """
 
-    name = "ekf-nhc"
+def stack_measurements(parts):
+    """One update from several pseudo-measurements (z, R, H) of independent errors: z and H
+    stacked, R block-diagonal."""
+    from scipy.linalg import block_diag
 
-    def __init__(self, cov_rate_hz=10.0, gnss_sigma_floor_m=0.1, accel_bias_rw=None,
-                 gyro_bias_rw=None, nhc_rate_hz=10.0, nhc_sigma_mps=0.1):  # fmt: skip
-        super().__init__(cov_rate_hz, gnss_sigma_floor_m, accel_bias_rw, gyro_bias_rw)
-        self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
-        self.nhc_sigma_mps = require_positive("nhc_sigma_mps", nhc_sigma_mps)
-
-    def _constraint_samples(self, episode, last):
-        if episode.vehicle != "ground":
-            raise ib.NotApplicable(
-                f"{self.name}: the non-holonomic constraint holds for ground vehicles; this "
-                f"run's vehicle is {episode.vehicle!r}"
-            )
-        stride = max(1, int(round(episode.imu.rate_hz / self.nhc_rate_hz)))
-        return np.arange(stride, last + 1, stride)
-
-    def _constraint(self, episode, n_k, vel, quat, n):
-        # The constraint's measured value is zero lateral and vertical axle velocity.
-        v_b, h = body_velocity(vel, quat, n)
-        mounting = episode.mounting
-        if mounting is None:
-            return v_b[1:], np.eye(2) * self.nhc_sigma_mps**2, h[1:]
-        c_vb = mounting.mat_vb
-        # The gyro bias (under 0.15 deg/s in every grade here) moves omega x r by under
-        # 6 mm/s against the constraint's 0.1 m/s: the measured rate is used as it is.
-        omega = episode.imu.gyro[n_k - 1]
-        v_v = c_vb @ (v_b - np.cross(omega, mounting.lever_arm_b))
-        return v_v[1:], np.eye(2) * self.nhc_sigma_mps**2, (c_vb @ h)[1:]
+    if len(parts) == 1:
+        return parts[0]
+    return (np.concatenate([p[0] for p in parts]), block_diag(*[p[1] for p in parts]),
+            np.vstack([p[2] for p in parts]))  # fmt: skip
 
 
 def body_velocity(vel, quat, n):

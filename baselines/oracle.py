@@ -23,6 +23,7 @@ class Oracle(ib.Method):
 
     name = "oracle"
     reference = True
+    role = "reference"
 
     def predict(self, test):
         if test.privileged is None:

@@ -128,10 +128,10 @@ def _run_table(scenario, seed, results):
     else:
         cols = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "rmse_3d", "improvement_vs_raw_pct")
         heads = ("rmse E m", "rmse N m", "rmse U m", "avg3 m", "rmse 3D m", "vs raw %")
-    lines = [head, f"{'method':<18}" + "".join(f"{c:>12}" for c in heads) + f"{'fit s':>9}"]
+    lines = [head, f"{'method':<27}" + "".join(f"{c:>12}" for c in heads) + f"{'fit s':>9}"]
     for name, r in results.items():
         if r.status != "ok":
-            lines.append(f"{name:<18}{r.status.upper()}: {r.error.strip().splitlines()[-1]}")
+            lines.append(f"{name:<27}{r.status.upper()}: {r.error.strip().splitlines()[-1]}")
             continue
         if scenario.protocol == "outage":
             ends = [[o["end_h"] for o in r.outage_metrics if o["length_s"] == x] for x in lengths]
@@ -140,7 +140,7 @@ def _run_table(scenario, seed, results):
             values = [r.metrics[c] for c in cols]
         row = "".join(f"{v:>12.4g}" for v in values)
         tag = " (reference)" if r.reference else ""
-        lines.append(f"{name:<18}{row}{r.timing['fit_s']:>9.2f}{tag}")
+        lines.append(f"{name:<27}{row}{r.timing['fit_s']:>9.2f}{tag}")
     return "\n".join(lines)
 
 
@@ -156,7 +156,7 @@ def _cmd_list(args):
             m = make_method(name)
             tags = ["reference"] if m.reference else []
             tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
-            print(f"  {name:<22}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
+            print(f"  {name:<27}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
     if args.grades or show_all:
         print("grades:")
         for g in GRADES.values():

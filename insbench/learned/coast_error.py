@@ -35,6 +35,8 @@ from .architectures import ARCHITECTURES
 from .gaussian import OutageLearner
 
 N_CHANNELS = 14
+AGE = 6  # the channel of the time since the outage began
+MIN_AGE_SCALE_M = 1e-3  # the age scale's floor: errors under a millimetre are not resolved
 _last_set = {}  # the last training set built, with the training runs it was built from
 _GAP_S, _JITTER_S = 120.0, 60.0  # the outage protocol's defaults (docs/protocol.md)
 
@@ -106,7 +108,7 @@ class CoastError(OutageLearner):
     convergence_s : float
         Aiding before the first training outage, s (300).
     max_epochs, patience, batch_size, learning_rate : int, int, int, float
-        The ConvNets' training: 10, 3, 64, 1e-3.
+        The ConvNets' training: 30, 3, 64, 1e-3 (early stopping decides).
     precision : {"auto", "float32", "bfloat16"}
         Precision of the ConvNets' training forward passes (bf16 autocast with float32
         weights, or float32); "auto": float32 on every CPU (insbench.learned.precision).
@@ -122,7 +124,7 @@ class CoastError(OutageLearner):
     bf16_models = ()
 
     def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
-                 convergence_s=300.0, max_epochs=10, patience=3, batch_size=64,
+                 convergence_s=300.0, max_epochs=30, patience=3, batch_size=64,
                  learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
                  n_threads=1):  # fmt: skip
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
@@ -189,13 +191,70 @@ class CoastError(OutageLearner):
                 ys.append((enu[epochs] - truth)[keep])
         return np.concatenate(xs), np.concatenate(ys)
 
+    def _fit_on(self, x, y, set_s=np.nan):
+        """Fit the age scale, the regressor on the errors in its units, and the shrinkage on
+        the validation tail.
+
+        The coasting error grows from centimetres at 1 s to kilometres at 300 s: standardised
+        globally, the short outages' targets are all but zero and the loss is the long ones'.
+        So each target is divided by the typical error at its age into the outage (the RMS
+        per axis of the training errors at that age, ``age_scale``), and the prediction,
+        multiplied back, is shrunk towards zero (no correction) by the factor per axis in
+        [0, 1] that minimises the squared error on the validation tail: a model without skill
+        there corrects nothing.
+        """
+        age = x[:, -1, AGE]
+        self.age_s_, self.age_scale_ = age_table(age, y)
+        scale = self.scale_at(age)
+        super()._fit_on(x, y / scale, set_s)
+        n_val = max(1, int(round(self.val_fraction * len(x))))
+        guess, _ = self.predict_targets(x[-n_val:])
+        truth = y[-n_val:] / scale[-n_val:]
+        fit = np.sum(truth * guess, axis=0) / np.maximum(np.sum(guess**2, axis=0), 1e-300)
+        self.shrink_ = np.clip(fit, 0.0, 1.0)
+        self.train_info_ = {**self.train_info_, "shrink": self.shrink_.tolist()}
+
+    def scale_at(self, age):
+        """The typical coasting error (M, 3) m at ages (M,) s into an outage: the age table
+        interpolated, and linear in the age below its first entry (a velocity error's)."""
+        age = np.asarray(age, dtype=float)
+        out = np.column_stack([np.interp(age, self.age_s_, self.age_scale_[:, j])
+                               for j in range(3)])  # fmt: skip
+        early = age < self.age_s_[0]
+        out[early] = self.age_scale_[0] * (age[early] / self.age_s_[0])[:, None]
+        return np.maximum(out, MIN_AGE_SCALE_M)
+
+    def model_state(self):
+        import torch
+
+        return {**super().model_state(),
+                "coast": {"age_s": torch.from_numpy(self.age_s_),
+                          "age_scale": torch.from_numpy(self.age_scale_),
+                          "shrink": torch.from_numpy(self.shrink_)}}  # fmt: skip
+
+    def load_model_state(self, state):
+        self.age_s_, self.age_scale_, self.shrink_ = (
+            state["coast"][k].numpy() for k in ("age_s", "age_scale", "shrink")
+        )
+        return super().load_model_state(state)
+
     def predict(self, test):
         enu, vel, rows, first, epochs = _coasting_once(test)
         x = coast_windows(test, enu, vel, rows, first, self.window)
-        error, var = self.predict_targets(x)
+        scaled, var = self.predict_targets(x)
+        scale = self.scale_at(x[:, -1, AGE])
+        error = self.shrink_ * scaled * scale
         cov = np.zeros((len(var), 3, 3))
-        cov[:, range(3), range(3)] = var
+        cov[:, range(3), range(3)] = var * scale**2
         return Estimate(enu=enu[epochs] - error, cov=cov, info=dict(self.train_info_))
+
+
+def age_table(age, error):
+    """The RMS per axis (K, 3) m of the training errors (M, 3) at each of the K distinct
+    ages (M,) s they were sampled at, and those ages (K,), sorted."""
+    ages, which = np.unique(np.round(age, 6), return_inverse=True)
+    rms = np.sqrt(np.array([np.mean(error[which == k] ** 2, axis=0) for k in range(len(ages))]))
+    return ages, rms
 
 
 # The coasting solutions of the last two episodes predicted on, most recent last: the test

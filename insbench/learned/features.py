@@ -119,13 +119,19 @@ class Normaliser:
         The same for the training targets.
     """
 
-    def fit(self, windows, targets):
-        """Fit on training windows (M, W, C) and targets (M, k); returns self."""
+    def fit(self, windows, targets, target_scale=None):
+        """Fit on training windows (M, W, C) and targets (M, k); returns self. With a
+        ``target_scale`` (k,) the targets are zero-mean by assumption and only divided by it
+        (a residual whose variance is learned, its mean fixed at zero)."""
         windows = np.asarray(windows, dtype=np.float64)
         samples = windows.reshape(-1, windows.shape[-1])
         self.input_mean_, self.input_std_ = samples.mean(axis=0), _safe_std(samples)
         targets = np.asarray(targets, dtype=np.float64)
-        self.target_mean_, self.target_std_ = targets.mean(axis=0), _safe_std(targets)
+        if target_scale is None:
+            self.target_mean_, self.target_std_ = targets.mean(axis=0), _safe_std(targets)
+        else:
+            self.target_mean_ = np.zeros(targets.shape[1])
+            self.target_std_ = np.asarray(target_scale, dtype=np.float64)
         return self
 
     def inputs(self, windows):
@@ -165,6 +171,7 @@ class WindowMethod(Method):
 
     protocols = ("paper",)
     learns = True
+    role = "learned"
 
     def fit(self, train):
         """Build the training windows, fit the normaliser on them and the model; returns self."""

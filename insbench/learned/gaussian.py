@@ -29,6 +29,11 @@ MODELS = (*ARCHITECTURES, "ridge")  # the three Table 2 depths and the linear co
 RIDGE_ALPHAS = tuple(10.0 ** np.arange(-2, 6))  # on standardised inputs
 
 
+HEADS = ("gaussian", "variance")
+# E[log10 y^2] of a zero-mean Gaussian y is log10 sigma^2 - 0.5517 (psi(1/2) + log 2 = -1.2704).
+LOG10_CHI2_1_MEAN = -1.2704 / np.log(10.0)
+
+
 class GaussianRegressor:
     """Means and variances (M, k) of standardised targets from standardised windows (M, W, C).
 
@@ -43,17 +48,26 @@ class GaussianRegressor:
         (None: chosen on the validation tail from RIDGE_ALPHAS) and ``val_fraction`` (ridge).
     seed, n_threads : int
         Seed of the initialisation and shuffling; torch threads.
+    head : {"gaussian", "variance"}
+        A mean and a variance per target, or a variance only, the mean zero, bounded within
+        10^(+-3) of the targets' unit (AI-IMU's constraint noise; ridge fits log10 y^2).
     """
 
-    def __init__(self, model, window, n_in, n_out, training, seed=0, n_threads=1):
+    def __init__(self, model, window, n_in, n_out, training, seed=0, n_threads=1,
+                 head="gaussian"):  # fmt: skip
         self.model, self.window, self.n_in, self.n_out = model, window, n_in, n_out
-        self.training, self.seed, self.n_threads = training, seed, n_threads
+        self.training, self.seed, self.n_threads, self.head = training, seed, n_threads, head
+
+    @property
+    def _net_outputs(self):
+        return self.n_out * (2 if self.head == "gaussian" else 1)
 
     @property
     def n_params(self):
         if self.model == "ridge":
-            return (self.window * self.n_in + 1) * self.n_out + self.n_out  # and the variances
-        return count_parameters(self.model, self.window, self.n_in, 2 * self.n_out)
+            extra = self.n_out if self.head == "gaussian" else 0  # the residual variances
+            return (self.window * self.n_in + 1) * self.n_out + extra
+        return count_parameters(self.model, self.window, self.n_in, self._net_outputs)
 
     def fit(self, x, y):
         """Fit on x (M, W, C) and y (M, k), in sample order (the validation tail is the last
@@ -64,10 +78,11 @@ class GaussianRegressor:
 
         from .network import build_network, torch_threads, train_network
 
+        loss = "nll" if self.head == "gaussian" else "zero_mean_nll"
         with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
-            self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
-            return train_network(self.net_, x, y, seed=self.seed, loss="nll", **self.training)
+            self.net_ = build_network(self.model, self.window, self.n_in, self._net_outputs)
+            return train_network(self.net_, x, y, seed=self.seed, loss=loss, **self.training)
 
     def _fit_ridge(self, x, y):
         """Ridge on the flattened windows of the fit part; alpha the given one, or (None) the
@@ -78,6 +93,9 @@ class GaussianRegressor:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         n_val = max(1, int(round(self.training["val_fraction"] * len(x))))
         flat = x.reshape(len(x), -1)
+        if self.head == "variance":
+            # A linear model of log10 y^2, whose mean is log10 sigma^2 + LOG10_CHI2_1_MEAN.
+            y = np.log10(np.maximum(y**2, 1e-12))
         alphas = RIDGE_ALPHAS if self.training["alpha"] is None else (self.training["alpha"],)
         best = chosen = None
         for alpha in alphas:
@@ -103,11 +121,15 @@ class GaussianRegressor:
         """Means and variances (M, k) of the standardised targets at x (M, W, C)."""
         if self.model == "ridge":
             mean = self._ridge_mean(x.reshape(len(x), -1))
+            if self.head == "variance":
+                return np.zeros_like(mean), bounded_variance(mean - LOG10_CHI2_1_MEAN)
             return mean, np.broadcast_to(self.var_, mean.shape).copy()
         from .network import LOG_VAR_RANGE, predict_network, predict_single, torch_threads
 
         with torch_threads(self.n_threads):
             out = predict_single(self.net_, x) if len(x) == 1 else predict_network(self.net_, x)[0]
+        if self.head == "variance":
+            return np.zeros_like(out), bounded_variance(out)
         k = self.n_out
         return out[:, :k], np.exp(np.clip(out[:, k:], *LOG_VAR_RANGE))
 
@@ -129,10 +151,18 @@ class GaussianRegressor:
             return self
         from .network import build_network
 
-        self.net_ = build_network(self.model, self.window, self.n_in, 2 * self.n_out)
+        self.net_ = build_network(self.model, self.window, self.n_in, self._net_outputs)
         self.net_.load_state_dict(state)
         self.net_.eval()
         return self
+
+
+def bounded_variance(u):
+    """The variance, in units of the base, of a variance head's output u (log10 units):
+    10^(3 tanh(u / 3)), the bound of insbench.learned.network.bounded_log_var."""
+    from .network import VARIANCE_DECADES
+
+    return 10.0 ** (VARIANCE_DECADES * np.tanh(np.asarray(u) / VARIANCE_DECADES))
 
 
 class OutageLearner(Method):
@@ -147,8 +177,10 @@ class OutageLearner(Method):
 
     protocols = ("outage",)
     learns = True
+    role = "learned"
     model = None
     n_in = n_out = 0
+    head = "gaussian"  # or "variance": zero-mean targets in units of ``target_scale()``
     bf16_models = BF16_DEPTHS  # the regressors "auto" trains in bfloat16 where it is native
 
     def _check_training(
@@ -188,7 +220,7 @@ class OutageLearner(Method):
             training = {**training, "precision": self.training_precision}
         return GaussianRegressor(
             self.model, self.window, self.n_in, self.n_out, training, self.random_state,
-            self.n_threads,
+            self.n_threads, self.head,
         )  # fmt: skip
 
     @property
@@ -204,12 +236,21 @@ class OutageLearner(Method):
             raise InputError(f"{self.name}: a training run has no reference trajectory")
         wall0 = time.perf_counter()
         x, y = self.training_set(train)
-        set_s = time.perf_counter() - wall0
-        self.normaliser_ = Normaliser().fit(x, y)
+        self._fit_on(x, y, time.perf_counter() - wall0)
+        return self
+
+    def _fit_on(self, x, y, set_s=np.nan):
+        """Fit the normaliser and the regressor on the training windows x and targets y (the
+        training set took set_s s to build)."""
+        self.normaliser_ = Normaliser().fit(x, y, self.target_scale())
         self.regressor_ = self._regressor()
         record = self.regressor_.fit(self.normaliser_.inputs(x), self.normaliser_.targets(y))
         self.train_info_ = {**record, "training_set_s": set_s, "n_params": self.n_params}
-        return self
+
+    def target_scale(self):
+        """The variance head's unit per target (k,), from what fit has learned so far; None
+        for a Gaussian head (targets standardised)."""
+        return None
 
     def predict_targets(self, x):
         """Means and variances (M, k), in the targets' units, at raw windows x (M, W, C)."""

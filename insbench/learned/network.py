@@ -130,7 +130,24 @@ def gaussian_nll(out, y):
     return 0.5 * (log_var + (y - out[:, :k]) ** 2 * torch.exp(-log_var)).mean()
 
 
-LOSSES = {"mse": nn.functional.mse_loss, "nll": gaussian_nll}
+VARIANCE_DECADES = 3.0  # AI-IMU's bound: a learned variance within 10^(+-3) of its base
+
+
+def bounded_log_var(out):
+    """Natural log-variances, in units of the base variance, from a variance head's raw
+    outputs u: log10 var = 3 tanh(u / 3) (Brossard et al. 2020, sec. IV: beta = 3)."""
+    return np.log(10.0) * VARIANCE_DECADES * torch.tanh(out / VARIANCE_DECADES)
+
+
+def zero_mean_nll(out, y):
+    """Mean Gaussian negative log-likelihood, constant dropped, of zero-mean targets y
+    (batch, k) in units of their base sigma under a variance head's k raw outputs: a
+    pseudo-measurement's noise, whose mean the constraint fixes at zero (AI-IMU)."""
+    log_var = bounded_log_var(out)
+    return 0.5 * (log_var + y**2 * torch.exp(-log_var)).mean()
+
+
+LOSSES = {"mse": nn.functional.mse_loss, "nll": gaussian_nll, "zero_mean_nll": zero_mean_nll}
 
 
 def _mean_loss(net, x, y, loss, precision="float32"):
@@ -212,9 +229,9 @@ def train_network(
         Share of the samples, taken from the end, used for validation (at least one).
     seed : int
         Seed of the shuffling.
-    loss : {"mse", "nll"}
-        Mean squared error (the paper's) or the Gaussian negative log-likelihood of a mean
-        and log-variance head (``gaussian_nll``).
+    loss : {"mse", "nll", "zero_mean_nll"}
+        Mean squared error (the paper's), the Gaussian negative log-likelihood of a mean
+        and log-variance head (``gaussian_nll``), or of a variance head (``zero_mean_nll``).
     precision : {"float32", "bfloat16"}
         Precision of the forward passes, training and validation (insbench.learned.precision);
         the weights, the optimiser and the loss stay float32.

@@ -29,7 +29,7 @@ filter runs, so the methods load and instantiate without them.
 
 import numpy as np
 
-from insbench.baselines.ekf import Ekf, body_velocity
+from insbench.baselines.ekf import Aid, Ekf, body_velocity
 
 from ..protocol.api import in_outage
 from ..validation import require_choice, require_count, require_positive
@@ -90,6 +90,16 @@ def block_features(imu, ends, quat_nb, window, block, gravity):
     )  # fmt: skip
 
 
+def set_windows(method, window, block_s, stride_s):
+    """Check and set a method's IMU windows: ``window`` blocks of ``block_s`` s, training
+    windows every ``stride_s`` s; every regressor sees the same windows, so at least the deep
+    net's shortest."""
+    minimum = ARCHITECTURES["deep"].min_window
+    method.window = require_count("window", window, minimum, "the deep net's four pools")
+    method.block_s = require_positive("block_s", block_s)
+    method.stride_s = require_positive("stride_s", stride_s)
+
+
 class VelocityEkf(OutageLearner, Ekf):
     """The ``ekf`` with a learned body velocity as a pseudo-measurement; subclasses fix the
     regressor (``model``: a Table 2 depth or ridge).
@@ -104,8 +114,9 @@ class VelocityEkf(OutageLearner, Ekf):
         Spacing of the training windows, s (3.0).
     aid_rate_hz : float
         Rate of the pseudo-measurement, Hz (1.0).
-    aid : {"outage", "always"}
-        Feed it inside outages only, or through the whole run.
+    aid : {"outage", "always"} or None
+        Feed it inside outages only, or through the whole run; None: the method's own
+        (``default_aid``: "outage", "always" for the ``-always`` ablation).
     min_sigma_mps : float
         Floor of the pseudo-measurement's sigma per axis, m/s (0.05): the velocity accuracy of
         a survey-grade reference system, which real training targets carry. The simulated
@@ -126,8 +137,10 @@ class VelocityEkf(OutageLearner, Ekf):
     """
 
     n_in, n_out = N_CHANNELS, 3
+    measured_rows = (0, 1, 2)  # the body velocity's axes the filter takes: x forward, y, z
+    default_aid = "outage"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
                  min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
                  learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
                  n_threads=1):  # fmt: skip
@@ -140,12 +153,9 @@ class VelocityEkf(OutageLearner, Ekf):
                              precision)  # fmt: skip
 
     def _set_window(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps):
-        minimum = ARCHITECTURES["deep"].min_window  # every regressor sees the same windows
-        self.window = require_count("window", window, minimum, "the deep net's four pools")
-        self.block_s = require_positive("block_s", block_s)
-        self.stride_s = require_positive("stride_s", stride_s)
+        set_windows(self, window, block_s, stride_s)
         self.aid_rate_hz = require_positive("aid_rate_hz", aid_rate_hz)
-        self.aid = require_choice("aid", aid, AID)
+        self.aid = require_choice("aid", self.default_aid if aid is None else aid, AID)
         self.min_sigma_mps = require_positive("min_sigma_mps", min_sigma_mps)
 
     def _samples(self, rate_hz, seconds):
@@ -165,7 +175,7 @@ class VelocityEkf(OutageLearner, Ekf):
             # reading leaves out the outages) a window that spans one is not used.
             ref = ep.reference_traj
             dt = 1.0 / ep.imu.rate_hz
-            at_end, at_start = (_index(ref.t, ep.imu.t[ends - 1] - k * dt) for k in (0, span))
+            at_end, at_start = (ref.indices(ep.imu.t[ends - 1] - k * dt) for k in (0, span))
             whole = (at_end >= 0) & (at_start >= 0) & (at_end - at_start == span)
             ends, at_end = ends[whole], at_end[whole]
             quat = ref.quat_nb[at_end]
@@ -181,26 +191,27 @@ class VelocityEkf(OutageLearner, Ekf):
             est = super().predict(test)
         return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
 
-    def _constraint_samples(self, episode, last):
+    def _aids(self, episode, last):
+        return (self.velocity_aid(episode, last),)
+
+    def velocity_aid(self, episode, last):
+        """The learned body velocity's rows ``measured_rows`` as an Aid, once every
+        1 / aid_rate_hz s from the first whole window (inside outages unless aid = "always")."""
         step = self._samples(episode.imu.rate_hz, 1.0 / self.aid_rate_hz)
-        first = self.window * self._samples(episode.imu.rate_hz, self.block_s)
-        n = np.arange(max(step, first), last + 1, step)
-        if self.aid == "always":
-            return n
-        return n[in_outage(episode.imu.t[n - 1], episode.outages)]
-
-    def _constraint(self, episode, n_k, vel, quat, n):
         block = self._samples(episode.imu.rate_hz, self.block_s)
-        x = block_features(episode.imu, [n_k], quat[None], self.window, block, _gravity(episode))
-        v_b, var = self.predict_targets(x)
-        predicted, h = body_velocity(vel, quat, n)
-        return predicted - v_b[0], np.diag(np.maximum(var[0], self.min_sigma_mps**2)), h
+        n = np.arange(max(step, self.window * block), last + 1, step)
+        if self.aid != "always":
+            n = n[in_outage(episode.imu.t[n - 1], episode.outages)]
+        rows, gravity = list(self.measured_rows), _gravity(episode)
 
+        def measure(n_k, vel, quat, n_states):
+            x = block_features(episode.imu, [n_k], quat[None], self.window, block, gravity)
+            v_b, var = self.predict_targets(x)
+            predicted, h = body_velocity(vel, quat, n_states)
+            r = np.diag(np.maximum(var[0], self.min_sigma_mps**2)[rows])
+            return (predicted - v_b[0])[rows], r, h[rows]
 
-def _index(t, times):
-    """Index of each of times (M,) in the sorted sample times t (N,), -1 where it is none."""
-    k = np.minimum(np.searchsorted(t, times - 1e-9), len(t) - 1)
-    return np.where(np.abs(t[k] - times) < 1e-6, k, -1)
+        return Aid(n, measure)
 
 
 def _gravity(episode):
@@ -218,7 +229,7 @@ class RidgeEkf(VelocityEkf):
     name = "ridge-ekf"
     model = "ridge"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid="outage",
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
                  min_sigma_mps=0.05, alpha=None, val_fraction=0.2, random_state=0,
                  n_threads=1):  # fmt: skip
         Ekf.__init__(self)
@@ -247,3 +258,65 @@ class ConvNetDeepEkf(VelocityEkf):
 
     name = "convnet-deep-ekf"
     model = "deep"
+
+
+class ConvNetShallowEkfYz(ConvNetShallowEkf):
+    """``convnet-shallow-ekf-yz`` (ablation): ``convnet-shallow-ekf`` measuring the lateral
+    and vertical rows of its learned body velocity only, not the forward speed: a constraint
+    whose sigma is learned, against the hybrid that also learns the speed."""
+
+    name = "convnet-shallow-ekf-yz"
+    role = "ablation"
+    measured_rows = (1, 2)
+
+
+class ConvNetShallowEkfAlways(ConvNetShallowEkf):
+    """``convnet-shallow-ekf-always`` (ablation): ``convnet-shallow-ekf`` with its learned
+    velocity fed through the whole run, aided spans too (``aid = "always"``), not only inside
+    outages."""
+
+    name = "convnet-shallow-ekf-always"
+    role = "ablation"
+    default_aid = "always"
+
+
+class ConvNetShallowRonin(ConvNetShallowEkf):
+    """``convnet-shallow-ronin`` (ablation): RoNIN's reading (Herath et al. 2020), the
+    learned body velocity integrated without a filter. Inside each outage the position is the
+    aided ``ekf``'s at its start plus the integral (trapezoidal, every ``step_s``) of
+    C_nb v^b, v^b ``convnet-shallow-ekf``'s regressor, the attitude the coasting ``ekf``'s (the
+    role of the device orientation in RoNIN). Its model is trained as the hybrid's."""
+
+    name = "convnet-shallow-ronin"
+    role = "ablation"
+    step_s = 0.1
+
+    def predict(self, test):
+        """Positions at test.t (outage epochs) by integrating the learned velocity."""
+        from ..nav import lla_to_enu, rotate_array
+        from ..protocol.api import Estimate, check_fitted
+        from .network import torch_threads
+
+        check_fitted(self, "normaliser_")
+        imu, dt = test.imu, 1.0 / test.imu.rate_hz
+        block = self._samples(imu.rate_hz, self.block_s)
+        step = self._samples(imu.rate_hz, self.step_s)
+        rows, first = [], [0]
+        for start, end in test.outages:
+            n0 = int(round((start - imu.t[0]) / dt)) + 1  # samples up to the start
+            n1 = int(round((end - imu.t[0]) / dt)) + 1
+            rows.append(np.unique(np.r_[np.arange(n0, n1, step), n1]))
+            first.append(first[-1] + len(rows[-1]))
+        n = np.concatenate(rows)
+        out = Ekf().run_filter(test, imu.t[n - 1])
+        with torch_threads(self.n_threads):
+            x = block_features(imu, n, out.quat_nb, self.window, block, _gravity(test))
+            v_b, _ = self.predict_targets(x)
+        v_n = rotate_array(out.quat_nb, v_b)
+        enu = lla_to_enu(out.lla, test.origin_lla)
+        t_rows, track = imu.t[n - 1], np.empty_like(enu)
+        for a, b in zip(first[:-1], first[1:], strict=True):
+            steps = 0.5 * (v_n[a + 1 : b] + v_n[a : b - 1]) * np.diff(t_rows[a:b])[:, None]
+            track[a:b] = enu[a] + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+        at = np.searchsorted(t_rows, test.t - 1e-9)
+        return Estimate(enu=track[at], info=dict(self.train_info_))

@@ -82,6 +82,13 @@ class NavSolution:
             raise ValueError("at: requested times are not sample times of this solution")
         return self.select(idx)
 
+    def indices(self, t):
+        """Index of each of the times t (M,) among this solution's sample times, -1 where it
+        has none (a reference with gaps)."""
+        t = np.asarray(t, dtype=float)
+        k = np.minimum(np.searchsorted(self.t, t - 1e-9), len(self.t) - 1)
+        return np.where(np.abs(self.t[k] - t) < 1e-6, k, -1)
+
     def select(self, index):
         """A NavSolution of the epochs at index (integer array, slice or mask)."""
         return NavSolution(

@@ -8,14 +8,18 @@ run, and ``below_floor_p``, the one-sided paired test over seeds that flags a me
 the floor: a fact to read (the method uses a motion prior or information beyond the IMU), not
 an accusation. The medians of the position NEES and of its share in the 95 % band score the
 consistency of the methods that return a covariance.
-Leaky (interleaved-split) rows and reference rows are reported but never ranked.
+Leaky (interleaved-split) rows, reference rows and diagnostic rows are reported but never
+ranked. Every row carries its method's role (classical, learned, ablation, diagnostic,
+reference).
 
 Outage protocol: outages.csv has one row per (scenario, seed, method, outage), and the
 leaderboard one row per (scenario group, outage length, method), ranked per outage length by
 the median horizontal error at the outage end. Its interval is a cluster bootstrap over seeds
 (a seed's outages share its IMU unit and the filter's state, so they are not independent);
 the paired tests against ``ekf`` and the oracle compare per-seed means of the outage-by-outage
-differences (Wilcoxon signed-rank); the win rate counts outages.
+differences (Wilcoxon signed-rank); the win rate counts outages. A learned or ablation row
+is also held against its bar, the strongest classical filter of its cell (CLASSICAL_BARS:
+on the road usually ``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``), with the same statistics.
 """
 
 import zlib
@@ -47,9 +51,31 @@ FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
 PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
 CONSTRAINED_METHOD = "ekf-nhc"  # the motion-constrained bar of ground vehicles
+# The classical filters a learned or ablation row is held against: its bar is the strongest
+# of them in its cell (scenario group and outage length), whichever that is.
+CLASSICAL_BARS = ("ekf", "ekf-sf", "ekf-nhc", "ekf-nhc-fixed")
+ROLES = ("classical", "learned", "ablation", "diagnostic", "reference")  # the report's order
 OUTAGE_RANK_METRIC = "end_h"
 # Statuses that unrank a method; "skipped" does not.
 FAILED = ("failed", "timeout", "missing", "stale")
+
+
+def method_role(name):
+    """A method's role (ROLES; insbench.protocol.api.Method.role), "unknown" for a method that
+    is no longer installed."""
+    from ..protocol.registry import method_class
+
+    try:
+        return method_class(name).role
+    except Exception:
+        return "unknown"
+
+
+def _with_roles(runs):
+    """runs with its ``role`` column (a table made by hand may lack it)."""
+    if "role" in runs:
+        return runs
+    return runs.assign(role=[method_role(m) for m in runs.method])
 
 
 def _group_columns(spec):
@@ -85,6 +111,7 @@ def collect_runs(out_dir, specs):
                 "method": method,
                 "status": res["status"],
                 "reference": bool(res.get("reference", False)),
+                "role": method_role(method),
                 "n_params": res.get("n_params", 0),
                 "precision": res.get("training_precision") or "",
             }
@@ -172,7 +199,7 @@ def precisions(rows):
 
 def leaderboard(runs):
     """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups."""
-    rows = []
+    runs, rows = _with_roles(runs), []
     for group_key, group in runs.groupby(GROUP, sort=True, dropna=False):
         ok = group[group.status == "ok"]
         for method, all_rows in group.groupby("method", sort=False):
@@ -185,6 +212,7 @@ def leaderboard(runs):
                 n_skipped=int((all_rows.status == "skipped").sum()),
             )
             row["reference"] = bool(all_rows.reference.any())
+            row["role"] = all_rows.role.iloc[0]
             r3 = mrows.rmse_3d.to_numpy()
             if len(r3):
                 # One generator per row, so a row's interval does not depend on the others.
@@ -223,6 +251,7 @@ def leaderboard(runs):
     rankable = (
         ~board.leaky.astype(bool)
         & ~board.reference
+        & (board.role != "diagnostic")
         & (board.n_failed == 0)
         & board.rmse_3d_median.notna()
     )
@@ -279,7 +308,7 @@ def outage_leaderboard(runs, outages, lengths):
         improvement of the median over ``ekf`` (the honest bar) and over pure INS
         (``raw-ins``, the literature's), the causality audit; ranked per outage length.
     """
-    rows = []
+    runs, rows = _with_roles(runs), []
     metric = OUTAGE_RANK_METRIC
     for group_key, group in runs[runs.protocol == "outage"].groupby(GROUP, sort=True):
         sid = group_key[0]
@@ -291,6 +320,7 @@ def outage_leaderboard(runs, outages, lengths):
             def series(name, col=metric, table=by_outage):
                 return table[table.method == name][col]
 
+            bar = _strongest_bar(group, series)
             for method, all_rows in group.groupby("method", sort=False):
                 mine = series(method)
                 row = dict(zip(GROUP, group_key, strict=True))
@@ -299,7 +329,8 @@ def outage_leaderboard(runs, outages, lengths):
                     n_failed=int(all_rows.status.isin(FAILED).sum()),
                     n_skipped=int((all_rows.status == "skipped").sum()),
                     n_noncausal=int((all_rows.causal_change_m > CAUSAL_TOLERANCE_M).sum()),
-                    reference=bool(all_rows.reference.any()), n_outages=len(mine),
+                    reference=bool(all_rows.reference.any()), role=all_rows.role.iloc[0],
+                    n_outages=len(mine),
                     skip_reason=next(iter(all_rows.error[all_rows.status == "skipped"]), ""),
                 )  # fmt: skip
                 row.update({f"{m}_median": series(method, m).median() for m in OUTAGE_METRICS})
@@ -333,6 +364,7 @@ def outage_leaderboard(runs, outages, lengths):
                     below_floor=n_below,
                     floor_pairs=n_floor,
                     below_floor_p=p_floor,
+                    **_versus_bar(mine, bar, series, all_rows.role.iloc[0]),
                     causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
                     train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
@@ -346,6 +378,7 @@ def outage_leaderboard(runs, outages, lengths):
     rankable = (
         ~board.leaky.astype(bool)
         & ~board.reference
+        & (board.role != "diagnostic")
         & (board.n_failed == 0)
         & (board.n_noncausal == 0)
         & board[f"{metric}_median"].notna()
@@ -360,6 +393,27 @@ def outage_leaderboard(runs, outages, lengths):
     return board.sort_values(
         ["scenario_id", "outage_s", "rank", f"{metric}_median"], na_position="last"
     ).reset_index(drop=True)
+
+
+def _strongest_bar(group, series):
+    """The classical filter of CLASSICAL_BARS with the least median of the rank metric in a
+    cell (every run finished), or None where the cell has none."""
+    done = {m for m, rows in group.groupby("method") if not rows.status.isin(FAILED).any()}
+    medians = {m: series(m).median() for m in CLASSICAL_BARS if m in done and len(series(m))}
+    return min(medians, key=medians.get) if medians else None
+
+
+def _versus_bar(mine, bar, series, role):
+    """A learned or ablation row against its cell's bar: the bar's name, the improvement of
+    the median over it, the win rate over outages and the Wilcoxon p-value of the per-seed
+    means; empty for the other rows."""
+    if role not in ("learned", "ablation") or bar is None or not len(mine):
+        return {"bar": "", "improvement_vs_bar_pct": np.nan, "win_rate_vs_bar": np.nan,
+                "p_value_vs_bar": np.nan}  # fmt: skip
+    other = series(bar)
+    return {"bar": bar, "improvement_vs_bar_pct": _improvement(mine, other),
+            "win_rate_vs_bar": _paired(mine, other)[0],
+            "p_value_vs_bar": _paired(_seed_means(mine), _seed_means(other))[1]}  # fmt: skip
 
 
 def _write_csv(df, path):
@@ -400,7 +454,7 @@ def format_board(board):
                          f"{first.duration_s:g} s{tag}")  # fmt: skip
             metric = "end_h" if outage else "rmse_3d"
             bar = "vs ekf %" if outage else "vs raw %"
-            lines.append(f"  {'rank':>4}  {'method':<22}{metric + ' median [95% CI] (m)':>38}"
+            lines.append(f"  {'rank':>4}  {'method':<27}{metric + ' median [95% CI] (m)':>38}"
                          f"{bar:>10}{'win vs ekf':>11}  flags")  # fmt: skip
             for _, r in block.iterrows():
                 lines.append(_board_line(r, metric, "improvement_vs_ekf_pct" if outage
@@ -426,7 +480,7 @@ def _board_line(r, metric, improvement):
     med, lo, hi = (r[f"{metric}_median"], r[f"{metric}_ci95_lo"], r[f"{metric}_ci95_hi"])
     ci = f"{med:.4g} [{lo:.4g}, {hi:.4g}]"
     win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
-    return (f"  {rank:>4}  {r.method:<22}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
+    return (f"  {rank:>4}  {r.method:<27}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
             f"{', '.join(flags)}")  # fmt: skip
 
 

@@ -26,7 +26,7 @@ from ..learned.architectures import ARCHITECTURES
 from ..protocol.metrics import rmse_3d
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
-from .leaderboard import below_floor_flag, scenario_tag
+from .leaderboard import ROLES, below_floor_flag, scenario_tag
 from .style import REFERENCE_COLOR, at_scored, drawing_order, drawn_estimates, method_style
 
 CONVNETS = tuple(f"convnet-{depth}" for depth in ARCHITECTURES)
@@ -405,6 +405,8 @@ def _flags(r):
         flags.append("reference (not ranked)")
     if r.leaky:
         flags.append("leaky (not ranked)")
+    if getattr(r, "role", "") == "diagnostic":
+        flags.append("diagnostic (not ranked)")
     if below_floor_flag(r):
         where = (f"at {int(r.below_floor)} of {int(r.floor_pairs)} outage ends" if outage
                  else f"in {int(r.below_floor)} of {int(r.n_runs)} runs")  # fmt: skip
@@ -591,17 +593,24 @@ def _scenario_section(out_dir, sid, group, runs):
 
 
 def outage_table(group):
-    """The markdown leaderboard of one outage length (rows as in leaderboard.csv)."""
-    header = ["rank", "method", "end horizontal median [95 % CI] (m)", "max horiz. (m)",
-              "RMS horiz. (m)", "end 3-D (m)", "drift % of distance", "vs ekf %",
-              "vs ekf-nhc %", "vs pure INS %", "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES",
-              "outages", "training (s)", "flags"]  # fmt: skip
+    """The markdown leaderboard of one outage length (rows as in leaderboard.csv), grouped
+    by role (classical, learned, ablation, diagnostic, reference), ranked inside each; a
+    learned or ablation row beside the strongest classical filter of its cell."""
+    header = ["role", "rank", "method", "end horizontal median [95 % CI] (m)",
+              "max horiz. (m)", "RMS horiz. (m)", "end 3-D (m)", "drift % of distance",
+              "vs ekf %", "vs ekf-nhc %", "vs pure INS %", "bar", "vs bar %", "p vs bar",
+              "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES", "outages", "training (s)",
+              "flags"]  # fmt: skip
+    order = {role: k for k, role in enumerate(ROLES)}
+    group = group.assign(_order=group.role.map(order).fillna(len(order)))
+    group = group.sort_values(["_order", "rank", "end_h_median"], na_position="last")
     rows = []
     for r in group.itertuples():
         if r.n_skipped == r.n_runs:
-            rows.append(["", f"`{r.method}`", *["-"] * 14, f"skipped: {r.skip_reason}"])
+            rows.append([r.role, "", f"`{r.method}`", *["-"] * 17, f"skipped: {r.skip_reason}"])
             continue
         rows.append([
+            r.role,
             _fmt(r.rank, ".0f"),
             f"`{r.method}`",
             f"{_fmt_m(r.end_h_median)} [{_fmt_m(r.end_h_ci95_lo)}, {_fmt_m(r.end_h_ci95_hi)}]",
@@ -612,6 +621,9 @@ def outage_table(group):
             _fmt(r.improvement_vs_ekf_pct, ".0f"),
             _fmt(r.improvement_vs_ekf_nhc_pct, ".0f"),
             _fmt(r.improvement_vs_raw_pct, ".0f"),
+            f"`{r.bar}`" if isinstance(r.bar, str) and r.bar else "-",
+            _fmt(r.improvement_vs_bar_pct, ".0f"),
+            _fmt(r.p_value_vs_bar, ".2g"),
             _fmt(r.win_rate_vs_ekf, ".2f"),
             _fmt(r.p_value_vs_ekf, ".2g"),
             _fmt(r.p_value_vs_ekf_nhc, ".2g"),
@@ -752,8 +764,12 @@ outages share one IMU unit and one filter, so they are not independent); `win vs
 outages, `p vs ekf` compares per-seed means (Wilcoxon signed-rank). `vs ekf %` and
 `vs pure INS %` are the median's improvement over EKF coasting (the honest bar) and over
 `raw-ins`, the INS re-initialised from the aided state and mechanized without sensor-error
-correction (the literature's bar). Rank is by the median end error. Every honest method is
-audited for causality on the first outage of each run (its estimates there may not change
+correction (the literature's bar). Each learned and ablation row is also held against `bar`,
+the strongest classical filter of its cell (`ekf`, `ekf-sf`, the tuned `ekf-nhc` or the
+hand-set `ekf-nhc-fixed`, whichever has the least median there): `vs bar %` and `p vs bar`.
+Rows are grouped by role: classical, learned, ablation (a learned row with one part removed or
+changed), diagnostic (a test of the simulation, not ranked), reference. Rank is by the median
+end error. Every honest method is audited for causality on the first outage of each run (its estimates there may not change
 when the fixes after the outage start and the IMU after its end are withheld); a method that
 fails the audit is flagged and not ranked."""
 

@@ -167,6 +167,10 @@ class Method:
 
     name = "method"
     reference = False  # a privileged reference row (oracle): reported, never ranked
+    # What the row is in the report: "classical" (a filter or a fixed rule), "learned",
+    # "ablation" (a learned row with one part removed or changed, to say where a gain comes
+    # from), "diagnostic" (a row that tests the simulation, never ranked) or "reference".
+    role = "classical"
     protocols = ("paper", "outage")  # the protocols it has a reading for
     learns = False  # True if fit learns from the training data (the harness then builds it)
     # The precision fit trains in, "float32" or "bfloat16", for a method whose numbers depend

@@ -43,16 +43,18 @@ def _params(name, protocol):
 def _stand_ins(name, protocol):
     """(protocol, method) pairs whose warm-up sets up what ``name`` needs there: the method
     itself, or for a learned one the cheapest method that shares its libraries and kernels
-    (torch's training step, the learned-velocity filter, the coasting filter), since what
-    costs is a library's first use, not each method's."""
-    if name.startswith("convnet") or name.endswith(("-ekf", "-coast")):
-        pairs = {("paper", "convnet-shallow")} if name.startswith("convnet") else set()
-        if name.endswith("-ekf"):
-            pairs.add(("outage", "ridge-ekf"))
-        if name.endswith("-coast"):
-            pairs.add(("outage", "ekf"))
-        return pairs
-    return {(protocol, name)}
+    (torch's training step; the coasting, the constrained or the learned-velocity filter),
+    since what costs is a library's first use, not each method's."""
+    if not name.startswith(("convnet", "ridge-")):
+        return {(protocol, name)}
+    pairs = {("paper", "convnet-shallow")} if name.startswith("convnet") else set()
+    if name.endswith("-coast"):
+        pairs.add(("outage", "ekf"))
+    elif name.endswith("-nhc"):
+        pairs.add(("outage", "ekf-nhc"))
+    elif protocol == "outage":
+        pairs.add(("outage", "ridge-ekf"))
+    return pairs
 
 
 def _warm():

@@ -1,0 +1,200 @@
+"""convnet-{shallow,medium,deep}-nhc and ridge-nhc: AI-IMU's learned constraint covariance on
+the tuned ``ekf-nhc``; and convnet-shallow-speed-nhc, the ablation that gives ``ekf-nhc`` the
+hybrid's learned forward speed.
+
+AI-IMU dead reckoning (Brossard, Barrau, Bonnabel 2020): a small network reads the IMU and
+outputs the covariance of the non-holonomic pseudo-measurements of the vehicle's filter, so
+the constraint is tight on a straight road and loose in a turn, with slip, or over a bump.
+Here the filter is ``ekf-nhc`` (its boresight states and ZUPT tuned on the same training
+runs), and a regressor (a Table 2 depth or ridge) reads the IMU window of the ``-ekf`` rows'
+features, without gravity removed (the covariance is a function of the IMU alone, as in AI-IMU,
+so it is computed for the whole run in one batched pass before the filter runs), and outputs
+the variance of the lateral and of the vertical constraint: the tuned sigma's square times
+10^(3 tanh(u / 3)) (AI-IMU's bound, beta = 3). It is trained on the cross-training runs by the
+Gaussian negative log-likelihood of the reference's lateral and vertical rear-axle velocity
+(after each run's boresight, which the filter estimates) with the mean fixed at zero. AI-IMU
+trains end to end through its filter; this is the cheaper reading of the same output, and the
+filter inflates it by the residual's correlation as ``ekf-nhc`` does its constant sigma.
+
+The navigation kernels (numba) and torch are imported where the windows are built and the
+filter runs, so the methods load and instantiate without them.
+"""
+
+import numpy as np
+
+from insbench.baselines.ekf_nhc import (
+    EkfNhc,
+    boresight,
+    reference_residuals,
+    without_boresight,
+)
+
+from ..validation import require_positive
+from .gaussian import OutageLearner
+from .velocity_ekf import N_CHANNELS, VelocityEkf, block_features, set_windows
+
+
+class NhcLearner(OutageLearner, EkfNhc):
+    """A learned part on the tuned ``ekf-nhc``: fit tunes the constraint on the training runs,
+    then trains the regressor on them; the stored model holds both."""
+
+    def fit(self, train):
+        EkfNhc.fit(self, train)
+        return OutageLearner.fit(self, train)
+
+    def model_state(self):
+        return {**OutageLearner.model_state(self), **EkfNhc.model_state(self)}
+
+    def load_model_state(self, state):
+        EkfNhc.load_model_state(self, state)
+        return OutageLearner.load_model_state(self, state)
+
+    def predict(self, test):
+        """The filter; info adds the tuned settings and the training record."""
+        from .network import torch_threads
+
+        with torch_threads(self.n_threads):
+            est = EkfNhc.predict(self, test)
+        return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
+
+
+class ConstraintCovariance(NhcLearner):
+    """``ekf-nhc`` with the constraint's variance learned from the IMU; subclasses fix the
+    regressor (``model``: a Table 2 depth or ridge).
+
+    Parameters
+    ----------
+    window, block_s, stride_s : int, float, float
+        The ``-ekf`` rows' windows: 32 blocks of 0.05 s, training windows every 3 s.
+    cov_step_s : float
+        The learned variance is evaluated every cov_step_s s and held until the next (0.5).
+    nhc_rate_hz, zupt_window_s, min_sigma_mps : float
+        ``ekf-nhc``'s (its tuning gives the base sigma).
+    max_epochs, patience, batch_size, learning_rate, val_fraction, precision : see
+        insbench.learned.velocity_ekf.VelocityEkf.
+    random_state, n_threads : int
+    """
+
+    n_in, n_out = N_CHANNELS, 2
+    head = "variance"
+
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, cov_step_s=0.5,
+                 nhc_rate_hz=2.0, zupt_window_s=0.5, min_sigma_mps=0.05, max_epochs=10,
+                 patience=3, batch_size=64, learning_rate=1e-3, val_fraction=0.2,
+                 precision="auto", random_state=0, n_threads=1):  # fmt: skip
+        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
+                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+        set_windows(self, window, block_s, stride_s)
+        self.cov_step_s = require_positive("cov_step_s", cov_step_s)
+        self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
+        self.learning_rate, self.val_fraction = learning_rate, val_fraction
+        self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
+        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
+                             precision)  # fmt: skip
+
+    def _block(self, rate_hz):
+        return max(1, int(round(self.block_s * rate_hz)))
+
+    def _windows(self, imu, ends):
+        # The IMU as it is (no attitude, no gravity removed): the covariance is the IMU's.
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(ends), 1))
+        return block_features(imu, ends, quat, self.window, self._block(imu.rate_hz), 0.0)
+
+    def training_set(self, train):
+        """IMU windows every stride_s of each training run and the reference's lateral and
+        vertical axle velocity (M, 2) m/s at each window's end, after the run's boresight."""
+        xs, ys = [], []
+        for ep in train:
+            rate = ep.imu.rate_hz
+            span = self.window * self._block(rate)
+            step = max(1, int(round(self.stride_s * rate)))
+            ends, v_v, speed = reference_residuals(ep, np.arange(span, len(ep.imu) + 1, step))
+            xs.append(self._windows(ep.imu, ends))
+            ys.append(without_boresight(v_v, boresight(v_v, speed)))
+        return np.concatenate(xs), np.concatenate(ys)
+
+    def target_scale(self):
+        return np.array([self.constraint_["sigma_lat_mps"], self.constraint_["sigma_up_mps"]])
+
+    def constraint_variance(self, episode, samples):
+        """The learned variance (M, 2) at each constraint update: the latest evaluation, every
+        cov_step_s from the first whole window, at or before it (the tuned one before)."""
+        variance = super().constraint_variance(episode, samples)
+        imu = episode.imu
+        step = max(1, int(round(self.cov_step_s * imu.rate_hz)))
+        first = self.window * self._block(imu.rate_hz)
+        at = np.arange(first, len(imu) + 1, step)
+        at = at[at <= samples.max()] if len(samples) else at[:0]
+        if not len(at):
+            return variance
+        _, learned = self.predict_targets(self._windows(imu, at))
+        latest = np.searchsorted(at, samples, side="right") - 1
+        ok = latest >= 0
+        variance[ok] = learned[latest[ok]]
+        return variance
+
+
+class RidgeNhc(ConstraintCovariance):
+    """``ridge-nhc``: the linear control, ridge on the flattened window predicting log10 of
+    the squared residual; alpha given, or chosen on the validation tail when None."""
+
+    name = "ridge-nhc"
+    model = "ridge"
+
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, cov_step_s=0.5,
+                 nhc_rate_hz=2.0, zupt_window_s=0.5, min_sigma_mps=0.05, alpha=None,
+                 val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
+        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
+                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+        set_windows(self, window, block_s, stride_s)
+        self.cov_step_s = require_positive("cov_step_s", cov_step_s)
+        self.alpha, self.val_fraction = alpha, val_fraction
+        self.random_state, self.n_threads = random_state, n_threads
+        self._check_training(None, None, None, None, val_fraction, alpha)
+
+
+class ConvNetShallowNhc(ConstraintCovariance):
+    """``convnet-shallow-nhc``: Table 2's superficial depth learns the constraint's variance."""
+
+    name = "convnet-shallow-nhc"
+    model = "shallow"
+
+
+class ConvNetMediumNhc(ConstraintCovariance):
+    """``convnet-medium-nhc``: Table 2's medium depth learns the constraint's variance."""
+
+    name = "convnet-medium-nhc"
+    model = "medium"
+
+
+class ConvNetDeepNhc(ConstraintCovariance):
+    """``convnet-deep-nhc``: Table 2's deep net learns the constraint's variance."""
+
+    name = "convnet-deep-nhc"
+    model = "deep"
+
+
+class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
+    """``convnet-shallow-speed-nhc`` (ablation): the tuned ``ekf-nhc`` plus the forward row
+    only of ``convnet-shallow-ekf``'s learned body velocity, inside outages. Beside the hybrid
+    (all three rows, no constraint) and ``convnet-shallow-ekf-yz`` (its lateral and vertical
+    rows only) it says how much of the hybrid's gain is the learned speed and how much the
+    constraint its other rows learn."""
+
+    name = "convnet-shallow-speed-nhc"
+    role = "ablation"
+    model = "shallow"
+    measured_rows = (0,)
+
+    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
+                 min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
+                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
+                 n_threads=1, nhc_rate_hz=2.0, zupt_window_s=0.5):  # fmt: skip
+        VelocityEkf.__init__(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps,
+                             max_epochs, patience, batch_size, learning_rate, val_fraction,
+                             precision, random_state, n_threads)  # fmt: skip
+        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
+                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+
+    def _aids(self, episode, last):
+        return (*EkfNhc._aids(self, episode, last), self.velocity_aid(episode, last))
