@@ -769,9 +769,9 @@ the strongest classical filter of its cell (`ekf`, `ekf-sf`, the tuned `ekf-nhc`
 hand-set `ekf-nhc-fixed`, whichever has the least median there): `vs bar %` and `p vs bar`.
 Rows are grouped by role: classical, learned, ablation (a learned row with one part removed or
 changed), diagnostic (a test of the simulation, not ranked), reference. Rank is by the median
-end error. Every honest method is audited for causality on the first outage of each run (its estimates there may not change
-when the fixes after the outage start and the IMU after its end are withheld); a method that
-fails the audit is flagged and not ranked."""
+end error. Every honest method is audited for causality on the first outage of each run (its
+estimates there may not change when the fixes after the outage start and the IMU after its end
+are withheld); a method that fails the audit is flagged and not ranked."""
 
 
 def _failures(runs):
