@@ -40,7 +40,7 @@ def test_predict_reads_no_truth_and_no_reference(module):
         assert "privileged" not in names, fn.name
         if "reference_traj" in names:
             assert fn.name in TRAINING, fn.name
-        if fn.name in ("predict", "_constraint", "_constraint_samples", "predict_targets"):
+        if fn.name in ("predict", "_aids", "velocity_aid", "measure", "predict_targets"):
             assert not names & {*TRAINING, "reference_traj"}, fn.name
 
 

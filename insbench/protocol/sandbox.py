@@ -245,13 +245,15 @@ MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file
 
 
 def jsonable(info):
-    """A method's info dict as JSON values: scalars, and lists and arrays of numbers (loss
-    curves, final sensor-error estimates and their sigmas) as nested lists. An entry that is
-    neither, or larger than MAX_INFO_VALUES numbers, is left out and named under
-    ``info_dropped``, so nothing vanishes silently."""
+    """A method's info dict as JSON values: scalars, lists and arrays of numbers (loss
+    curves, final sensor-error estimates and their sigmas) as nested lists, and dicts of those
+    (a filter's tuned settings). An entry that is none of them, or larger than MAX_INFO_VALUES
+    numbers, is left out and named under ``info_dropped``, so nothing vanishes silently."""
     out, dropped = {}, []
     for k, v in info.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
+        if isinstance(v, dict):
+            out[k] = jsonable(v)
+        elif isinstance(v, (bool, int, float, str)) or v is None:
             out[k] = v
         elif isinstance(v, np.generic):
             out[k] = v.item()

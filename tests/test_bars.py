@@ -1,0 +1,247 @@
+"""Fair bars and the field's strongest learned rows: ekf-nhc tuned on the training runs only,
+AI-IMU's learned constraint covariance (bounded, loose in turns), the ablations (each its
+parent with one named part changed), the coasting learners' age scale, and the leaderboard's
+bar and roles."""
+
+import ast
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_outage import _outage_rows
+
+import insbench as ib
+from insbench.baselines.ekf_nhc import (
+    boresight,
+    correlation_time,
+    noise_sigmas,
+    shoe_statistic,
+    without_boresight,
+    zupt_threshold,
+)
+from insbench.learned.coast_error import age_table
+from insbench.outputs.leaderboard import outage_leaderboard
+from insbench.protocol.registry import method_class
+from insbench.sim.grades import get_grade
+from insbench.sim.imu import corrupt, ideal_imu
+from insbench.sim.trajectory import stationary
+
+ROOT = Path(__file__).resolve().parent.parent
+# The realistic road vehicle (slip grows with lateral acceleration, a surveyed mounting).
+SMALL = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=900.0,
+                    outage_s=(30.0,), n_train_runs=2)  # fmt: skip
+PREDICTION = ("predict", "_aids", "velocity_aid", "measure", "constraint",
+              "constraint_variance", "predict_targets")  # fmt: skip
+TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
+
+
+@pytest.fixture(scope="module")
+def small_run():
+    run = ib.build_run(SMALL, 2)
+    train, test = run.episodes(training=True)
+    return run, train, test
+
+
+class _Poison:
+    def __getattr__(self, name):
+        raise AssertionError(f"predict read the reference trajectory ({name})")
+
+
+@pytest.mark.parametrize("path", ["baselines/ekf_nhc.py", "insbench/learned/nhc_covariance.py",
+                                  "insbench/learned/velocity_ekf.py"])  # fmt: skip
+def test_the_prediction_path_reads_no_reference(path):
+    """Structural: a reference trajectory is read only where the training runs are (tuning,
+    training sets), and the prediction path never calls those."""
+    tree = ast.parse((ROOT / path).read_text())
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        names = {n.attr for n in ast.walk(fn) if isinstance(n, ast.Attribute)}
+        names |= {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
+        assert "privileged" not in names, fn.name
+        if "reference_traj" in names:
+            assert fn.name in TRAINING, fn.name
+        if fn.name in PREDICTION:
+            assert not names & {*TRAINING, "reference_traj"}, fn.name
+
+
+@pytest.mark.parametrize("name", ["ekf-nhc", "ridge-nhc", "convnet-shallow-nhc",
+                                  "convnet-shallow-speed-nhc", "convnet-shallow-ekf-yz",
+                                  "convnet-shallow-ronin"])  # fmt: skip
+def test_new_rows_are_unchanged_by_a_poisoned_scored_reference(small_run, name):
+    """Tuned and trained on the training runs only: a test episode whose reference would
+    raise on any read gives the same estimate as the clean one."""
+    _, train, test = small_run
+    method = ib.make_method(name, **({"max_epochs": 2} if "convnet" in name else {}))
+    method.fit(train)
+    clean = method.predict(test)
+    poisoned = method.predict(dataclasses.replace(test, reference_traj=_Poison()))
+    assert np.all(np.isfinite(clean.enu)) and clean.enu.shape == (len(test.t), 3)
+    np.testing.assert_array_equal(clean.enu, poisoned.enu)
+
+
+def test_ekf_nhc_tuning_reads_the_training_runs_and_is_recorded(small_run):
+    """Its settings are a function of the training runs: the same from the same runs, other
+    from other runs, every one finite where it applies, and in the result's info."""
+    run, train, test = small_run
+    a = ib.make_method("ekf-nhc").fit(train).constraint_
+    assert a == ib.make_method("ekf-nhc").fit(train).constraint_
+    other = ib.make_method("ekf-nhc").fit(train[:1]).constraint_
+    assert other != a
+    for key in ("sigma_lat_mps", "sigma_up_mps", "inflation_lat", "mount_sigma_yaw_rad"):
+        assert np.isfinite(a[key]) and a[key] > 0, key
+    # The realistic car slips and was surveyed with errors: the residual is above the floor.
+    assert a["sigma_lat_mps"] > 0.05 and a["mount_sigma_yaw_rad"] > 1e-3
+    est = ib.make_method("ekf-nhc").fit(train).predict(test)
+    assert est.info["constraint"] == a
+
+
+def test_ekf_nhc_is_not_applicable_to_an_aircraft_and_its_diagnostic_is():
+    air = ib.Scenario(protocol="outage", family="air", grade="tactical", duration_s=900.0,
+                      outage_s=(30.0,), n_train_runs=1)  # fmt: skip
+    train, _ = ib.build_run(air, 0).episodes(training=True)
+    with pytest.raises(ib.NotApplicable, match="ground vehicles"):
+        ib.make_method("ekf-nhc").fit(train)
+    tuned = ib.make_method("ekf-nhc-air").fit(train).constraint_
+    # An aircraft's body velocity is not constrained: metres per second of crab and alpha.
+    assert tuned["sigma_lat_mps"] > 1.0 and tuned["sigma_up_mps"] > 1.0
+    assert method_class("ekf-nhc-air").role == "diagnostic"
+
+
+def test_boresight_and_its_removal_recover_a_known_mounting_error():
+    gen = np.random.default_rng(0)
+    vx = gen.uniform(5.0, 25.0, 500)
+    v_v = np.column_stack([vx, 0.01 * vx + 0.02 * gen.normal(size=500),
+                           -0.005 * vx + 0.02 * gen.normal(size=500)])  # fmt: skip
+    angles = boresight(v_v, vx)
+    np.testing.assert_allclose(angles, [0.005, 0.01], atol=2e-4)
+    assert np.std(without_boresight(v_v, angles), axis=0) == pytest.approx([0.02, 0.02], rel=0.1)
+
+
+def test_correlation_time_of_a_gauss_markov_series():
+    dt, tau = 0.5, 7.0
+    gen = np.random.default_rng(1)
+    x = np.zeros(200_000)
+    a = np.exp(-dt / tau)
+    e = gen.normal(size=len(x)) * np.sqrt(1 - a**2)
+    for k in range(1, len(x)):
+        x[k] = a * x[k - 1] + e[k]
+    assert correlation_time(x, dt) == pytest.approx(tau, rel=0.1)
+    assert correlation_time(gen.normal(size=1000), dt) == dt  # white: the first lag
+
+
+def test_shoe_statistic_is_the_noise_level_at_rest():
+    """At rest the statistic is the per-sample noise's chi-square over its dof, about 6 (3
+    accelerometer and 3 gyro axes, less the window means' own), for a grade without bias
+    drift over the window."""
+    traj = stationary(duration_s=60.0)
+    meas = corrupt(ideal_imu(traj), grade="tactical", seed=3)
+    gravity = np.linalg.norm(meas.accel.mean(axis=0))
+    sigmas = noise_sigmas(get_grade("tactical"), meas.rate_hz)
+    stat = shoe_statistic(meas, np.arange(100, len(meas), 50), 50, gravity, *sigmas)
+    assert 4.0 < np.median(stat) < 7.0
+
+
+def test_zupt_threshold_fires_on_no_training_sample_at_speed():
+    speed = np.r_[np.zeros(100), np.full(100, 0.5), np.full(1000, 10.0)]
+    stat = np.r_[np.linspace(1, 5, 100), np.full(100, 4.0), np.linspace(3.0, 50, 1000)]
+    out = zupt_threshold(stat, speed)
+    assert out["zupt_threshold"] == 3.0
+    assert out["zupt_detection"] == pytest.approx(0.5, abs=0.02)
+    assert zupt_threshold(np.ones(10), np.full(10, 5.0))["zupt_detection"] == 0.0  # no stop
+
+
+def test_ai_imu_variance_is_bounded_and_larger_in_turns(small_run):
+    """The learned lateral variance, on a run where the car's slip grows with its lateral
+    acceleration, is within AI-IMU's 10^(+-3) of the tuned one and larger in turns than on
+    straights."""
+    run, train, test = small_run
+    method = ib.make_method("convnet-shallow-nhc", stride_s=0.5, max_epochs=8).fit(train)
+    c = method.constraint_
+    samples = np.arange(200, len(test.imu), 10)
+    var = method.constraint_variance(test, samples)
+    base = np.array([c["sigma_lat_mps"], c["sigma_up_mps"]]) ** 2
+    assert np.all(var >= base * 1e-3 * (1 - 1e-9)) and np.all(var <= base * 1e3 * (1 + 1e-9))
+    # Lateral acceleration from the truth of the scored run: the test's, not the method's.
+    k = np.searchsorted(run.traj.t, test.imu.t[samples - 1] - 1e-9)
+    speed = np.linalg.norm(run.traj.vel_enu[k], axis=1)
+    yaw_rate = np.gradient(np.unwrap(run.traj.euler[:, 2]), run.traj.t)[k]
+    lateral = np.abs(speed * yaw_rate)
+    turns, straights = lateral > 1.0, (lateral < 0.1) & (speed > 5.0)
+    assert turns.sum() > 20 and straights.sum() > 20
+    assert np.median(var[turns, 0]) > 2.0 * np.median(var[straights, 0])
+
+
+def test_each_ablation_differs_from_its_parent_only_in_what_it_names():
+    allowed = {"name", "role", "__doc__", "__module__", "__qualname__", "__firstlineno__",
+               "__static_attributes__"}  # fmt: skip
+    parent = method_class("convnet-shallow-ekf")
+    for name, named in (("convnet-shallow-ekf-yz", {"measured_rows"}),
+                        ("convnet-shallow-ekf-always", {"default_aid"}),
+                        ("convnet-shallow-ronin", {"predict", "step_s"})):  # fmt: skip
+        cls = method_class(name)
+        assert cls.__bases__ == (parent,) and cls.role == "ablation", name
+        assert set(vars(cls)) - allowed == named, name
+    base, yz = ib.make_method("convnet-shallow-ekf"), ib.make_method("convnet-shallow-ekf-yz")
+    assert base.get_config() == yz.get_config()
+    always = ib.make_method("convnet-shallow-ekf-always").get_config()
+    assert {k for k in always if always[k] != base.get_config()[k]} == {"aid"}
+    assert always["aid"] == "always" and yz.measured_rows == (1, 2)
+    # ekf-nhc plus the learned forward speed: ekf-nhc's parameters and the hybrid's.
+    speed = ib.make_method("convnet-shallow-speed-nhc")
+    nhc = ib.make_method("ekf-nhc").get_config()
+    assert speed.measured_rows == (0,)
+    assert set(speed.get_config()) == (set(base.get_config()) | set(nhc)) - {
+        "cov_rate_hz",
+        "gnss_sigma_floor_m",
+        "accel_bias_rw",
+        "gyro_bias_rw",
+    }
+
+
+def test_speed_ablation_adds_one_forward_row_to_ekf_nhc(small_run):
+    """Its pseudo-measurements are ekf-nhc's (same samples) and the learned forward speed
+    (one row, inside outages)."""
+    _, train, test = small_run
+    speed = ib.make_method("convnet-shallow-speed-nhc", max_epochs=1).fit(train)
+    nhc = ib.make_method("ekf-nhc").fit(train)
+    last = len(test.imu)
+    mine, theirs = speed._aids(test, last), nhc._aids(test, last)
+    assert len(mine) == len(theirs) + 1
+    for a, b in zip(mine, theirs, strict=False):
+        np.testing.assert_array_equal(a.samples, b.samples)
+    extra = mine[-1]
+    n_k = int(extra.samples[0])
+    z, r, h = extra.measure(n_k, test.initial_state.vel_enu, test.initial_state.quat_nb, 17)
+    assert z.shape == (1,) and r.shape == (1, 1) and h.shape == (1, 17)
+
+
+def test_age_table_is_the_rms_per_age():
+    age = np.repeat([5.0, 10.0], 4)
+    err = np.array([[1, 0, 0], [-1, 0, 0], [1, 0, 0], [-1, 0, 0],
+                    [2, 2, 0], [-2, 2, 0], [2, -2, 0], [-2, -2, 0]], dtype=float)  # fmt: skip
+    ages, rms = age_table(age, err)
+    np.testing.assert_array_equal(ages, [5.0, 10.0])
+    np.testing.assert_allclose(rms, [[1, 0, 0], [2, 2, 0]])
+
+
+def test_learned_rows_are_held_against_the_strongest_classical_filter(monkeypatch):
+    seeds = range(6)
+    runs, outages = _outage_rows({
+        "oracle": {s: [1.0, 1.0] for s in seeds},
+        "ekf": {s: [10.0 + s, 12.0 + s] for s in seeds},
+        "ekf-nhc": {s: [6.0 + s, 7.0 + s] for s in seeds},
+        "convnet-shallow-nhc": {s: [5.0 + s, 6.0 + s] for s in seeds},
+        "ekf-nhc-air": {s: [0.5, 0.5] for s in seeds},
+    })  # fmt: skip
+    board = outage_leaderboard(runs, outages, {"o": (60.0,)}).set_index("method")
+    row = board.loc["convnet-shallow-nhc"]
+    assert row.role == "learned" and row.bar == "ekf-nhc"
+    assert row.win_rate_vs_bar == 1.0 and row.p_value_vs_bar == pytest.approx(0.03125)
+    assert board.loc["ekf-nhc", "role"] == "classical" and board.loc["ekf-nhc", "bar"] == ""
+    # A diagnostic row is reported, never ranked, however good.
+    assert board.loc["ekf-nhc-air", "role"] == "diagnostic"
+    assert pd.isna(board.loc["ekf-nhc-air", "rank"])
+    assert board.loc["convnet-shallow-nhc", "rank"] == 1
