@@ -10,9 +10,13 @@ on a finished suite after a change that moves them, on the machine that ran the 
 table records that machine's CPU and probe rates (insbench.harness.cost.machine_rates) and
 the precision each method trained in, which scale the estimates on other machines.
 
+``--update`` keeps the table's other methods and its machine, and replaces (or adds) the rates
+of the methods the given folders ran: for new or changed methods, measured by a suite of
+their own on the table's machine.
+
 Usage::
 
-    python benchmarks/cost_model.py RESULTS_DIR [RESULTS_DIR ...] [--write]
+    python benchmarks/cost_model.py RESULTS_DIR [RESULTS_DIR ...] [--write] [--update]
 """
 
 import argparse
@@ -31,8 +35,9 @@ def _hours(scenario, n_runs=1):
     return n_runs * scenario["duration_s"] / 3600.0 * scenario["imu_rate_hz"] / REFERENCE_RATE_HZ
 
 
-def measure(result_dirs):
-    """The rate table from the results folders' run records and manifests."""
+def measure(result_dirs, probe=True):
+    """The rate table from the results folders' run records and manifests (with this
+    machine's probe rates unless ``probe`` is False)."""
     run_s, run_h = defaultdict(float), defaultdict(float)
     train_s, train_h = defaultdict(float), defaultdict(float)
     precision = {}
@@ -71,7 +76,7 @@ def measure(result_dirs):
         if (protocol, name) in precision:
             rate["precision"] = precision[protocol, name]
         methods[protocol][name] = rate
-    rates = machine_rates(tuple(sorted(set(precision.values()) | {"float32"})))
+    rates = machine_rates(tuple(sorted(set(precision.values()) | {"float32"}))) if probe else None
     return {
         "measured": "benchmarks/cost_model.py on " + ", ".join(map(str, result_dirs)),
         "machine": {
@@ -89,8 +94,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", nargs="+", help="finished suites' results folders")
     parser.add_argument("--write", action="store_true", help=f"write the table to {TABLE}")
+    parser.add_argument("--update", action="store_true",
+                        help="replace only the rates of the methods these folders ran")  # fmt: skip
     args = parser.parse_args(argv)
-    table = measure(args.results)
+    table = measure(args.results, probe=not args.update)
+    if args.update:
+        new, table = table, json.loads(TABLE.read_text())
+        for protocol, rates in new["methods"].items():
+            table["methods"].setdefault(protocol, {}).update(rates)
+        table["measured"] += "; updated from " + ", ".join(map(str, args.results))
     text = json.dumps(table, indent=1, sort_keys=True) + "\n"
     if args.write:
         TABLE.write_text(text)

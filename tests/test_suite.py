@@ -16,6 +16,7 @@ import insbench as ib
 from insbench.harness.config import load_suite, parse_suite
 from insbench.harness.runner import _check_visible, _local_cluster, run_suite
 from insbench.protocol.metrics import METRICS
+from insbench.protocol.registry import method_class
 from insbench.sim.grades import UNMODELLED_TERMS
 from insbench.store.layout import result_path, scenario_id
 
@@ -83,10 +84,11 @@ def test_smoke_leaderboard(smoke):
 def test_smoke_manifest(smoke):
     run_dir, stdout = smoke
     manifest = json.loads((run_dir / "manifest.json").read_text())
-    # Eight learned outage methods, one model each for the scenario, reused by the other seed.
-    assert manifest["execution"]["models"] == {"trained": 8, "reused": 8}
-    assert "models: 8 trained, 8 reused" in stdout
-    assert len(list((run_dir / "models").rglob("*.pt"))) == 8
+    # Seventeen outage methods that keep a model (the learned ones and the tuned ekf-nhc), one
+    # each for the scenario, reused by the other seed.
+    assert manifest["execution"]["models"] == {"trained": 17, "reused": 17}
+    assert "models: 17 trained, 17 reused" in stdout
+    assert len(list((run_dir / "models").rglob("*.pt"))) == 17
     assert manifest["seeds"] == [0, 1]
     assert manifest["versions"]["numpy"] and manifest["machine"]["cpu_count"] >= 1
     t = manifest["timings"]
@@ -247,7 +249,7 @@ def test_unknown_suite_name_lists_available(tmp_path):
     out = _cli("suite", "nosuch", cwd=tmp_path)
     assert (
         out.returncode == 2
-        and "available suites are full, outage, paper, realism, smoke" in out.stderr
+        and "available suites are bars, full, outage, paper, realism, smoke" in out.stderr
     )
 
 
@@ -288,12 +290,15 @@ def test_packaged_suites_are_valid():
     outage = [(sc, m) for sc, m in full.scenarios if sc.protocol == "outage"]
     assert np.all([len(m) == 9 for m in paper]) and len(paper) == 10
 
-    # suite full holds suite outage's grid.
+    # suite full holds suite outage's grid, with every method but the ablations and the
+    # diagnostic (which only suite outage and suite bars run).
     def cells(scenarios):
-        return {(sc.family, sc.grade, sc.unmodelled, sc.outage_s, frozenset(m))
-                for sc, m in scenarios}  # fmt: skip
+        return {(sc.family, sc.grade, sc.unmodelled, sc.outage_s) for sc, _ in scenarios}
 
-    assert cells(outage) == cells(load_suite("outage").scenarios)
+    whole = load_suite("outage").scenarios
+    assert cells(outage) == cells(whole)
+    extra = {m for _, ms in whole for m in ms} - {m for _, ms in outage for m in ms}
+    assert {method_class(m).role for m in extra} == {"ablation", "diagnostic"}
     assert len(outage) == 12 and {sc.unmodelled for sc, _ in outage} >= {(), UNMODELLED_TERMS}
     # The repository's suites/ is the package insbench.suites (setuptools package-dir).
     packaged = Path(str(resources.files("insbench.suites"))).resolve()
