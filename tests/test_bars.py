@@ -3,9 +3,7 @@ AI-IMU's learned constraint covariance (bounded, loose in turns), the ablations 
 parent with one named part changed), the coasting learners' age scale, and the leaderboard's
 bar and roles."""
 
-import ast
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -28,13 +26,9 @@ from insbench.sim.grades import get_grade
 from insbench.sim.imu import corrupt, ideal_imu
 from insbench.sim.trajectory import stationary
 
-ROOT = Path(__file__).resolve().parent.parent
 # The realistic road vehicle (slip grows with lateral acceleration, a surveyed mounting).
 SMALL = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=900.0,
                     outage_s=(30.0,), n_train_runs=2)  # fmt: skip
-PREDICTION = ("predict", "_aids", "velocity_aid", "measure", "constraint",
-              "constraint_variance", "predict_targets")  # fmt: skip
-TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
 
 
 @pytest.fixture(scope="module")
@@ -47,24 +41,6 @@ def small_run():
 class _Poison:
     def __getattr__(self, name):
         raise AssertionError(f"predict read the reference trajectory ({name})")
-
-
-@pytest.mark.parametrize("path", ["baselines/ekf_nhc.py", "insbench/learned/nhc_covariance.py",
-                                  "insbench/learned/velocity_ekf.py"])  # fmt: skip
-def test_the_prediction_path_reads_no_reference(path):
-    """Structural: a reference trajectory is read only where the training runs are (tuning,
-    training sets), and the prediction path never calls those."""
-    tree = ast.parse((ROOT / path).read_text())
-    for fn in ast.walk(tree):
-        if not isinstance(fn, ast.FunctionDef):
-            continue
-        names = {n.attr for n in ast.walk(fn) if isinstance(n, ast.Attribute)}
-        names |= {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
-        assert "privileged" not in names, fn.name
-        if "reference_traj" in names:
-            assert fn.name in TRAINING, fn.name
-        if fn.name in PREDICTION:
-            assert not names & {*TRAINING, "reference_traj"}, fn.name
 
 
 @pytest.mark.parametrize("name", ["ekf-nhc", "ridge-nhc", "convnet-shallow-nhc",

@@ -24,14 +24,22 @@ SMALL = ib.Scenario(protocol="outage", family="land", grade="industrial", durati
                     outage_s=(30.0,), n_train_runs=2)  # fmt: skip
 
 
-TRAINING = ("training_set", "_training_set", "fit")  # where a reference may be read
+# Where a reference may be read (the training runs'), and the prediction path, which may not.
+TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
+PREDICTION = ("predict", "_aids", "velocity_aid", "measure", "constraint", "constraint_variance",
+              "predict_targets")  # fmt: skip
 
 
-@pytest.mark.parametrize("module", ["velocity_ekf.py", "coast_error.py", "gaussian.py"])
-def test_predict_reads_no_truth_and_no_reference(module):
-    """Structural: the reference trajectory is read only where the training set is built, the
-    prediction path never calls those, and nothing touches the privileged block."""
-    tree = ast.parse((ROOT / "insbench" / "learned" / module).read_text())
+@pytest.mark.parametrize("path", ["insbench/learned/velocity_ekf.py",
+                                  "insbench/learned/coast_error.py",
+                                  "insbench/learned/gaussian.py",
+                                  "insbench/learned/nhc_covariance.py",
+                                  "baselines/ekf_nhc.py"])  # fmt: skip
+def test_predict_reads_no_truth_and_no_reference(path):
+    """Structural: the reference trajectory is read only where the training set is built (or
+    the constraint tuned), the prediction path never calls those, and nothing touches the
+    privileged block."""
+    tree = ast.parse((ROOT / path).read_text())
     for fn in ast.walk(tree):
         if not isinstance(fn, ast.FunctionDef):
             continue
@@ -40,7 +48,7 @@ def test_predict_reads_no_truth_and_no_reference(module):
         assert "privileged" not in names, fn.name
         if "reference_traj" in names:
             assert fn.name in TRAINING, fn.name
-        if fn.name in ("predict", "_aids", "velocity_aid", "measure", "predict_targets"):
+        if fn.name in PREDICTION:
             assert not names & {*TRAINING, "reference_traj"}, fn.name
 
 
