@@ -324,7 +324,9 @@ def depth_figure(board):
     return fig
 
 
-LEARNED_FAMILIES = {"-ekf": "learned velocity in the EKF", "-coast": "learned coasting error"}
+LEARNED_FAMILIES = {"-ekf": "learned velocity in the EKF", "-coast": "learned coasting error",
+                    "-nhc": "learned constraint covariance (AI-IMU)"}  # fmt: skip
+FAMILY_COLORS = ("#1f77b4", "#9467bd", "#8c564b")
 DEPTH_AXIS = ("ridge", *ARCHITECTURES)  # the linear control, then the Table 2 depths
 BARS = ("ekf", "ekf-nhc", "const-vel", "oracle")
 
@@ -354,7 +356,7 @@ def outage_depth_figure(group):
             hi = np.array([np.nan if c is None else c.end_h_ci95_hi for c in cells])
             shift = 0.08 * (k - 0.5 * (len(families) - 1))
             ax.errorbar(x + shift, med, yerr=[med - lo, hi - med], marker="o", capsize=3,
-                        label=label, color=("#1f77b4", "#9467bd")[k % 2])  # fmt: skip
+                        label=label, color=FAMILY_COLORS[k % len(FAMILY_COLORS)])  # fmt: skip
         for m in BARS:
             if (m, length) in rows.index and np.isfinite(rows.loc[(m, length)].end_h_median):
                 color, style = method_style(m)
