@@ -334,10 +334,13 @@ class EkfNhc(Ekf):
         return p0, psd
 
     def predict(self, test):
-        """The filter; info adds the tuned settings."""
+        """The filter; info adds the tuned settings and the mounting's pitch and yaw error the
+        filter estimated by the end (``boresight_deg``, the survey's rotation less the true)."""
         ib.check_fitted(self, "constraint_")
         est = super().predict(test)
-        return ib.Estimate(est.enu, est.cov, {**est.info, "constraint": dict(self.constraint_)})
+        info = {**est.info, "constraint": dict(self.constraint_),
+                "boresight_deg": np.rad2deg(self._boresight[1:]).tolist()}  # fmt: skip
+        return ib.Estimate(est.enu, est.cov, info)
 
     def constraint_variance(self, episode, samples):
         """The constraint's per-update variance (M, 2) at the samples, m^2/s^2, before the
@@ -354,7 +357,8 @@ class EkfNhc(Ekf):
         c = self.constraint_
         mounting = episode.mounting
         c_vb0 = np.eye(3) if mounting is None else mounting.mat_vb
-        correction = np.zeros(3)  # the filter's estimate of the mounting's error, rad
+        # The filter's estimate of the mounting's error, rad: C_vb(true) = exp([m x]) C_vb(told).
+        correction = self._boresight = np.zeros(3)
         stride = _stride(episode, self.nhc_rate_hz)
         samples = np.arange(stride, last + 1, stride)
         inflation = np.array([c["inflation_lat"], c["inflation_up"]])

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.spatial.transform import Rotation
 from test_outage import _outage_rows
 
 import insbench as ib
@@ -20,6 +21,7 @@ from insbench.baselines.ekf_nhc import (
     zupt_threshold,
 )
 from insbench.learned.coast_error import age_table
+from insbench.nav.rotation import mat_from_euler_array
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.protocol.registry import method_class
 from insbench.sim.grades import get_grade
@@ -72,6 +74,19 @@ def test_ekf_nhc_tuning_reads_the_training_runs_and_is_recorded(small_run):
     assert a["sigma_lat_mps"] > 0.05 and a["mount_sigma_yaw_rad"] > 1e-3
     est = ib.make_method("ekf-nhc").fit(train).predict(test)
     assert est.info["constraint"] == a
+
+
+def test_ekf_nhc_estimates_the_error_of_the_mounting_survey(small_run):
+    """The boresight states against physics: the pitch and yaw the filter estimates by the end
+    of the run are the rotation from the surveyed mounting to the car's true one."""
+    run, train, test = small_run
+    est = ib.make_method("ekf-nhc").fit(train).predict(test)
+    told = run.facts()["mounting_told"]["euler_vb_deg"]
+    c_true, c_told = (mat_from_euler_array(np.deg2rad(np.asarray(e, dtype=float))[None])[0]
+                      for e in (run.traj.motion["euler_vb_deg"], told))  # fmt: skip
+    error = np.rad2deg(Rotation.from_matrix(c_true @ c_told.T).as_rotvec())
+    assert np.max(np.abs(error[1:])) > 0.3  # the survey erred: something to find
+    np.testing.assert_allclose(est.info["boresight_deg"], error[1:], atol=0.2)
 
 
 def test_ekf_nhc_is_not_applicable_to_an_aircraft_and_its_diagnostic_is():
