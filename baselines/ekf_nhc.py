@@ -129,9 +129,12 @@ def without_boresight(v_v, angles):
 def correlation_time(x, dt):
     """The lag, s, at which the autocorrelation of the series x (N,) (samples dt apart) first
     falls under 1/e; its length where it never does."""
-    x = np.asarray(x, dtype=float) - np.mean(x)
+    x = np.asarray(x, dtype=float)
     n = len(x)
-    if n < 2 or not np.any(x):
+    if n < 2:
+        return 0.0
+    x = x - np.mean(x)
+    if not np.any(x):
         return 0.0
     spec = np.fft.rfft(x, 2 * n)
     ac = np.fft.irfft(spec * np.conj(spec))[:n]
@@ -177,6 +180,10 @@ def tune_constraint(train, rate_hz, zupt_window_s, min_sigma_mps):
         stats.append(shoe_statistic(ep.imu, ends, window, gravity_of(ep),
                                     *noise_sigmas(ep.grade, rate)))  # fmt: skip
     residual, speed, stat = (np.concatenate(x) for x in (residual, speeds, stats))
+    if not len(speed):
+        raise InputError(f"the training runs' references have no epoch at the constraint's "
+                         f"samples (every {1.0 / rate_hz:g} s of the IMU): nothing to tune "
+                         "ekf-nhc on; ekf-nhc-fixed needs no training")  # fmt: skip
     sigma = np.maximum(np.sqrt(np.mean(residual**2, axis=0)), min_sigma_mps)
     corr_s = np.median(np.array(corr), axis=0)
     mount = np.maximum(np.sqrt(np.mean(np.array(angles) ** 2, axis=0)), MIN_MOUNT_SIGMA_RAD)

@@ -22,6 +22,7 @@ from insbench.baselines.ekf_nhc import (
 )
 from insbench.learned.coast_error import age_table
 from insbench.nav.rotation import mat_from_euler_array
+from insbench.nav.solution import NavSolution
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.protocol.registry import method_class
 from insbench.sim.grades import get_grade
@@ -74,6 +75,14 @@ def test_ekf_nhc_tuning_reads_the_training_runs_and_is_recorded(small_run):
     assert a["sigma_lat_mps"] > 0.05 and a["mount_sigma_yaw_rad"] > 1e-3
     est = ib.make_method("ekf-nhc").fit(train).predict(test)
     assert est.info["constraint"] == a
+
+
+def test_ekf_nhc_refuses_training_references_off_its_samples(small_run):
+    _, train, _ = small_run
+    ref = train[0].reference_traj
+    shifted = NavSolution(ref.t + 0.005, ref.lla, ref.vel_enu, ref.quat_nb, ref.origin_lla)
+    with pytest.raises(ib.InputError, match="no epoch at the constraint's samples"):
+        ib.make_method("ekf-nhc").fit((dataclasses.replace(train[0], reference_traj=shifted),))
 
 
 def test_ekf_nhc_estimates_the_error_of_the_mounting_survey(small_run):
