@@ -21,8 +21,9 @@ from insbench.sim.seeding import MAX_SEED, root_seed, training_root
 from insbench.store.layout import recording_path
 
 # Short runs with every length but the longest: enough outages per run to test the physics.
+# Two cross-training runs: enough to tune ekf-nhc (the tests of learning have their own).
 SHORT = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=1800.0,
-                    outage_s=(10.0, 30.0, 60.0, 120.0))  # fmt: skip
+                    outage_s=(10.0, 30.0, 60.0, 120.0), n_train_runs=2)  # fmt: skip
 SEEDS = range(6)
 
 
@@ -168,8 +169,8 @@ def test_ekf_coasting_error_grows_with_outage_length(results):
 
 def test_motion_constraint_beats_ekf_on_land_from_60_s_where_it_holds():
     """On the ideal vehicle (the IMU at the axle, aligned: the constraint exact) ekf-nhc
-    beats EKF coasting from 60 s. (On the realistic car, told the mounting with a survey's
-    error, it does not: docs/results.md.)"""
+    beats EKF coasting from 60 s. (On the realistic car it does too, once its boresight
+    states have found the survey's error: docs/results.md.)"""
     sc = dataclasses.replace(SHORT, ideal=["vehicle"])
     ideal = {}
     for seed in SEEDS[:2]:
@@ -216,7 +217,8 @@ def test_ekf_nhc_is_skipped_on_aircraft_not_failed(tmp_path):
         "suite": {"name": "o", "seeds": 1},
         "scenario": [{"protocol": "outage", "family": ["air", "land"], "grade": "tactical",
                       "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [10, 30],
-                      "aided_gap_s": 60.0, "methods": ["ekf", "ekf-nhc", "oracle"]}],
+                      "aided_gap_s": 60.0, "n_train_runs": 2,
+                      "methods": ["ekf", "ekf-nhc", "oracle"]}],
     })  # fmt: skip
     outcome = run_suite(suite, tmp_path, jobs=1, progress=False)
     assert outcome.failed == []
