@@ -404,6 +404,19 @@ class EkfScaleFactor(Ekf):
     scale_factors = True
 
 
+def samples_in(seconds, rate_hz):
+    """IMU samples (at least one) in ``seconds`` s at ``rate_hz``."""
+    return max(1, int(round(seconds * rate_hz)))
+
+
+def gravity_of(episode):
+    """Normal gravity at the episode's start, m/s^2."""
+    from insbench.nav import normal_gravity
+
+    lat, _, h = episode.initial_state.lla
+    return float(normal_gravity(lat, h))
+
+
 class Aid(NamedTuple):
     """A pseudo-measurement of the filter: the sample counts (m,) int after which it updates,
     and measure(n_k, vel, quat, n) -> (z, R, H) at the nominal velocity vel (3,) and

@@ -33,7 +33,7 @@ import insbench as ib
 from insbench.protocol.scenario import PARKED_MPS, REST_VELOCITY_SIGMA_MPS
 from insbench.validation import InputError, require_positive
 
-from .ekf import Aid, Ekf, body_velocity
+from .ekf import Aid, Ekf, body_velocity, gravity_of, samples_in
 from .ekf_states import N_STATES, VEL
 
 MOUNT = slice(N_STATES, N_STATES + 2)  # the mounting's pitch and yaw error, rad
@@ -88,14 +88,6 @@ def noise_sigmas(grade, rate_hz):
     """Per-sample white-noise sigma of the accelerometers and gyros, m/s^2 and rad/s."""
     return (grade.accel.noise_density * np.sqrt(rate_hz),
             grade.gyro.noise_density * np.sqrt(rate_hz))  # fmt: skip
-
-
-def gravity_of(episode):
-    """Normal gravity at the episode's start, m/s^2."""
-    from insbench.nav import normal_gravity
-
-    lat, _, h = episode.initial_state.lla
-    return float(normal_gravity(lat, h))
 
 
 def reference_residuals(episode, ends):
@@ -167,7 +159,7 @@ def tune_constraint(train, rate_hz, zupt_window_s, min_sigma_mps):
     residual, speeds, stats, angles, corr = [], [], [], [], []
     for ep in train:
         rate = ep.imu.rate_hz
-        stride = max(1, int(round(rate / rate_hz)))
+        stride = samples_in(1.0 / rate_hz, rate)
         window = max(2, int(round(zupt_window_s * rate)))
         ends, v_v, speed = reference_residuals(ep, np.arange(max(stride, window),
                                                              len(ep.imu) + 1, stride))  # fmt: skip
@@ -232,10 +224,6 @@ def constraint_rows(vel, quat, n, omega, mounting, c_vb):
     return c_vb @ (v_b - np.cross(omega, mounting.lever_arm_b)), c_vb @ h
 
 
-def _stride(episode, rate_hz):
-    return max(1, int(round(episode.imu.rate_hz / rate_hz)))
-
-
 def check_vehicle(method, vehicle):
     """NotApplicable unless the run's vehicle is one the method's constraint is for."""
     if vehicle not in method.vehicles:
@@ -276,7 +264,7 @@ class EkfNhcFixed(Ekf):
             u, h = constraint_rows(vel, quat, n, episode.imu.gyro[n_k - 1], mounting, c_vb)
             return u[1:], r, h[1:]
 
-        stride = _stride(episode, self.nhc_rate_hz)
+        stride = samples_in(1.0 / self.nhc_rate_hz, episode.imu.rate_hz)
         return (Aid(np.arange(stride, last + 1, stride), measure),)
 
 
@@ -366,12 +354,10 @@ class EkfNhc(Ekf):
         c_vb0 = np.eye(3) if mounting is None else mounting.mat_vb
         # The filter's estimate of the mounting's error, rad: C_vb(true) = exp([m x]) C_vb(told).
         correction = self._boresight = np.zeros(3)
-        stride = _stride(episode, self.nhc_rate_hz)
+        stride = samples_in(1.0 / self.nhc_rate_hz, episode.imu.rate_hz)
         samples = np.arange(stride, last + 1, stride)
         inflation = np.array([c["inflation_lat"], c["inflation_up"]])
-        variance = dict(zip(samples.tolist(),
-                            self.constraint_variance(episode, samples) * inflation,
-                            strict=True))  # fmt: skip
+        variance = self.constraint_variance(episode, samples) * inflation  # row n_k // stride - 1
 
         def constraint(n_k, vel, quat, n):
             c_vb = dcm(*quat_from_rotvec(*correction)) @ c_vb0
@@ -380,7 +366,7 @@ class EkfNhc(Ekf):
             # v^v_hat - v^v = C_vb' H_b dx - [u x] dm (dm: the correction's error; its pitch
             # and yaw are states, its roll mixes two zeros and is not observable).
             h[:, MOUNT] = -skew(*u)[1:, 1:]
-            return u[1:], np.diag(variance[n_k]), h
+            return u[1:], np.diag(variance[n_k // stride - 1]), h
 
         def feed_back(dx):
             correction[1:] -= dx[MOUNT]

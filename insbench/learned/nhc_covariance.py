@@ -22,6 +22,7 @@ filter runs, so the methods load and instantiate without them.
 
 import numpy as np
 
+from insbench.baselines.ekf import samples_in
 from insbench.baselines.ekf_nhc import (
     EkfNhc,
     boresight,
@@ -92,13 +93,11 @@ class ConstraintCovariance(NhcLearner):
         self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
                              precision)  # fmt: skip
 
-    def _block(self, rate_hz):
-        return max(1, int(round(self.block_s * rate_hz)))
-
     def _windows(self, imu, ends):
         # The IMU as it is (no attitude, no gravity removed): the covariance is the IMU's.
         quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(ends), 1))
-        return block_features(imu, ends, quat, self.window, self._block(imu.rate_hz), 0.0)
+        block = samples_in(self.block_s, imu.rate_hz)
+        return block_features(imu, ends, quat, self.window, block, 0.0)
 
     def training_set(self, train):
         """IMU windows every stride_s of each training run and the reference's lateral and
@@ -106,8 +105,8 @@ class ConstraintCovariance(NhcLearner):
         xs, ys = [], []
         for ep in train:
             rate = ep.imu.rate_hz
-            span = self.window * self._block(rate)
-            step = max(1, int(round(self.stride_s * rate)))
+            span = self.window * samples_in(self.block_s, rate)
+            step = samples_in(self.stride_s, rate)
             ends, v_v, speed = reference_residuals(ep, np.arange(span, len(ep.imu) + 1, step))
             xs.append(self._windows(ep.imu, ends))
             ys.append(without_boresight(v_v, boresight(v_v, speed)))
@@ -121,8 +120,8 @@ class ConstraintCovariance(NhcLearner):
         cov_step_s from the first whole window, at or before it (the tuned one before)."""
         variance = super().constraint_variance(episode, samples)
         imu = episode.imu
-        step = max(1, int(round(self.cov_step_s * imu.rate_hz)))
-        first = self.window * self._block(imu.rate_hz)
+        step = samples_in(self.cov_step_s, imu.rate_hz)
+        first = self.window * samples_in(self.block_s, imu.rate_hz)
         at = np.arange(first, len(imu) + 1, step)
         at = at[at <= samples.max()] if len(samples) else at[:0]
         if not len(at):

@@ -29,7 +29,7 @@ filter runs, so the methods load and instantiate without them.
 
 import numpy as np
 
-from insbench.baselines.ekf import Aid, Ekf, body_velocity
+from insbench.baselines.ekf import Aid, Ekf, body_velocity, gravity_of, samples_in
 
 from ..protocol.api import in_outage
 from ..validation import require_choice, require_count, require_positive
@@ -158,9 +158,6 @@ class VelocityEkf(OutageLearner, Ekf):
         self.aid = require_choice("aid", self.default_aid if aid is None else aid, AID)
         self.min_sigma_mps = require_positive("min_sigma_mps", min_sigma_mps)
 
-    def _samples(self, rate_hz, seconds):
-        return max(1, int(round(seconds * rate_hz)))
-
     def training_set(self, train):
         """IMU windows every stride_s of each training run and the reference body velocity
         (M, 3) m/s at each window's end; gravity removed with the reference attitude."""
@@ -168,9 +165,9 @@ class VelocityEkf(OutageLearner, Ekf):
 
         xs, ys = [], []
         for ep in train:
-            block = self._samples(ep.imu.rate_hz, self.block_s)
+            block = samples_in(self.block_s, ep.imu.rate_hz)
             span = self.window * block
-            ends = np.arange(span, len(ep.imu) + 1, self._samples(ep.imu.rate_hz, self.stride_s))
+            ends = np.arange(span, len(ep.imu) + 1, samples_in(self.stride_s, ep.imu.rate_hz))
             # The reference at the IMU rate, looked up by time: where it has gaps (the 'within'
             # reading leaves out the outages) a window that spans one is not used.
             ref = ep.reference_traj
@@ -179,7 +176,7 @@ class VelocityEkf(OutageLearner, Ekf):
             whole = (at_end >= 0) & (at_start >= 0) & (at_end - at_start == span)
             ends, at_end = ends[whole], at_end[whole]
             quat = ref.quat_nb[at_end]
-            xs.append(block_features(ep.imu, ends, quat, self.window, block, _gravity(ep)))
+            xs.append(block_features(ep.imu, ends, quat, self.window, block, gravity_of(ep)))
             ys.append(rotate_array(quat, ref.vel_enu[at_end], inverse=True))
         return np.concatenate(xs), np.concatenate(ys)
 
@@ -197,12 +194,12 @@ class VelocityEkf(OutageLearner, Ekf):
     def velocity_aid(self, episode, last):
         """The learned body velocity's rows ``measured_rows`` as an Aid, once every
         1 / aid_rate_hz s from the first whole window (inside outages unless aid = "always")."""
-        step = self._samples(episode.imu.rate_hz, 1.0 / self.aid_rate_hz)
-        block = self._samples(episode.imu.rate_hz, self.block_s)
+        step = samples_in(1.0 / self.aid_rate_hz, episode.imu.rate_hz)
+        block = samples_in(self.block_s, episode.imu.rate_hz)
         n = np.arange(max(step, self.window * block), last + 1, step)
         if self.aid != "always":
             n = n[in_outage(episode.imu.t[n - 1], episode.outages)]
-        rows, gravity = list(self.measured_rows), _gravity(episode)
+        rows, gravity = list(self.measured_rows), gravity_of(episode)
 
         def measure(n_k, vel, quat, n_states):
             x = block_features(episode.imu, [n_k], quat[None], self.window, block, gravity)
@@ -212,13 +209,6 @@ class VelocityEkf(OutageLearner, Ekf):
             return (predicted - v_b[0])[rows], r, h[rows]
 
         return Aid(n, measure)
-
-
-def _gravity(episode):
-    from ..nav import normal_gravity
-
-    lat, _, h = episode.initial_state.lla
-    return float(normal_gravity(lat, h))
 
 
 class RidgeEkf(VelocityEkf):
@@ -299,8 +289,8 @@ class ConvNetShallowRonin(ConvNetShallowEkf):
 
         check_fitted(self, "normaliser_")
         imu, dt = test.imu, 1.0 / test.imu.rate_hz
-        block = self._samples(imu.rate_hz, self.block_s)
-        step = self._samples(imu.rate_hz, self.step_s)
+        block = samples_in(self.block_s, imu.rate_hz)
+        step = samples_in(self.step_s, imu.rate_hz)
         rows, first = [], [0]
         for start, end in test.outages:
             n0 = int(round((start - imu.t[0]) / dt)) + 1  # samples up to the start
@@ -310,7 +300,7 @@ class ConvNetShallowRonin(ConvNetShallowEkf):
         n = np.concatenate(rows)
         out = Ekf().run_filter(test, imu.t[n - 1])
         with torch_threads(self.n_threads):
-            x = block_features(imu, n, out.quat_nb, self.window, block, _gravity(test))
+            x = block_features(imu, n, out.quat_nb, self.window, block, gravity_of(test))
             v_b, _ = self.predict_targets(x)
         v_n = rotate_array(out.quat_nb, v_b)
         enu = lla_to_enu(out.lla, test.origin_lla)
