@@ -38,8 +38,13 @@ def test_the_code_hash_follows_every_source_file(tmp_path):
     assert provenance.source_hash(roots) != before
     (copy / "protocol" / "new_module.py").write_text("")
     assert len({before, provenance.source_hash(roots)}) == 2
+    # The presentation layer rebuilds its files from the stored results: not in the hash.
+    after = provenance.source_hash(roots, provenance.PRESENTATION)
+    (copy / "outputs" / "report.py").write_text("# another report\n")
+    assert provenance.source_hash(roots, provenance.PRESENTATION) == after
     assert provenance.code_hash() == provenance.source_hash(
-        {"insbench": ROOT / "insbench", "insbench/baselines": ROOT / "baselines"}
+        {"insbench": ROOT / "insbench", "insbench/baselines": ROOT / "baselines"},
+        provenance.PRESENTATION,
     )
 
 
@@ -48,7 +53,7 @@ def other_code(monkeypatch):
     """Make this process believe its code changed (what editing a source file does)."""
 
     def change():
-        monkeypatch.setattr(provenance, "source_hash", lambda roots: "0123456789abcdef")
+        monkeypatch.setattr(provenance, "source_hash", lambda roots, exclude=(): "0123456789abcdef")
         provenance.code_hash.cache_clear()
 
     yield change

@@ -6,6 +6,8 @@ A suite::
     name = "paper"
     seeds = 10                  # N (seeds 0..N-1) or an explicit list
     salt = "..."                # optional: hides the seed tree from methods (--salt)
+    training_draws = 3          # optional: each cross-trained learned row trains this many
+                                # times per scenario, on independent training sets
     [defaults]                  # any Scenario field, for every scenario
     duration_s = 3000
     [[scenario]]                # lists expand as a cartesian product
@@ -17,6 +19,11 @@ A suite::
                                 # grid that separates its methods with fewer runs)
     [methods.convnet-deep]      # constructor parameters of a method
     max_epochs = 60
+    [comparisons]               # optional, stated before the run: what the answer reads
+    primary = ["convnet-deep-ekf"]   # rows held against their cell's bar, each on its own
+    bars = ["ekf", "ekf-nhc"]   # the bar: the strongest of these in the cell (default:
+                                # insbench.outputs.leaderboard.CLASSICAL_BARS)
+    draws = "primary"           # which rows train training_draws times: "primary" or "all"
 
 Every error is one ConfigError naming the key, the value and what is allowed.
 """
@@ -31,7 +38,15 @@ from typing import get_args
 
 from .. import __version__
 from ..learned.precision import check_precision
-from ..protocol.registry import available_methods, make_method, method_class
+from ..outputs.leaderboard import CLASSICAL_BARS
+from ..protocol.api import keeps_model
+from ..protocol.registry import (
+    available_methods,
+    drawn_name,
+    make_method,
+    method_class,
+    split_draw,
+)
 from ..protocol.scenario import PROTOCOLS, Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
@@ -68,7 +83,11 @@ _SUITE_KEYS = {
     "description": str,
     "salt": str,
     "method_timeout_s": float,
+    "training_draws": int,
 }
+_COMPARISON_KEYS = {"primary", "bars", "draws"}
+DRAWN = ("primary", "all")  # [comparisons].draws
+MAX_TRAINING_DRAWS = 20
 # Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
 MAX_SEEDS = 100_000
 # Constructor parameters the runner sets per run (seed stream, worker threads), not the suite.
@@ -91,6 +110,23 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
+class Comparisons:
+    """A suite's pre-stated comparisons: the ``primary`` rows, each held against its cell's
+    bar (the strongest of ``bars``) per outage length; the p-values of one scenario group's
+    primary comparisons are one family of the multiple-comparison correction."""
+
+    primary: tuple = ()
+    bars: tuple = CLASSICAL_BARS
+    draws: str = "all"  # which cross-trained rows train training_draws times (DRAWN)
+
+    def drawn(self, method):
+        return self.draws == "all" or method in self.primary
+
+    def to_dict(self):
+        return {"primary": list(self.primary), "bars": list(self.bars), "draws": self.draws}
+
+
+@dataclass(frozen=True)
 class Suite:
     name: str
     description: str
@@ -102,6 +138,8 @@ class Suite:
     seed_counts: tuple = ()  # per scenario: how many of the suite's seeds it runs (None: all)
     precisions: dict = field(default_factory=dict)  # {method: the precision it trains in here}
     method_timeout_s: float | None = None  # wall s any method may take on a run (None: estimated)
+    training_draws: int = 1
+    comparisons: Comparisons = field(default_factory=Comparisons)
 
     def seeds_of(self, index):
         """The seeds scenario number index runs: the first seed_counts[index] of the suite's;
@@ -113,21 +151,46 @@ class Suite:
         return self.seeds[:count]
 
     def run_params(self, method):
-        """The constructor parameters a run gives a method: its config with the training
-        precision resolved on this machine, so every worker trains in the precision the
-        results are keyed on."""
+        """The constructor parameters a run gives a method (or one of its training draws): its
+        config with the training precision resolved on this machine, so every worker trains in
+        the precision the results are keyed on."""
+        method = split_draw(method)[0]
         params = self.params.get(method, {})
         if method in self.precisions:
             params = {**params, "precision": self.precisions[method]}
         return params
 
+    def _drawn(self, scenario, methods):
+        """The methods of a scenario that train training_draws times."""
+        drawn = self.comparisons.drawn
+        return [m for m in methods if drawn(m) and keeps_model(method_class(m), scenario)]
+
+    def run_methods(self, scenario, methods):
+        """The names a scenario's runs evaluate: its methods, then each drawn cross-trained
+        row's draws 1..training_draws-1 ('convnet-deep-ekf@1', ...), draw by draw, so a job
+        builds each draw's training set once."""
+        drawn = self._drawn(scenario, methods)
+        extra = [drawn_name(m, d) for d in range(1, self.training_draws) for m in drawn]
+        return (*methods, *extra)
+
+    def draws_line(self):
+        """How the suite splits its training draws, for the dry run and the manifest."""
+        drawn = sorted({m for sc, ms in self.scenarios for m in self._drawn(sc, ms)})
+        if self.training_draws == 1 or not drawn:
+            return "training draws: 1 per cross-trained row (no training variance measured)"
+        rest = ("every cross-trained row" if self.comparisons.draws == "all"
+                else "the primary rows; 1 of the other cross-trained rows")  # fmt: skip
+        return (f"training draws: {self.training_draws} independent trainings per scenario of "
+                f"{rest} ({', '.join(drawn)})")  # fmt: skip
+
     def expand(self):
         """RunSpecs, one per scenario x seed."""
-        return [
-            RunSpec(sc, seed, methods, {m: self.run_params(m) for m in methods}, self.salt)
-            for i, (sc, methods) in enumerate(self.scenarios)
-            for seed in self.seeds_of(i)
-        ]
+        out = []
+        for i, (sc, methods) in enumerate(self.scenarios):
+            names = self.run_methods(sc, methods)
+            params = {m: self.run_params(m) for m in names}
+            out += [RunSpec(sc, seed, names, params, self.salt) for seed in self.seeds_of(i)]
+        return out
 
     def grid_hash(self):
         """Hash of what the runs compute apart from their seeds (scenarios, their methods and
@@ -157,6 +220,8 @@ class Suite:
             "salted": self.salt is not None,
             "salt_fingerprint": salt_fingerprint(self.salt),
             "method_timeout_s": self.method_timeout_s,
+            "training_draws": self.training_draws,
+            "comparisons": self.comparisons.to_dict(),
         }
 
 
@@ -283,7 +348,7 @@ def _scenario_grid(where, table, base=Path(".")):
 def parse_suite(data, source="<dict>", precision=None):
     """Validate a parsed suite table and build the Suite; ``precision`` (--precision) replaces
     the training precision of every method that has one."""
-    _check_keys("", data, {"suite", "defaults", "scenario", "methods"})
+    _check_keys("", data, {"suite", "defaults", "scenario", "methods", "comparisons"})
     head = data.get("suite", {})
     _check_keys("suite", head, set(_SUITE_KEYS))
     if "name" not in head:
@@ -315,6 +380,14 @@ def parse_suite(data, source="<dict>", precision=None):
                    for s in seeds)
     ):  # fmt: skip
         _fail("suite.seeds", seeds, allowed)
+    draws = head.get("training_draws", 1)
+    if (
+        isinstance(draws, bool)
+        or not isinstance(draws, int)
+        or not 1 <= draws <= MAX_TRAINING_DRAWS
+    ):
+        _fail("suite.training_draws", draws, f"must be a whole number in [1, "
+              f"{MAX_TRAINING_DRAWS}]: how many times each cross-trained row trains")  # fmt: skip
     description = _check_type("suite.description", head.get("description", ""), str)
     salt = head.get("salt")
     if salt is not None and not (isinstance(salt, str) and salt):
@@ -362,8 +435,38 @@ def parse_suite(data, source="<dict>", precision=None):
         configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:
             precisions[m] = instance.training_precision
+    comparisons = _comparisons(data.get("comparisons", {}), scenarios)
     return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
-                 seed_counts, precisions, timeout)  # fmt: skip
+                 seed_counts, precisions, timeout, draws, comparisons)  # fmt: skip
+
+
+def _comparisons(table, scenarios):
+    """The [comparisons] table: primary rows are learned or ablation rows the suite runs,
+    bars classical filters, draws one of DRAWN."""
+    _check_keys("comparisons", table, _COMPARISON_KEYS)
+    listed = {m for _, ms in scenarios for m in ms}
+    out = {}
+    for key, roles in (("primary", ("learned", "ablation")), ("bars", ("classical",))):
+        if key not in table:
+            continue
+        names = table[key]
+        if not (isinstance(names, list) and all(isinstance(m, str) for m in names)
+                and len(set(names)) == len(names)):  # fmt: skip
+            _fail(f"comparisons.{key}", names, "must be a list of distinct method names")
+        for m in names:
+            if m not in listed:
+                _fail(f"comparisons.{key}", m, "not among the suite's methods; it runs "
+                      f"{', '.join(sorted(listed))}")  # fmt: skip
+            if method_class(m).role not in roles:
+                _fail(f"comparisons.{key}", m, f"is a {method_class(m).role} row; "
+                      f"{key} must be {' or '.join(roles)} rows")  # fmt: skip
+        out[key] = tuple(names)
+    if "bars" in out and not out["bars"]:
+        _fail("comparisons.bars", [], "must name at least one classical filter")
+    draws = table.get("draws", "primary" if "primary" in out else "all")
+    if draws not in DRAWN:
+        _fail("comparisons.draws", draws, f"allowed values are {', '.join(DRAWN)}")
+    return Comparisons(**out, draws=draws)
 
 
 def _instance(method, overrides):

@@ -33,7 +33,7 @@ import numpy as np
 from ..learned.precision import TRAINED
 from ..learned.probe import training_step_s
 from ..protocol.api import keeps_model
-from ..protocol.registry import method_class
+from ..protocol.registry import method_class, split_draw
 from ..store.atomic import write_json
 from ..store.layout import digest
 from ..store.provenance import code_hash, cpu_model
@@ -179,7 +179,7 @@ def job_cost(scenario, methods, trains, precisions=None, speed=TABLE_SPEED):
     run_s = table["run_overhead_s_per_h"] * run_h * speed.ratio(FILTER_PROBE)
     train_s, unknown = 0.0, []
     for m in methods:
-        rate = rates.get(m)
+        rate = rates.get(split_draw(m)[0])  # a training draw costs what its method does
         if rate is None:
             unknown.append(m)
             rate = {"run": default}

@@ -23,10 +23,10 @@ import numpy as np
 from ..learned.precision import precision_report
 from ..protocol.api import NotApplicable, keeps_model
 from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
-from ..protocol.registry import make_method
+from ..protocol.registry import make_method, split_draw
 from ..protocol.sandbox import exit_cause, exit_with, forbid_inspection, warm_for
 from ..protocol.scenario import build_run
-from ..sim.seeding import salt_fingerprint
+from ..sim.seeding import training_fingerprint
 from ..store import layout
 from ..store.atomic import atomic_path, write_json
 from ..store.checksum import intact, record_checksum, seal, set_aside
@@ -521,11 +521,13 @@ def models_missing(out_dir, spec, trained_after=None):
     from the results folder's store, damaged, or older than ``trained_after``."""
     from ..store.models import ModelStore
 
-    store, seed = ModelStore(out_dir, trained_after), training_model_seed(spec.salt)
-    salt_fp = salt_fingerprint(spec.salt)
+    store = ModelStore(out_dir, trained_after)
     for name in spec.methods:
-        method = make_method(name, random_state=seed, **spec.params.get(name, {}))
-        if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, salt_fp):
+        draw = split_draw(name)[1]
+        method = make_method(name, random_state=training_model_seed(spec.salt, draw),
+                             **spec.params.get(name, {}))  # fmt: skip
+        training_fp = training_fingerprint(spec.salt, draw)
+        if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, training_fp):
             return True
     return False
 
@@ -659,7 +661,7 @@ def run_suite(
             bar.close()
         t_runs = time.perf_counter()
         try:
-            write_tables(out_dir, specs)
+            write_tables(out_dir, specs, suite.comparisons)
             models = Counter(r["model"] for s in summaries for r in s["methods"].values()
                              if "model" in r)  # fmt: skip
             outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,

@@ -12,14 +12,20 @@ Leaky (interleaved-split) rows, reference rows and diagnostic rows are reported 
 ranked. Every row carries its method's role (classical, learned, ablation, diagnostic,
 reference).
 
-Outage protocol: outages.csv has one row per (scenario, seed, method, outage), and the
-leaderboard one row per (scenario group, outage length, method), ranked per outage length by
-the median horizontal error at the outage end. Its interval is a cluster bootstrap over seeds
-(a seed's outages share its IMU unit and the filter's state, so they are not independent);
-the paired tests against ``ekf`` and the oracle compare per-seed means of the outage-by-outage
-differences (Wilcoxon signed-rank); the win rate counts outages. A learned or ablation row
-is also held against its bar, the strongest classical filter of its cell (CLASSICAL_BARS:
-on the road usually ``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``), with the same statistics.
+Outage protocol: outages.csv has one row per (scenario, seed, method, training draw, outage),
+and the leaderboard one row per (scenario group, outage length, method), ranked per outage
+length by the median horizontal error at the outage end over every outage (and every training
+draw of a cross-trained row). Its interval is a cluster bootstrap over seeds (a seed's outages
+share its IMU unit and the filter's state, so they are not independent). The paired
+statistics (insbench.outputs.stats) are of log-ratios of the end errors of the same outages:
+the tests against ``ekf``, ``ekf-nhc`` and the oracle are Wilcoxon signed-rank tests of their
+per-seed means; the win rate counts outages. A learned or ablation row is held against its
+bar, the strongest classical filter of its cell (CLASSICAL_BARS: on the road usually
+``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``): the effect (median unit log-ratio as a change
+of the error, %) with its nested-bootstrap interval over seeds and training draws, the test,
+and how much of the unit values' spread is training and how much seed. The suite's primary
+rows (its pre-stated comparisons) get their p-values against the bar corrected within each
+scenario group, Holm (``p_holm``) and Benjamini-Hochberg (``p_bh``).
 """
 
 import zlib
@@ -30,8 +36,18 @@ from scipy.stats import wilcoxon
 
 from ..protocol.evaluate import CAUSAL_TOLERANCE_M
 from ..protocol.metrics import METRICS, OUTAGE_METRICS
+from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
+from .stats import (
+    BOOTSTRAP_RESAMPLES,
+    benjamini_hochberg,
+    cluster_bootstrap_median_ci,
+    holm,
+    log_ratios,
+    paired_effect,
+    signed_rank_p,
+)
 
 GROUP = ["scenario_id", "protocol", "family", "grade", "unmodelled", "ideal", "split", "leaky",
          "duration_s", "truth", "truth_sigma_m"]  # fmt: skip
@@ -46,7 +62,6 @@ MEDIANS_AS_IS = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "improvement_vs_raw_
 MEDIANS_SUFFIXED = ("final_error", "max_error", "drift_pct", "r95", "r95_3d", "nees_mean",
                     "nees_in_band95")  # fmt: skip
 FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
-BOOTSTRAP_RESAMPLES = 2000
 FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
 PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
@@ -100,15 +115,17 @@ def collect_runs(out_dir, specs):
     (scenario, seed, method, outage) of the outage protocol's, from the stored result files."""
     rows, outage_rows = [], []
     for spec in specs:
-        for method in spec.methods:
-            res = load_result(out_dir, spec, method)
-            if res is None or res.get("key") != result_key(spec, method):
+        for name in spec.methods:
+            method, draw = split_draw(name)
+            res = load_result(out_dir, spec, name)
+            if res is None or res.get("key") != result_key(spec, name):
                 # Missing, or computed by other code or for another spec: never aggregated.
                 res = {"status": "missing" if res is None else "stale", "metrics": {}, "timing": {}}
             row = {
                 **_group_columns(spec),
                 "seed": spec.seed,
                 "method": method,
+                "draw": draw,
                 "status": res["status"],
                 "reference": bool(res.get("reference", False)),
                 "role": method_role(method),
@@ -123,7 +140,7 @@ def collect_runs(out_dir, specs):
             rows.append(row)
             for k, o in enumerate(res.get("outage_metrics", [])):
                 outage_rows.append({
-                    **_group_columns(spec), "seed": spec.seed, "method": method,
+                    **_group_columns(spec), "seed": spec.seed, "method": method, "draw": draw,
                     "reference": row["reference"], "outage": k, "start_s": o["start_s"],
                     "outage_s": o["length_s"], **{m: o.get(m, np.nan) for m in OUTAGE_METRICS},
                 })  # fmt: skip
@@ -136,7 +153,7 @@ def collect_runs(out_dir, specs):
     runs["below_floor"] = (
         (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
     )
-    columns = [*GROUP, "seed", "method", "reference", "outage", "start_s", "outage_s",
+    columns = [*GROUP, "seed", "method", "draw", "reference", "outage", "start_s", "outage_s",
                *OUTAGE_METRICS]  # fmt: skip
     return runs, pd.DataFrame(outage_rows, columns=columns)
 
@@ -263,33 +280,24 @@ def leaderboard(runs):
     ).reset_index(drop=True)
 
 
-def _cluster_bootstrap_median_ci(values, seeds, gen):
-    """95 % interval of the median over outages, resampling whole seeds (clusters); NaN with
-    one seed, where resampling its outages would pretend they are independent."""
-    unique, cluster = np.unique(seeds, return_inverse=True)
-    if len(unique) == 1:
-        return np.nan, np.nan
-    members = [values[cluster == c] for c in range(len(unique))]
-    draws = gen.integers(len(unique), size=(BOOTSTRAP_RESAMPLES, len(unique)))
-    medians = [np.median(np.concatenate([members[c] for c in row])) for row in draws]
-    lo, hi = np.percentile(medians, [2.5, 97.5])
-    return float(lo), float(hi)
-
-
 def _improvement(mine, bar):
-    """100 (1 - median / median of the bar) over the outages both have, %: NaN without."""
-    shared = mine.index.intersection(bar.index)
-    if len(shared) == 0 or not np.median(bar[shared]) > 0:
+    """100 (1 - median / median of the bar) over the outages both have (every training draw
+    of ``mine`` against the bar's one), %: NaN without."""
+    theirs = bar.droplevel("draw")
+    ours = mine[mine.index.droplevel("draw").isin(theirs.index)]
+    theirs = theirs[theirs.index.isin(mine.index.droplevel("draw"))]
+    if len(ours) == 0 or not np.median(theirs) > 0:
         return np.nan
-    return 100.0 * (1.0 - np.median(mine[shared]) / np.median(bar[shared]))
+    return 100.0 * (1.0 - np.median(ours) / np.median(theirs))
 
 
-def _seed_means(series):
-    """Per-seed means of a per-outage series indexed by (seed, outage)."""
-    return series.groupby(level="seed").mean()
+def _generator(*parts):
+    """One generator per statistic of a row, so a row's interval does not depend on the
+    others."""
+    return np.random.default_rng(zlib.crc32("/".join(map(str, parts)).encode()))
 
 
-def outage_leaderboard(runs, outages, lengths):
+def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
     """One row per (outage-protocol scenario group, outage length, method).
 
     Parameters
@@ -299,33 +307,44 @@ def outage_leaderboard(runs, outages, lengths):
     lengths : dict
         {scenario_id: the outage lengths of the scenario}: a length gets its rows even where
         no method has a finished outage of it.
+    primary : sequence of str
+        The suite's pre-stated comparisons (insbench.harness.config.Comparisons): these rows'
+        p-values against their bar are corrected, Holm and Benjamini-Hochberg, within each
+        scenario group (all its primary rows x outage lengths: one family).
+    bars : sequence of str
+        The classical filters a learned or ablation row's bar is the strongest of.
 
     Returns
     -------
     DataFrame
-        Medians of the per-outage metrics over every outage of the length, the rank metric's
-        cluster-bootstrap interval, paired statistics against ``ekf`` and the oracle, the
-        improvement of the median over ``ekf`` (the honest bar) and over pure INS
-        (``raw-ins``, the literature's), the causality audit; ranked per outage length.
+        Medians of the per-outage metrics over every outage of the length (and every training
+        draw), the rank metric's cluster-bootstrap interval, paired statistics against
+        ``ekf``, ``ekf-nhc`` and the oracle, the improvement of the median over ``ekf`` (the
+        honest bar) and over pure INS (``raw-ins``, the literature's), a learned row's effect
+        against its bar with its interval over seeds and training draws (insbench.outputs.stats),
+        the causality audit; ranked per outage length.
     """
     runs, rows = _with_roles(runs), []
+    if "draw" not in outages:
+        outages = outages.assign(draw=0)
     metric = OUTAGE_RANK_METRIC
     for group_key, group in runs[runs.protocol == "outage"].groupby(GROUP, sort=True):
         sid = group_key[0]
         mine_all = outages[outages.scenario_id == sid]
         for length in sorted(set(lengths[sid])):
             by_length = mine_all[np.isclose(mine_all.outage_s, length)]
-            by_outage = by_length.set_index(["seed", "outage"])
+            by_outage = by_length.set_index(["seed", "draw", "outage"])
 
             def series(name, col=metric, table=by_outage):
                 return table[table.method == name][col]
 
-            bar = _strongest_bar(group, series)
+            bar = _strongest_bar(group, series, bars)
             for method, all_rows in group.groupby("method", sort=False):
                 mine = series(method)
                 row = dict(zip(GROUP, group_key, strict=True))
                 row.update(
                     outage_s=length, method=method, n_runs=len(all_rows),
+                    n_draws=int(all_rows.get("draw", pd.Series([0])).nunique()),
                     n_failed=int(all_rows.status.isin(FAILED).sum()),
                     n_skipped=int((all_rows.status == "skipped").sum()),
                     n_noncausal=int((all_rows.causal_change_m > CAUSAL_TOLERANCE_M).sum()),
@@ -337,22 +356,22 @@ def outage_leaderboard(runs, outages, lengths):
                 lo = hi = win = p = p_nhc = p_floor = np.nan
                 n_below = n_floor = 0
                 if len(mine):
-                    gen = np.random.default_rng(zlib.crc32(f"{sid}/{length:g}/{method}".encode()))
-                    lo, hi = _cluster_bootstrap_median_ci(
-                        mine.to_numpy(), mine.index.get_level_values("seed").to_numpy(), gen
-                    )
+                    lo, hi = cluster_bootstrap_median_ci(
+                        mine.to_numpy(), mine.index.get_level_values("seed").to_numpy(),
+                        _generator(sid, f"{length:g}", method),
+                    )  # fmt: skip
                     ekf, floor = series(BASELINE_METHOD), series(FLOOR_METHOD)
                     if method != BASELINE_METHOD and len(ekf):
-                        win = _paired(mine, ekf)[0]
-                        p = _paired(_seed_means(mine), _seed_means(ekf))[1]
+                        vs_ekf = paired_effect(mine, ekf, _generator(sid, length, method, "ekf"))
+                        win, p = vs_ekf["win_rate"], vs_ekf["p"]
                     nhc = series(CONSTRAINED_METHOD)
                     if method != CONSTRAINED_METHOD and len(nhc):
-                        p_nhc = _paired(_seed_means(mine), _seed_means(nhc))[1]
+                        p_nhc = paired_effect(mine, nhc, _generator(sid, length, method))["p"]
                     if method != FLOOR_METHOD and len(floor):
-                        shared = mine.index.intersection(floor.index)
-                        n_floor = len(shared)
-                        n_below = int((mine[shared] < floor[shared]).sum())
-                        p_floor = _paired(_seed_means(mine), _seed_means(floor), "less")[1]
+                        ratios = log_ratios(mine, floor)
+                        n_floor, n_below = len(ratios), int((ratios < 0).sum())
+                        units = ratios.groupby(level="seed").mean()
+                        p_floor = signed_rank_p(units.to_numpy(), "less")
                 row.update(
                     **{f"{metric}_ci95_lo": lo, f"{metric}_ci95_hi": hi},
                     win_rate_vs_ekf=win,
@@ -364,7 +383,9 @@ def outage_leaderboard(runs, outages, lengths):
                     below_floor=n_below,
                     floor_pairs=n_floor,
                     below_floor_p=p_floor,
-                    **_versus_bar(mine, bar, series, all_rows.role.iloc[0]),
+                    **_versus_bar(mine, bar, series, all_rows.role.iloc[0],
+                                  _generator(sid, length, method, "bar")),
+                    primary=method in primary,
                     causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
                     train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
@@ -375,6 +396,7 @@ def outage_leaderboard(runs, outages, lengths):
     board = pd.DataFrame(rows)
     if board.empty:
         return board
+    board = _corrected(board)
     rankable = (
         ~board.leaky.astype(bool)
         & ~board.reference
@@ -395,25 +417,43 @@ def outage_leaderboard(runs, outages, lengths):
     ).reset_index(drop=True)
 
 
-def _strongest_bar(group, series):
-    """The classical filter of CLASSICAL_BARS with the least median of the rank metric in a
-    cell (every run finished), or None where the cell has none."""
+def _corrected(board):
+    """The board with ``p_holm`` and ``p_bh``: the primary rows' p-values against their bar,
+    adjusted within each scenario group (one family of comparisons); NaN for the others."""
+    board = board.assign(p_holm=np.nan, p_bh=np.nan)
+    for _, family in board[board.primary].groupby("scenario_id"):
+        p = family.p_value_vs_bar.to_numpy()
+        board.loc[family.index, "p_holm"] = holm(p)
+        board.loc[family.index, "p_bh"] = benjamini_hochberg(p)
+    return board
+
+
+def _strongest_bar(group, series, bars=CLASSICAL_BARS):
+    """The classical filter of ``bars`` with the least median of the rank metric in a cell
+    (every run finished), or None where the cell has none."""
     done = {m for m, rows in group.groupby("method") if not rows.status.isin(FAILED).any()}
-    medians = {m: series(m).median() for m in CLASSICAL_BARS if m in done and len(series(m))}
+    medians = {m: series(m).median() for m in bars if m in done and len(series(m))}
     return min(medians, key=medians.get) if medians else None
 
 
-def _versus_bar(mine, bar, series, role):
-    """A learned or ablation row against its cell's bar: the bar's name, the improvement of
-    the median over it, the win rate over outages and the Wilcoxon p-value of the per-seed
-    means; empty for the other rows."""
+VERSUS_BAR = ("bar", "effect_vs_bar_pct", "effect_ci95_lo_pct", "effect_ci95_hi_pct",
+              "p_value_vs_bar", "win_rate_vs_bar", "n_seeds_vs_bar", "sd_training_log",
+              "sd_seed_log", "training_share")  # fmt: skip
+
+
+def _versus_bar(mine, bar, series, role, gen):
+    """A learned or ablation row against its cell's bar (insbench.outputs.stats.paired_effect):
+    the bar's name, the effect with its interval, the Wilcoxon p-value, the win rate over
+    outages, how many seeds, and the spread of the unit values split into training and seed
+    (``training_share``, the training variance's share); empty for the other rows."""
     if role not in ("learned", "ablation") or bar is None or not len(mine):
-        return {"bar": "", "improvement_vs_bar_pct": np.nan, "win_rate_vs_bar": np.nan,
-                "p_value_vs_bar": np.nan}  # fmt: skip
-    other = series(bar)
-    return {"bar": bar, "improvement_vs_bar_pct": _improvement(mine, other),
-            "win_rate_vs_bar": _paired(mine, other)[0],
-            "p_value_vs_bar": _paired(_seed_means(mine), _seed_means(other))[1]}  # fmt: skip
+        return dict.fromkeys(VERSUS_BAR, np.nan) | {"bar": ""}
+    e = paired_effect(mine, series(bar), gen)
+    total = e["sd_training"] ** 2 + e["sd_seed"] ** 2
+    share = e["sd_training"] ** 2 / total if total > 0 else np.nan
+    return dict(zip(VERSUS_BAR, (bar, e["effect_pct"], e["ci95_lo_pct"], e["ci95_hi_pct"],
+                                 e["p"], e["win_rate"], e["n_seeds"], e["sd_training"],
+                                 e["sd_seed"], share), strict=True))  # fmt: skip
 
 
 def _write_csv(df, path):
@@ -421,15 +461,18 @@ def _write_csv(df, path):
         df.to_csv(tmp, index=False, float_format="%.6g")
 
 
-def write_tables(out_dir, specs):
+def write_tables(out_dir, specs, comparisons=None):
     """Write runs.csv, outages.csv (outage protocol) and leaderboard.csv into out_dir; returns
     (runs, board). The leaderboard holds the paper protocol's rows (one per scenario group and
-    method, ``outage_s`` empty) and the outage protocol's (one per outage length too)."""
+    method, ``outage_s`` empty) and the outage protocol's (one per outage length too);
+    ``comparisons`` (insbench.harness.config.Comparisons): the suite's primary rows and bars."""
     runs, outages = collect_runs(out_dir, specs)
     paper = runs[runs.protocol != "outage"]
     lengths = {s.scenario_id: s.scenario.outage_s for s in specs}
+    stated = {} if comparisons is None else {"primary": comparisons.primary,
+                                             "bars": comparisons.bars}  # fmt: skip
     boards = [leaderboard(paper) if len(paper) else None,
-              outage_leaderboard(runs, outages, lengths)]  # fmt: skip
+              outage_leaderboard(runs, outages, lengths, **stated)]  # fmt: skip
     boards = [b for b in boards if b is not None and len(b)]
     board = pd.concat(boards, ignore_index=True) if boards else pd.DataFrame(columns=GROUP)
     _write_csv(runs, out_dir / "runs.csv")

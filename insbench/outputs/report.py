@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 
 from ..learned.architectures import ARCHITECTURES
 from ..protocol.metrics import rmse_3d
+from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
 from .leaderboard import ROLES, below_floor_flag, scenario_tag
@@ -72,16 +73,17 @@ class _Track:
         return np.linalg.norm(est - self.truth[self.test_idx], axis=1)
 
     def outage_errors(self, name, length):
-        """Horizontal error curves (one per outage of this length) of a method, in the ENU
-        plane of the origin (the tables use the local level at the truth; for an outage's
-        few kilometres the two agree to far below the figure's resolution)."""
-        if name not in self.estimates:
-            return []
-        est = at_scored(*self.estimates[name], self.test_idx)
-        err = np.linalg.norm((est - self.truth[self.test_idx])[:, :2], axis=1)
+        """Horizontal error curves (one per outage of this length and training draw) of a
+        method, in the ENU plane of the origin (the tables use the local level at the truth;
+        for an outage's few kilometres the two agree to far below the figure's resolution)."""
         which = np.searchsorted(self.outages[:, 1], self.t[self.test_idx] - 1e-9)
         lengths = np.diff(self.outages, axis=1)[:, 0]
-        return [err[which == k] for k in np.flatnonzero(np.isclose(lengths, length))]
+        curves = []
+        for key in (k for k in self.estimates if split_draw(k)[0] == name):
+            est = at_scored(*self.estimates[key], self.test_idx)
+            err = np.linalg.norm((est - self.truth[self.test_idx])[:, :2], axis=1)
+            curves += [err[which == k] for k in np.flatnonzero(np.isclose(lengths, length))]
+        return curves
 
     def rmse_3d(self, name):
         est = at_scored(*self.estimates[name], self.test_idx)
@@ -241,7 +243,7 @@ def outage_error_figure(tracks, lengths):
     10-90 % band over every outage of that length of every seed, per method, log scale."""
     fig = _new_figure(4.2 * len(lengths) + 2.5, 4.6)
     axes = np.atleast_1d(fig.subplots(1, len(lengths), squeeze=False)[0])
-    names = drawing_order({m for tr in tracks for m in tr.estimates})
+    names = drawing_order({split_draw(m)[0] for tr in tracks for m in tr.estimates})
     for ax, length in zip(axes, lengths, strict=True):
         for m in names:
             curves = [c for tr in tracks for c in tr.outage_errors(m, length)]
@@ -600,16 +602,16 @@ def outage_table(group):
     learned or ablation row beside the strongest classical filter of its cell."""
     header = ["role", "rank", "method", "end horizontal median [95 % CI] (m)",
               "max horiz. (m)", "RMS horiz. (m)", "end 3-D (m)", "drift % of distance",
-              "vs ekf %", "vs ekf-nhc %", "vs pure INS %", "bar", "vs bar %", "p vs bar",
-              "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES", "outages", "training (s)",
-              "flags"]  # fmt: skip
+              "vs ekf %", "vs ekf-nhc %", "vs pure INS %", "bar", "effect vs bar % [95 % CI]",
+              "p vs bar", "p Holm", "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES",
+              "outages", "draws", "training (s)", "flags"]  # fmt: skip
     order = {role: k for k, role in enumerate(ROLES)}
     group = group.assign(_order=group.role.map(order).fillna(len(order)))
     group = group.sort_values(["_order", "rank", "end_h_median"], na_position="last")
     rows = []
     for r in group.itertuples():
         if r.n_skipped == r.n_runs:
-            rows.append([r.role, "", f"`{r.method}`", *["-"] * 17, f"skipped: {r.skip_reason}"])
+            rows.append([r.role, "", f"`{r.method}`", *["-"] * 19, f"skipped: {r.skip_reason}"])
             continue
         rows.append([
             r.role,
@@ -624,16 +626,51 @@ def outage_table(group):
             _fmt(r.improvement_vs_ekf_nhc_pct, ".0f"),
             _fmt(r.improvement_vs_raw_pct, ".0f"),
             f"`{r.bar}`" if isinstance(r.bar, str) and r.bar else "-",
-            _fmt(r.improvement_vs_bar_pct, ".0f"),
+            effect_cell(r),
             _fmt(r.p_value_vs_bar, ".2g"),
+            _fmt(r.p_holm, ".2g"),
             _fmt(r.win_rate_vs_ekf, ".2f"),
             _fmt(r.p_value_vs_ekf, ".2g"),
             _fmt(r.p_value_vs_ekf_nhc, ".2g"),
             _fmt(r.nees_mean_median, ".3g"),
             f"{int(r.n_outages)}",
+            f"{int(r.n_draws)}",
             _fmt(r.train_s_median, ".0f"),
             _flags(r),
         ])  # fmt: skip
+    return _md_table(header, rows)
+
+
+def effect_cell(r):
+    """'effect [lo, hi]' of a row against its bar, %: positive where its error is smaller."""
+    if pd.isna(r.effect_vs_bar_pct):
+        return "-"
+    return (f"{r.effect_vs_bar_pct:+.0f} [{_fmt(r.effect_ci95_lo_pct, '+.0f')}, "
+            f"{_fmt(r.effect_ci95_hi_pct, '+.0f')}]")  # fmt: skip
+
+
+def primary_table(group):
+    """The pre-stated comparisons of one scenario group: each primary row (rows) against its
+    bar per outage length (columns), effect [95 % CI] with the Holm-corrected p-value; bold
+    where Holm's p < 0.05."""
+    group = group[group.primary.astype(bool)]
+    lengths = sorted(group.outage_s.unique())
+    cells = group.set_index(["method", "outage_s"])
+    rows = []
+    for m in dict.fromkeys(group.method):
+        row = [f"`{m}`"]
+        for length in lengths:
+            r = cells.loc[(m, length)]
+            if pd.isna(r.effect_vs_bar_pct):
+                row.append("-")
+                continue
+            text = f"{effect_cell(r)} vs `{r.bar}`, p<sub>Holm</sub> {_fmt(r.p_holm, '.2g')}"
+            row.append(f"**{text}**" if r.p_holm < 0.05 else text)
+        spread = cells.loc[m].training_share.median()
+        row.append(_fmt(spread, ".2f"))
+        rows.append(row)
+    header = ["method", *(f"{x:g} s: effect % [95 % CI]" for x in lengths),
+              "training share of the spread"]  # fmt: skip
     return _md_table(header, rows)
 
 
@@ -677,6 +714,17 @@ def _outage_section(out_dir, sid, group, runs):
             f"{first.duration_s:g} s runs")  # fmt: skip
     parts = [head + (" - LEAKY training reading, not ranked" if first.leaky else ""),
              f"Scenario `{sid}`.{truth_note(first)}"]  # fmt: skip
+    if group.primary.astype(bool).any():
+        n = int(group.primary.astype(bool).sum())
+        parts += ["### The pre-stated comparisons",
+                  f"Each primary row against the strongest classical filter of its cell: the "
+                  "change of the end-of-outage error (median over seeds and training draws of "
+                  "the per-seed mean log-ratio; positive: smaller), its 95 % interval (nested "
+                  "bootstrap: seeds, then training draws), and the Wilcoxon p-value of the "
+                  f"per-seed means, Holm-corrected over this group's {n} comparisons (bold: "
+                  "under 0.05). The training share is how much of the unit values' variance "
+                  "is between training draws rather than between seeds.",
+                  primary_table(group)]  # fmt: skip
     for length, by_length in group.groupby("outage_s", sort=True):
         parts += [f"### {length:g} s outages", outage_table(by_length)]
     parts += ["### In the literature's form", literature_table(group)]

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sim.seeding import rng, salt_fingerprint, training_root
+from ..sim.seeding import rng, training_fingerprint, training_root
 from .api import NotApplicable
+from .registry import split_draw
 from .sandbox import MethodDied, method_process
 
 
@@ -49,10 +50,11 @@ def model_seed(root):
     return int(rng(root, "model_init").integers(2**31 - 1))
 
 
-def training_model_seed(salt):
-    """Seed of a cross-trained model: drawn from the training seeds, not the scored run's, so
-    one model is exact for every scored seed of its scenario."""
-    return model_seed(training_root(0, salt))
+def training_model_seed(salt, draw=0):
+    """Seed of a cross-trained model of training draw ``draw``: drawn from that draw's
+    training seeds, not the scored run's, so one model is exact for every scored seed of its
+    scenario, and each draw starts from its own initialisation."""
+    return model_seed(training_root(0, salt, draw))
 
 
 def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None,
@@ -98,30 +100,31 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
     raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - run.truth_enu)
     distance = run.outage_distance() if outage else None
     cross = outage and run.scenario.train == "cross"
-    # A cross-trained model must not depend on the scored seed: its seed is the training set's.
-    seed = training_model_seed(run.salt) if cross else model_seed(run.root)
-    salt_fp = salt_fingerprint(run.salt)
     episodes = {}  # one set serves every method of its kind: each gets a pickled copy
 
-    def episodes_of(reference, training):
-        if (reference, training) not in episodes:
-            episodes[reference, training] = run.episodes(reference=reference, training=training)
-        return episodes[reference, training]
+    def episodes_of(reference, training, draw=0):
+        if (reference, training, draw) not in episodes:
+            episodes[reference, training, draw] = run.episodes(reference, training, draw)
+        return episodes[reference, training, draw]
 
     results = {}
     for name in methods:
         t0 = time.perf_counter()
         proc = None
-
+        draw = split_draw(name)[1]
+        # A cross-trained model must not depend on the scored seed: its seed is its training
+        # set's (the draw's).
+        seed = training_model_seed(run.salt, draw) if cross else model_seed(run.root)
+        training_fp = training_fingerprint(run.salt, draw)
         try:
             proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
-                                  salt_fp, models, timeouts.get(name), isolate)  # fmt: skip
+                                  training_fp, models, timeouts.get(name), isolate)  # fmt: skip
             kind, value = proc.about()
             if kind == "about":
                 reference = value["reference"]
                 if value["keeps"]:
                     test = episodes_of(reference, False)[1]
-                    train = None if value["stored"] else episodes_of(reference, True)[0]
+                    train = None if value["stored"] else episodes_of(reference, True, draw)[0]
                 else:
                     train, test = episodes_of(reference, value["learns"])
                 causal = run.causal_view(test, 0) if outage and not reference else None

@@ -12,6 +12,9 @@ from importlib.metadata import entry_points
 from ..validation import InputError, require_name
 
 ENTRY_POINT_GROUP = "insbench.methods"
+# A cross-trained method's training draw d > 0 runs under the name "<method>@<d>"
+# (insbench.harness.config: a suite's training_draws); draw 0 is the method's own name.
+DRAW_MARK = "@"
 
 _registered = {}
 
@@ -48,8 +51,21 @@ def _origin(name):
     )
 
 
+def split_draw(name):
+    """(method, draw) of a run's method name: 'convnet-deep-ekf@2' -> ('convnet-deep-ekf', 2),
+    a method's own name -> (name, 0)."""
+    method, mark, draw = name.partition(DRAW_MARK)
+    return (method, int(draw)) if mark and draw.isdigit() else (name, 0)
+
+
+def drawn_name(method, draw):
+    """The name a method's training draw runs under (the inverse of split_draw)."""
+    return f"{method}{DRAW_MARK}{int(draw)}" if draw else method
+
+
 def method_module(name):
     """The module a method's code comes from ('my_package.module'), without importing it."""
+    name = split_draw(name)[0]
     if name in _registered:
         return getattr(_registered[name], "__module__", None)
     return _installed()[name][0].module if name in _installed() else None
@@ -68,7 +84,7 @@ def _load(name):
 
 def is_local(name):
     """Whether name is registered for this process only (``register_method``)."""
-    return name in _registered
+    return split_draw(name)[0] in _registered
 
 
 def available_methods():
@@ -77,7 +93,8 @@ def available_methods():
 
 
 def method_class(name):
-    """The factory registered under name."""
+    """The factory registered under name (a training draw's: its method's)."""
+    name = split_draw(name)[0]
     if name in _registered:
         return _registered[name]
     if name in _installed():

@@ -14,7 +14,7 @@ run goes on.
 
 The exchange, over one duplex pipe:
 
-1. parent -> child ``(name, params, seed, n_threads, scenario, salt_fp, models)``; the child
+1. parent -> child ``(name, params, seed, n_threads, scenario, training_fp, models)``; the child
    builds the method and answers ``about``: whether it is a reference, learns, keeps a model
    (and whether that model is stored), so the parent builds only the episodes it needs;
 2. parent -> child ``(train, test, causal)``; the child fits (or loads its stored model),
@@ -95,18 +95,18 @@ class LocalMethod:
     """A method built and run in this process: one registered with ``register_method``,
     which exists only here (a notebook's or a test's own code, trusted as such)."""
 
-    def __init__(self, name, params, seed, n_threads, scenario, salt_fp, models):
+    def __init__(self, name, params, seed, n_threads, scenario, training_fp, models):
         from .registry import make_method
 
         self.name = name
         self._method = make_method(name, random_state=seed, n_threads=n_threads, **params)
-        self._models, self._scenario, self._salt_fp = models, scenario, salt_fp
+        self._models, self._scenario, self._training_fp = models, scenario, training_fp
 
     def about(self):
         """("about", what the parent needs to build the episodes)."""
         m, models = self._method, self._models
         self._keeps = models is not None and keeps_model(m, self._scenario)
-        stored = self._keeps and models.has(m, self._scenario, self._salt_fp)
+        stored = self._keeps and models.has(m, self._scenario, self._training_fp)
         return "about", {"reference": bool(m.reference), "learns": bool(m.learns),
                          "keeps": self._keeps, "stored": stored}  # fmt: skip
 
@@ -117,7 +117,7 @@ class LocalMethod:
         t0, c0 = time.perf_counter(), time.process_time()
         timing = {}
         if self._keeps:
-            timing["model"] = self._models.fit_or_load(m, self._scenario, self._salt_fp,
+            timing["model"] = self._models.fit_or_load(m, self._scenario, self._training_fp,
                                                        lambda: m.fit(train))  # fmt: skip
         else:
             m.fit(train)
@@ -150,13 +150,13 @@ def _serve(conn, parent_pid):
         conn.close()
 
 
-def method_process(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s,
+def method_process(name, params, seed, n_threads, scenario, training_fp, models, timeout_s,
                    isolate=True):  # fmt: skip
     """The process a method runs in: its own (MethodProcess), or this one (LocalMethod, no
     time limit) for a method registered here only or when not ``isolate``."""
     if is_local(name) or not isolate:
-        return LocalMethod(name, params, seed, n_threads, scenario, salt_fp, models)
-    return MethodProcess(name, params, seed, n_threads, scenario, salt_fp, models, timeout_s)
+        return LocalMethod(name, params, seed, n_threads, scenario, training_fp, models)
+    return MethodProcess(name, params, seed, n_threads, scenario, training_fp, models, timeout_s)
 
 
 class MethodProcess:
@@ -168,7 +168,7 @@ class MethodProcess:
         Wall seconds the method may take, from its start to its answer; then it is killed.
     """
 
-    def __init__(self, name, params, seed, n_threads, scenario, salt_fp, models, timeout_s):
+    def __init__(self, name, params, seed, n_threads, scenario, training_fp, models, timeout_s):
         if multiprocessing.current_process().daemon:
             raise RuntimeError(
                 "this worker is a daemon process, which may not start the process a method "
@@ -185,7 +185,7 @@ class MethodProcess:
         self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
         self._answered = False
         self._timeout_s = timeout_s
-        self._conn.send((name, params, seed, n_threads, scenario, salt_fp, models))
+        self._conn.send((name, params, seed, n_threads, scenario, training_fp, models))
 
     def about(self):
         return self._answer("about")

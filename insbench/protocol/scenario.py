@@ -508,11 +508,11 @@ class Run:
             out["mounting_told"] = self.start.mounting.to_dict()
         return out
 
-    def episodes(self, reference=False, training=True):
+    def episodes(self, reference=False, training=True, draw=0):
         """(train, test): the training Episode (paper protocol) or training set, a tuple of
         Episodes (outage protocol; empty unless ``training``, as simulating the cross-training
-        runs costs time only learned methods need), and the test Episode; the privileged
-        block only for reference methods."""
+        runs costs time only learned methods need; ``draw``: the training draw whose set it
+        is), and the test Episode; the privileged block only for reference methods."""
         sc = self.scenario
         # The drawn error constants stay with the harness (and the privileged block).
         imu = replace(self.meas, errors=None)
@@ -529,7 +529,7 @@ class Run:
             if not training:
                 return (), test
             if sc.train == "cross":
-                return training_runs(sc, self.salt), test
+                return training_runs(sc, self.salt, draw), test
             aided = ~in_outage(self.traj.t, self.outages)
             within = Episode(t[self.train_idx], self.ins, imu, fixes=aided_fixes,
                              reference_traj=self.traj.select(aided), **common)  # fmt: skip
@@ -801,15 +801,17 @@ def build_run(scenario, seed, salt=None):
 
 
 @functools.lru_cache(maxsize=1)
-def training_runs(scenario, salt=None):
+def training_runs(scenario, salt=None, draw=0):
     """The cross-training set of an outage scenario: ``n_train_runs`` aided runs of its
-    family and grade from the training seed stream (insbench.sim.seeding.training_root), each
+    family and grade from the training seed stream of training draw ``draw``
+    (insbench.sim.seeding.training_root: each draw an independent set), each
     with its own IMU unit, every fix, and its reference trajectory at the IMU rate, as a
     dataset's reference system gives it; on recorded logs, one run per training log (its
     recorded sensors and reference); on a route, the runs are simulated on the training logs'
-    routes in turn. Built once per scenario in a process. A scenario on recorded logs or a
-    route without training logs has none: learned methods are not applicable there (its own
-    logs are scored, never trained on)."""
+    routes in turn (the draws of recorded logs share them and differ in their models'
+    initialisation only). Built once per scenario and draw in a process. A scenario on
+    recorded logs or a route without training logs has none: learned methods are not
+    applicable there (its own logs are scored, never trained on)."""
     sc = scenario
     if (sc.data or sc._route is not None) and not sc.train_data:
         raise NotApplicable("the scenario runs on recorded logs and names no train_data: a "
@@ -825,7 +827,7 @@ def training_runs(scenario, salt=None):
             route = sc.train_data[k % len(sc.train_data)]
             train_sc = replace(sc, protocol="paper", family=f"log:{route}", train_data=(),
                                duration_s=None)  # fmt: skip
-        traj, meas, epochs, fixes, ins, start, _ = _simulate(train_sc, training_root(k, salt))
+        traj, meas, epochs, fixes, ins, start, _ = _simulate(train_sc, training_root(k, salt, draw))
         known = _known(sc, traj, start, leaky=False)
         # The reference is position, velocity and attitude: not the vehicle's build.
         out.append(Episode(traj.t[epochs], ins, replace(meas, errors=None), fixes=fixes,

@@ -26,12 +26,23 @@ def root_seed(seed, salt=None):
     return int.from_bytes(digest[:16], "big")
 
 
-def training_root(k, salt=None):
-    """Root of the k-th training run of the outage protocol's cross reading: a number in
-    [2^127, 2^128), so no scored run's root (a seed <= MAX_SEED, or a salted 128-bit hash of
-    one, which would have to hit this very number) is ever a training run's."""
-    digest = hashlib.sha256(f"insbench-training\x00{int(k)}\x00{salt}".encode()).digest()
+def training_root(k, salt=None, draw=0):
+    """Root of the k-th training run of the outage protocol's cross reading in training draw
+    ``draw`` (each draw is an independent training set): a number in [2^127, 2^128), so no
+    scored run's root (a seed <= MAX_SEED, or a salted 128-bit hash of one, which would have
+    to hit this very number) is ever a training run's."""
+    tag = f"insbench-training\x00{int(k)}\x00{salt}"
+    if draw:  # draw 0 keeps the roots of the suites that had one draw
+        tag += f"\x00draw\x00{int(draw)}"
+    digest = hashlib.sha256(tag.encode()).digest()
     return int.from_bytes(digest[:16], "big") | (1 << 127)
+
+
+def training_fingerprint(salt, draw=0):
+    """What identifies a cross-training set in a stored model's key: the salt's fingerprint,
+    and the draw after the first."""
+    fp = salt_fingerprint(salt)
+    return fp if not draw else f"{fp}/draw{int(draw)}"
 
 
 def salt_fingerprint(salt):

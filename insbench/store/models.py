@@ -1,8 +1,9 @@
 """Trained models in the results folder, reused across scored seeds and resumes.
 
 In the outage protocol's cross reading a learned method trains on runs of their own seed
-stream, so its model depends only on the scenario, the method's config, the training seeds
-(the suite's salt picks them) and the code: not on the scored seed. It is trained once, kept
+stream, so its model depends only on the scenario, the method's config, the training set
+(the suite's salt and the training draw pick it: insbench.sim.seeding.training_fingerprint)
+and the code: not on the scored seed. It is trained once, kept
 as ``models/<scenario id>/<method>-<key>.pt`` (torch.save of the state dict, the config and
 the training record; written atomically, its checksum beside it in ``<file>.sha256``) and
 loaded for every other seed and on a resume. A change to any part of the key trains a new one;
@@ -39,41 +40,45 @@ class ModelStore:
         # A model stored before this time (epoch s) is trained again: ``--fresh``.
         self.trained_after = trained_after
 
-    def key_parts(self, method, scenario, salt_fp):
-        """What a model depends on: scenario, salt fingerprint, method and config, the precision
-        it trains in, code, and the versions of the numerical libraries."""
+    def key_parts(self, method, scenario, training_fp):
+        """What a model depends on: scenario, training set (``training_fp``, under the key
+        "salt", as when the salt alone picked it), method and config, the precision it trains
+        in, code, and the versions of the numerical libraries."""
         config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_KEY}
         if method.training_precision is not None:
             config.pop("precision", None)  # "auto" or not: the precision it resolved to counts
         versions = package_versions()
-        return {"scenario": scenario.training_dict(), "salt": salt_fp,
+        return {"scenario": scenario.training_dict(), "salt": training_fp,
                 "method": method.name, "config": config,
                 "training_precision": method.training_precision, "version": __version__,
                 "code_hash": code_hash(), "method_code_hash": method_code_hash(method.name),
                 "packages": {p: versions.get(p) for p in _MODEL_PACKAGES}}  # fmt: skip
 
-    def key(self, method, scenario, salt_fp):
-        return digest(self.key_parts(method, scenario, salt_fp), 16)
+    def key(self, method, scenario, training_fp):
+        return digest(self.key_parts(method, scenario, training_fp), 16)
 
-    def path(self, method, scenario, salt_fp):
-        key = self.key(method, scenario, salt_fp)
+    def path(self, method, scenario, training_fp):
+        key = self.key(method, scenario, training_fp)
         return inside(self.folder, scenario_id(scenario, training=True), f"{method.name}-{key}.pt")
 
-    def has(self, method, scenario, salt_fp):
+    def has(self, method, scenario, training_fp):
         """Whether the model is stored, intact (its checksum and key hold) and current."""
-        path = self.path(method, scenario, salt_fp)
-        return intact(path, self.key(method, scenario, salt_fp)) and not self._stale(path)
+        path = self.path(method, scenario, training_fp)
+        return intact(path, self.key(method, scenario, training_fp)) and not self._stale(path)
 
     def _stale(self, path):
         return self.trained_after is not None and path.stat().st_mtime < self.trained_after
 
-    def fit_or_load(self, method, scenario, salt_fp, fit):
+    def fit_or_load(self, method, scenario, training_fp, fit):
         """Load the stored model into ``method`` or call ``fit()`` and store what it learned;
         returns "reused" or "trained". A stored model that fails its checksum, or that torch
         cannot read, is moved aside and trained again."""
         import torch
 
-        path, key = self.path(method, scenario, salt_fp), self.key(method, scenario, salt_fp)
+        path, key = (
+            self.path(method, scenario, training_fp),
+            self.key(method, scenario, training_fp),
+        )
         with file_lock(path):
             if path.exists() and not intact(path, key):
                 set_aside(path, "stored model fails its checksum")
@@ -86,7 +91,10 @@ class ModelStore:
                     method.load_model_state(state)
                     return "reused"
             fit()
-            payload = {**self.key_parts(method, scenario, salt_fp), "state": method.model_state()}
+            payload = {
+                **self.key_parts(method, scenario, training_fp),
+                "state": method.model_state(),
+            }
             with atomic_path(path) as tmp:
                 torch.save(payload, tmp)
             seal(path, key)

@@ -23,13 +23,23 @@ PACKAGES = (
 )
 
 
-def source_hash(roots):
+# What no stored result depends on: the presentation layer (tables, statistics, report, site,
+# recordings are rebuilt from the stored results by the code that reads them) and the command
+# line (a suite's runs are keyed on the suite, not on how it was typed). A change there keeps
+# the finished results.
+PRESENTATION = ("insbench/outputs/", "insbench/cli.py", "insbench/__main__.py")
+
+
+def source_hash(roots, exclude=()):
     """SHA-256 (16 hex digits) of the Python sources under roots, {name: folder}: every ``.py``
-    file by its path under the name and its bytes, so a change to any file changes it."""
+    file by its path under the name and its bytes, so a change to any file changes it; files
+    whose path starts with one of ``exclude`` are left out."""
     files = {}
     for name, folder in roots.items():
         for path in Path(folder).rglob("*.py"):
-            files[f"{name}/{path.relative_to(folder).as_posix()}"] = path
+            key = f"{name}/{path.relative_to(folder).as_posix()}"
+            if not key.startswith(tuple(exclude)):
+                files[key] = path
     digest = hashlib.sha256()
     for key in sorted(files):
         digest.update(key.encode() + b"\x00" + files[key].read_bytes() + b"\x00")
@@ -38,9 +48,10 @@ def source_hash(roots):
 
 @functools.cache
 def code_hash():
-    """The hash of the insbench code this process runs (insbench/ and its baselines): every
-    stored result and trained model is keyed on it, so a change to the code is never served a
-    stale number. The version string alone would not do: it stays put between commits."""
+    """The hash of the insbench code this process computes results with (insbench/ and its
+    baselines, but not PRESENTATION): every stored result and trained model is keyed on it, so
+    a change to the code is never served a stale number. The version string alone would not
+    do: it stays put between commits."""
     import insbench
     import insbench.baselines
 
@@ -48,7 +59,8 @@ def code_hash():
         {
             "insbench": Path(insbench.__file__).parent,
             "insbench/baselines": Path(insbench.baselines.__file__).parent,
-        }
+        },
+        PRESENTATION,
     )
 
 

@@ -1,0 +1,210 @@
+"""The published answer's statistics: training draws, paired log-ratio effects with nested
+bootstrap intervals, corrected p-values on the suite's pre-stated comparisons."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from insbench.harness.config import ConfigError, parse_suite
+from insbench.harness.runner import run_suite
+from insbench.outputs.leaderboard import outage_leaderboard
+from insbench.outputs.stats import (
+    benjamini_hochberg,
+    holm,
+    log_ratios,
+    nested_bootstrap,
+    paired_effect,
+    unit_matrix,
+    variance_components,
+)
+from insbench.protocol.evaluate import training_model_seed
+from insbench.protocol.registry import drawn_name, make_method, split_draw
+from insbench.protocol.scenario import Scenario
+from insbench.sim.seeding import salt_fingerprint, training_fingerprint, training_root
+from insbench.store.models import ModelStore
+
+
+def test_holm_and_benjamini_hochberg_match_their_definitions():
+    # Worked by hand: sorted .005 .01 .03 .04, Holm x4 x3 x2 x1 then running maximum; BH
+    # m p / rank then running minimum from the top.
+    p = [0.01, 0.04, 0.03, 0.005, np.nan]
+    np.testing.assert_allclose(holm(p), [0.03, 0.06, 0.06, 0.02, np.nan])
+    np.testing.assert_allclose(benjamini_hochberg(p), [0.02, 0.04, 0.04, 0.02, np.nan])
+    assert holm([0.9, 0.8]).max() <= 1.0 and np.isnan(holm([np.nan])).all()
+
+
+def _series(values):
+    """A per-outage Series indexed (seed, draw, outage) from {(seed, draw): [errors]}."""
+    index, data = [], []
+    for (seed, draw), errors in values.items():
+        for k, e in enumerate(errors):
+            index.append((seed, draw, k))
+            data.append(e)
+    return pd.Series(data, index=pd.MultiIndex.from_tuples(index, names=["seed", "draw", "outage"]))
+
+
+def test_paired_effect_of_a_constant_ratio_is_exact():
+    seeds = range(8)
+    bar = _series({(s, 0): [10.0 + s, 20.0 + 2 * s] for s in seeds})
+    mine = _series({(s, d): [np.exp(-0.2) * (10.0 + s), np.exp(-0.2) * (20.0 + 2 * s)]
+                    for s in seeds for d in range(3)})  # fmt: skip
+    e = paired_effect(mine, bar, np.random.default_rng(0))
+    assert e["effect_pct"] == pytest.approx(100 * (1 - np.exp(-0.2)))
+    assert e["ci95_lo_pct"] == pytest.approx(e["effect_pct"])
+    assert e["ci95_hi_pct"] == pytest.approx(e["effect_pct"])
+    assert e["p"] == pytest.approx(2 / 2**8)  # every seed the same sign: exact two-sided
+    assert e["win_rate"] == 1.0 and e["n_seeds"] == 8
+    assert e["sd_training"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_variance_splits_into_training_and_seed():
+    gen = np.random.default_rng(1)
+    n_seeds, n_draws = 40, 4
+    training_only = 0.3 * gen.standard_normal((n_seeds, n_draws))
+    sd_t, sd_s = variance_components(training_only)
+    assert sd_t == pytest.approx(0.3, rel=0.15) and sd_s < 0.1
+    seed_only = np.repeat(0.3 * gen.standard_normal((n_seeds, 1)), n_draws, axis=1)
+    sd_t, sd_s = variance_components(seed_only)
+    assert sd_t == pytest.approx(0.0, abs=1e-12) and sd_s == pytest.approx(0.3, rel=0.25)
+    # One draw: the training part cannot be told apart.
+    assert np.isnan(variance_components(seed_only[:, :1])[0])
+
+
+def test_nested_bootstrap_widens_with_training_variance():
+    gen = np.random.default_rng(2)
+    seeds = 0.1 * gen.standard_normal((10, 1))
+    calm = np.repeat(seeds, 3, axis=1)
+    noisy = calm + 0.5 * gen.standard_normal((10, 3))
+    width = {name: np.ptp(np.percentile(nested_bootstrap(u, np.random.default_rng(3)), [2.5, 97.5]))
+             for name, u in (("calm", calm), ("noisy", noisy))}  # fmt: skip
+    assert width["noisy"] > 2 * width["calm"]
+    # A seed with a missing draw resamples its finite draws only.
+    ragged = noisy.copy()
+    ragged[0, 1:] = np.nan
+    assert np.isfinite(nested_bootstrap(ragged, np.random.default_rng(4))).all()
+
+
+def test_log_ratios_pair_each_draw_with_the_bars_same_outage():
+    bar = _series({(0, 0): [1.0, 2.0], (1, 0): [4.0, 8.0]})
+    mine = _series({(0, 0): [0.5, 2.0], (0, 1): [1.0, 1.0], (1, 0): [4.0, 4.0]})
+    r = log_ratios(mine, bar)
+    np.testing.assert_allclose(r.to_numpy(), np.log([0.5, 1.0, 1.0, 0.5, 1.0, 0.5]))
+    seeds, U = unit_matrix(r)
+    assert list(seeds) == [0, 1] and U.shape == (2, 2) and np.isnan(U[1, 1])
+
+
+ROLES_OF = {"oracle": "reference", "ekf": "classical", "ekf-nhc": "classical"}
+
+
+def _outage_table(values):
+    """(runs, outages) of one scenario group from {method: {(seed, draw): [end_h, ...]}}."""
+    group = dict(scenario_id="o", protocol="outage", family="land", grade="tactical",
+                 unmodelled="none", ideal="none", split="cross", leaky=False, duration_s=3600.0,
+                 truth="simulated", truth_sigma_m=0.0)  # fmt: skip
+    rows, runs = [], []
+    for method, cells in values.items():
+        for (seed, draw), ends in cells.items():
+            runs.append({**group, "seed": seed, "method": method, "draw": draw, "status": "ok",
+                         "role": ROLES_OF.get(method, "learned"),
+                         "reference": method == "oracle", "n_params": 0, "causal_change_m": 0.0,
+                         "error": "", "predict_s": 1.0, "precision": ""})  # fmt: skip
+            for k, e in enumerate(ends):
+                rows.append({**group, "seed": seed, "method": method, "draw": draw,
+                             "reference": method == "oracle", "outage": k, "start_s": 100.0 * k,
+                             "outage_s": 60.0, "end_h": e, "end_3d": e, "max_h": e,
+                             "rms_h": e / 2, "rms_3d": e / 2, "drift_pct": e / 5.0,
+                             "nees_mean": np.nan})  # fmt: skip
+    return pd.DataFrame(runs), pd.DataFrame(rows)
+
+
+def test_leaderboard_effects_over_draws_and_holm_on_the_primary_rows():
+    seeds = range(12)
+    gen = np.random.default_rng(5)
+    base = {s: [10.0 + s, 20.0 + s] for s in seeds}
+    runs, outages = _outage_table({
+        "oracle": {(s, 0): [1.0, 1.0] for s in seeds},
+        "ekf": {(s, 0): base[s] for s in seeds},
+        "ekf-nhc": {(s, 0): [2 * e for e in base[s]] for s in seeds},
+        "good": {(s, d): [0.5 * e * np.exp(0.05 * gen.standard_normal()) for e in base[s]]
+                 for s in seeds for d in range(3)},
+        "noise": {(s, d): [e * np.exp(0.3 * gen.standard_normal()) for e in base[s]]
+                  for s in seeds for d in range(3)},
+    })  # fmt: skip
+    board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "noise"))
+    board = board.set_index("method")
+    good, noise = board.loc["good"], board.loc["noise"]
+    assert good.bar == "ekf" and good.n_draws == 3 and good.n_runs == 36
+    assert good.effect_vs_bar_pct == pytest.approx(50.0, abs=3.0)
+    assert good.effect_ci95_lo_pct < good.effect_vs_bar_pct < good.effect_ci95_hi_pct
+    assert good.p_value_vs_bar == pytest.approx(2 / 2**12)
+    # Holm over the family of two: the smaller p doubled; the noisy row stays unremarkable.
+    assert good.p_holm == pytest.approx(min(1.0, 2 * good.p_value_vs_bar))
+    assert noise.p_holm >= noise.p_value_vs_bar and noise.p_bh >= noise.p_value_vs_bar
+    assert noise.training_share > 0.5  # its spread is the draws', not the seeds'
+    assert bool(good.primary) and not bool(board.loc["ekf", "primary"])
+    assert np.isnan(board.loc["ekf", "p_holm"]) and board.loc["ekf", "bar"] in ("", np.nan)
+    assert good.drift_pct_median == pytest.approx(good.end_h_median / 5.0)
+
+
+def test_training_draws_are_independent_sets_and_keep_draw_zero():
+    assert split_draw("convnet-deep-ekf@2") == ("convnet-deep-ekf", 2)
+    assert split_draw("ekf") == ("ekf", 0) and drawn_name("ekf", 0) == "ekf"
+    assert training_root(3, "s", 0) == training_root(3, "s")  # draw 0: the old training set
+    roots = {training_root(k, "s", d) for k in range(4) for d in range(3)}
+    assert len(roots) == 12
+    assert len({training_model_seed("s", d) for d in range(3)}) == 3
+    assert training_fingerprint("s", 0) == salt_fingerprint("s")
+    # A stored model's key: draw 0 as before, each draw its own.
+    store = ModelStore("/nonexistent")
+    sc = Scenario(protocol="outage", family="land", grade="tactical")
+    m = make_method("ridge-ekf")
+    keys = {store.key(m, sc, training_fingerprint("s", d)) for d in range(3)}
+    assert len(keys) == 3 and store.key(m, sc, salt_fingerprint("s")) in keys
+
+
+SUITE = {
+    "suite": {"name": "draws", "seeds": 2, "training_draws": 2},
+    "scenario": [{"protocol": "outage", "family": "land", "grade": "tactical",
+                  "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [10, 30],
+                  "aided_gap_s": 60.0, "n_train_runs": 2,
+                  "methods": ["ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc"]}],
+    "comparisons": {"primary": ["ridge-ekf"]},
+}  # fmt: skip
+
+
+def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
+    suite = parse_suite(SUITE)
+    spec = suite.expand()[0]
+    assert spec.methods == ("ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc", "ridge-ekf@1")
+    assert spec.params["ridge-ekf@1"] == spec.params["ridge-ekf"]
+    assert "2 independent trainings" in suite.draws_line()
+    assert suite.to_dict()["comparisons"]["primary"] == ["ridge-ekf"]
+    every = parse_suite({**SUITE, "comparisons": {"primary": ["ridge-ekf"], "draws": "all"}})
+    assert "ridge-nhc@1" in every.expand()[0].methods
+    for bad, key in (({"primary": ["ekf"]}, "comparisons.primary"),
+                     ({"primary": ["convnet-deep-ekf"]}, "comparisons.primary"),
+                     ({"bars": ["ridge-ekf"]}, "comparisons.bars"),
+                     ({"draws": "some"}, "comparisons.draws"),
+                     ({"against": "x"}, "comparisons.against")):  # fmt: skip
+        with pytest.raises(ConfigError, match=key):
+            parse_suite({**SUITE, "comparisons": bad})
+    with pytest.raises(ConfigError, match="suite.training_draws"):
+        parse_suite({**SUITE, "suite": {**SUITE["suite"], "training_draws": 0}})
+
+
+def test_a_suite_trains_each_draw_on_its_own_set_and_pools_them(tmp_path):
+    outcome = run_suite(parse_suite(SUITE), tmp_path, jobs=1, progress=False)
+    # ekf-nhc tuned, ridge-ekf twice (two draws), ridge-nhc once
+    assert outcome.failed == [] and outcome.models["trained"] == 4
+    outages = pd.read_csv(outcome.out_dir / "outages.csv")
+    ridge = outages[outages.method == "ridge-ekf"]
+    assert sorted(ridge.draw.unique()) == [0, 1]
+    by_draw = ridge.pivot_table(index=["seed", "outage"], columns="draw", values="end_h")
+    assert not np.allclose(by_draw[0], by_draw[1])  # two training sets, two models
+    board = pd.read_csv(outcome.out_dir / "leaderboard.csv")
+    row = board[(board.method == "ridge-ekf") & (board.outage_s == 30.0)].iloc[0]
+    assert row.n_draws == 2 and row.n_runs == 4 and bool(row.primary)
+    assert row.n_outages == 2 * len(ridge[(ridge.draw == 0) & (ridge.outage_s == 30.0)])
+    assert np.isfinite(row.p_holm) and not board[board.method == "ridge-nhc"].primary.any()
+    report = (outcome.out_dir / "report.md").read_text()
+    assert "### The pre-stated comparisons" in report and "ridge-ekf" in report
