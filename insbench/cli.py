@@ -247,7 +247,7 @@ def _salt(args):
     or method process inherits it."""
     if args.salt is not None:
         raise InputError(
-            f"--salt = {args.salt!r}: a salt on the command line is readable by every process "
+            "--salt = (not echoed): a salt on the command line is readable by every process "
             f"(ps, /proc/<pid>/cmdline); put it in ${SALT_VARIABLE} or in a file given with "
             "--salt-file"
         )
@@ -278,6 +278,7 @@ def _dry_run(suite, args):
     print(f"to compute: {len(plan.jobs)} runs ({n_methods} method results), "
           f"{len(plan.specs) - len(plan.jobs)} finished; {plan.n_models} scenario(s) train "
           "their cross-trained models")  # fmt: skip
+    print(suite.draws_line())
     cpu_s = sum(c.total_s for c in plan.costs)
     print(f"estimated work: {format_duration(cpu_s)} of one worker "
           f"(cost model: {cost_table()['measured']})")  # fmt: skip
@@ -307,6 +308,10 @@ def _cmd_report(args):
     from .outputs.report import write_report
 
     print(write_report(results))
+    if args.html:
+        from .outputs.site import write_site
+
+        print(write_site(results))
     return 0
 
 
@@ -534,6 +539,14 @@ def build_parser():
         description="Write report.md and figures/*.png from a suite's results folder.",
     )
     p.add_argument("results_dir", metavar="RESULTS_DIR")
+    p.add_argument(
+        "--html",
+        action="store_true",
+        help="also write RESULTS_DIR/site/: index.html with the leaderboards (sortable, "
+        "filterable by family, grade, unmodelled errors, outage length and role), the figures, "
+        "links to each run's Rerun recording and a page per method; it opens offline (no "
+        "network request), also from a copy of the folder",
+    )
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser(

@@ -67,7 +67,7 @@ SUITE_ARGS = [
     (["--jobs", "0"], "--jobs = 0: must be a whole number in [1, "),
     (["--jobs", "100000"], "--jobs = 100000: must be a whole number in [1, "),
     (["--out", "/proc/no/such/place"], "--out = '/proc/no/such/place': cannot write there"),
-    (["--salt", "7f3a"], "--salt = '7f3a': a salt on the command line is readable by every"),
+    (["--salt", "7f3a"], "--salt = (not echoed): a salt on the command line is readable by"),
     (["--salt-file", "/no/such/salt"], "--salt-file = '/no/such/salt': cannot read it"),
     (["--method-timeout-s", "0"], "--method-timeout-s = 0.0: must be a finite number > 0"),
     (["--method-timeout-s", "nan"], "--method-timeout-s = nan: must be a finite number > 0"),
@@ -135,6 +135,14 @@ def test_suite_refuses_bad_options(capsys, tmp_path, args, message):
     out = tmp_path / "results"
     argv = ["suite", "smoke", "--out", str(out), "--no-progress", *args]
     _refused(capsys, argv, message, out if "--out" not in args else tmp_path / "none")
+
+
+def test_a_refused_salt_is_not_echoed(capsys, tmp_path):
+    out = tmp_path / "results"
+    _refused(capsys, ["suite", "smoke", "--out", str(out), "--salt", "s3cr3t-7f3a"],
+             "--salt = (not echoed)", out)  # fmt: skip
+    main(["suite", "smoke", "--out", str(out), "--salt", "s3cr3t-7f3a"])
+    assert "s3cr3t" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("change, message", SUITE_FILES)

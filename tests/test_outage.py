@@ -170,7 +170,7 @@ def test_ekf_coasting_error_grows_with_outage_length(results):
 def test_motion_constraint_beats_ekf_on_land_from_60_s_where_it_holds():
     """On the ideal vehicle (the IMU at the axle, aligned: the constraint exact) ekf-nhc
     beats EKF coasting from 60 s. (On the realistic car it does too, once its boresight
-    states have found the survey's error: docs/results.md.)"""
+    states have found the survey's error: docs/history.md.)"""
     sc = dataclasses.replace(SHORT, ideal=["vehicle"])
     ideal = {}
     for seed in SEEDS[:2]:

@@ -169,7 +169,7 @@ def test_the_start_is_levelled_with_a_heading_error_and_its_sigma_holds():
 def test_the_ekf_nees_over_the_convergence_span_is_in_its_band_with_the_realistic_start():
     """The start's covariance is the filter's P0: from it, position NEES over the
     convergence span stays in its band. (With the realistic GNSS the filter, which takes the
-    fixes' errors for white, is overconfident: docs/results.md measures by how much.)"""
+    fixes' errors for white, is overconfident: docs/history.md measures by how much.)"""
     sc = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=420.0,
                      outage_s=(10.0,), outage_jitter_s=0.0, ideal=["gnss"])  # fmt: skip
     from insbench.baselines.ekf import Ekf

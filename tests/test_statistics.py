@@ -10,9 +10,10 @@ from insbench.harness.runner import run_suite
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.outputs.stats import (
     benjamini_hochberg,
+    crossed_bootstrap,
+    every_draw_p,
     holm,
     log_ratios,
-    nested_bootstrap,
     paired_effect,
     unit_matrix,
     variance_components,
@@ -59,29 +60,55 @@ def test_paired_effect_of_a_constant_ratio_is_exact():
 
 def test_variance_splits_into_training_and_seed():
     gen = np.random.default_rng(1)
-    n_seeds, n_draws = 40, 4
-    training_only = 0.3 * gen.standard_normal((n_seeds, n_draws))
-    sd_t, sd_s = variance_components(training_only)
-    assert sd_t == pytest.approx(0.3, rel=0.15) and sd_s < 0.1
-    seed_only = np.repeat(0.3 * gen.standard_normal((n_seeds, 1)), n_draws, axis=1)
-    sd_t, sd_s = variance_components(seed_only)
-    assert sd_t == pytest.approx(0.0, abs=1e-12) and sd_s == pytest.approx(0.3, rel=0.25)
-    # One draw: the training part cannot be told apart.
-    assert np.isnan(variance_components(seed_only[:, :1])[0])
+    n_seeds, n_draws = 40, 20
+    seed_part = 0.3 * gen.standard_normal((n_seeds, 1))
+    draw_part = 0.2 * gen.standard_normal((1, n_draws))
+    model_on_seed = 0.1 * gen.standard_normal((n_seeds, n_draws))
+    sd_t, sd_s = variance_components(seed_part + draw_part + model_on_seed)
+    assert sd_s == pytest.approx(0.3, rel=0.3)
+    assert sd_t == pytest.approx(np.hypot(0.2, 0.1), rel=0.3)
+    sd_t, sd_s = variance_components(np.repeat(seed_part, n_draws, axis=1))
+    assert sd_t == pytest.approx(0.0, abs=1e-12) and sd_s == pytest.approx(0.3, rel=0.3)
+    # One draw: seed and training cannot be told apart.
+    assert np.isnan(variance_components(seed_part)).all()
 
 
-def test_nested_bootstrap_widens_with_training_variance():
+def test_crossed_bootstrap_carries_a_draws_shared_luck():
     gen = np.random.default_rng(2)
-    seeds = 0.1 * gen.standard_normal((10, 1))
+    seeds = 0.1 * gen.standard_normal((12, 1))
     calm = np.repeat(seeds, 3, axis=1)
-    noisy = calm + 0.5 * gen.standard_normal((10, 3))
-    width = {name: np.ptp(np.percentile(nested_bootstrap(u, np.random.default_rng(3)), [2.5, 97.5]))
-             for name, u in (("calm", calm), ("noisy", noisy))}  # fmt: skip
-    assert width["noisy"] > 2 * width["calm"]
-    # A seed with a missing draw resamples its finite draws only.
-    ragged = noisy.copy()
-    ragged[0, 1:] = np.nan
-    assert np.isfinite(nested_bootstrap(ragged, np.random.default_rng(4))).all()
+    # Each draw's model off by its own amount on every seed: the interval must see it.
+    shared = calm + np.array([[-0.5, 0.0, 0.5]])
+
+    def width(u):
+        return np.ptp(np.percentile(crossed_bootstrap(u, np.random.default_rng(3)), [2.5, 97.5]))
+
+    assert width(shared) > 3 * width(calm)
+    ragged = shared.copy()
+    ragged[0, 1:] = np.nan  # a seed with a missing draw: its finite cells only
+    assert np.isfinite(crossed_bootstrap(ragged, np.random.default_rng(4))).all()
+
+
+def test_a_claim_must_hold_in_every_training_draw():
+    better = -np.ones((12, 3)) * np.linspace(0.1, 0.2, 12)[:, None]
+    assert every_draw_p(better, -0.15) == pytest.approx(2 / 2**12)
+    one_draw_ties = better.copy()
+    one_draw_ties[:, 2] *= np.where(np.arange(12) % 2, 1, -1)  # half the seeds either way
+    assert every_draw_p(one_draw_ties, -0.1) > 0.5
+    assert every_draw_p(better[:, :1], -0.15) == pytest.approx(2 / 2**12)  # one draw
+
+
+def test_holm_counts_a_stated_comparison_without_a_p_value():
+    runs, outages = _outage_table({
+        "ekf": {(s, 0): [10.0, 20.0] for s in range(6)},
+        "good": {(s, 0): [5.0, 10.0] for s in range(6)},
+        "gone": {},
+    })  # fmt: skip
+    runs = pd.concat([runs, runs[runs.method == "good"].assign(method="gone", status="failed")])
+    board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "gone"))
+    good = board.set_index("method").loc["good"]
+    assert good.p_holm == pytest.approx(min(1.0, 2 * good.p_value_vs_bar))  # a family of 2
+    assert np.isnan(board.set_index("method").loc["gone", "p_holm"])
 
 
 def test_log_ratios_pair_each_draw_with_the_bars_same_outage():
@@ -177,19 +204,24 @@ def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
     spec = suite.expand()[0]
     assert spec.methods == ("ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc", "ridge-ekf@1")
     assert spec.params["ridge-ekf@1"] == spec.params["ridge-ekf"]
-    assert "2 independent trainings" in suite.draws_line()
+    assert "2 trainings per scenario" in suite.draws_line()
     assert suite.to_dict()["comparisons"]["primary"] == ["ridge-ekf"]
     every = parse_suite({**SUITE, "comparisons": {"primary": ["ridge-ekf"], "draws": "all"}})
     assert "ridge-nhc@1" in every.expand()[0].methods
+    assert "ekf-nhc@1" not in every.expand()[0].methods  # a tuned bar trains once
     for bad, key in (({"primary": ["ekf"]}, "comparisons.primary"),
                      ({"primary": ["convnet-deep-ekf"]}, "comparisons.primary"),
                      ({"bars": ["ridge-ekf"]}, "comparisons.bars"),
                      ({"draws": "some"}, "comparisons.draws"),
+                     ({"draws": "primary"}, "comparisons.draws"),
                      ({"against": "x"}, "comparisons.against")):  # fmt: skip
         with pytest.raises(ConfigError, match=key):
             parse_suite({**SUITE, "comparisons": bad})
     with pytest.raises(ConfigError, match="suite.training_draws"):
         parse_suite({**SUITE, "suite": {**SUITE["suite"], "training_draws": 0}})
+    classical_only = {**SUITE["scenario"][0], "methods": ["ekf", "ekf-nhc"]}
+    with pytest.raises(ConfigError, match="suite.training_draws = 2: draws nothing"):
+        parse_suite({"suite": SUITE["suite"], "scenario": [classical_only]})
 
 
 def test_a_suite_trains_each_draw_on_its_own_set_and_pools_them(tmp_path):

@@ -38,7 +38,6 @@ from typing import get_args
 
 from .. import __version__
 from ..learned.precision import check_precision
-from ..outputs.leaderboard import CLASSICAL_BARS
 from ..protocol.api import keeps_model
 from ..protocol.registry import (
     available_methods,
@@ -87,6 +86,7 @@ _SUITE_KEYS = {
 }
 _COMPARISON_KEYS = {"primary", "bars", "draws"}
 DRAWN = ("primary", "all")  # [comparisons].draws
+DRAWN_ROLES = ("learned", "ablation")  # the roles whose rows train training_draws times
 MAX_TRAINING_DRAWS = 20
 # Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
 MAX_SEEDS = 100_000
@@ -116,7 +116,7 @@ class Comparisons:
     primary comparisons are one family of the multiple-comparison correction."""
 
     primary: tuple = ()
-    bars: tuple = CLASSICAL_BARS
+    bars: tuple = ()  # empty: insbench.outputs.leaderboard.CLASSICAL_BARS
     draws: str = "all"  # which cross-trained rows train training_draws times (DRAWN)
 
     def drawn(self, method):
@@ -161,9 +161,11 @@ class Suite:
         return params
 
     def _drawn(self, scenario, methods):
-        """The methods of a scenario that train training_draws times."""
+        """The learned and ablation rows of a scenario that train training_draws times (a
+        tuned classical filter, a bar, trains once)."""
         drawn = self.comparisons.drawn
-        return [m for m in methods if drawn(m) and keeps_model(method_class(m), scenario)]
+        return [m for m in methods if drawn(m) and keeps_model(method_class(m), scenario)
+                and method_class(m).role in DRAWN_ROLES]  # fmt: skip
 
     def run_methods(self, scenario, methods):
         """The names a scenario's runs evaluate: its methods, then each drawn cross-trained
@@ -178,10 +180,14 @@ class Suite:
         drawn = sorted({m for sc, ms in self.scenarios for m in self._drawn(sc, ms)})
         if self.training_draws == 1 or not drawn:
             return "training draws: 1 per cross-trained row (no training variance measured)"
-        rest = ("every cross-trained row" if self.comparisons.draws == "all"
+        rest = ("every cross-trained learned row" if self.comparisons.draws == "all"
                 else "the primary rows; 1 of the other cross-trained rows")  # fmt: skip
-        return (f"training draws: {self.training_draws} independent trainings per scenario of "
-                f"{rest} ({', '.join(drawn)})")  # fmt: skip
+        logs = any(sc.data for sc, _ in self.scenarios)
+        sets = ("independent training sets and initialisations (on recorded logs: the same "
+                "training logs, other initialisations)" if logs
+                else "independent training sets and initialisations")  # fmt: skip
+        return (f"training draws: {self.training_draws} trainings per scenario of {rest} "
+                f"({', '.join(drawn)}), on {sets}")  # fmt: skip
 
     def expand(self):
         """RunSpecs, one per scenario x seed."""
@@ -436,8 +442,13 @@ def parse_suite(data, source="<dict>", precision=None):
         if instance.training_precision is not None:
             precisions[m] = instance.training_precision
     comparisons = _comparisons(data.get("comparisons", {}), scenarios)
-    return Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
-                 seed_counts, precisions, timeout, draws, comparisons)  # fmt: skip
+    suite = Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
+                  seed_counts, precisions, timeout, draws, comparisons)  # fmt: skip
+    if draws > 1 and not any(suite._drawn(sc, ms) for sc, ms in scenarios):
+        _fail("suite.training_draws", draws, "draws nothing: no drawn row (the primary rows, "
+              "or every one with [comparisons].draws = 'all') is a learned row cross-trained "
+              "in an outage scenario; set it to 1 or name such rows")  # fmt: skip
+    return suite
 
 
 def _comparisons(table, scenarios):
@@ -466,6 +477,9 @@ def _comparisons(table, scenarios):
     draws = table.get("draws", "primary" if "primary" in out else "all")
     if draws not in DRAWN:
         _fail("comparisons.draws", draws, f"allowed values are {', '.join(DRAWN)}")
+    if draws == "primary" and not out.get("primary"):
+        _fail("comparisons.draws", draws, "draws the primary rows, and none is named: add "
+              "comparisons.primary or use 'all'")  # fmt: skip
     return Comparisons(**out, draws=draws)
 
 

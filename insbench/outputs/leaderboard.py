@@ -15,15 +15,16 @@ reference).
 Outage protocol: outages.csv has one row per (scenario, seed, method, training draw, outage),
 and the leaderboard one row per (scenario group, outage length, method), ranked per outage
 length by the median horizontal error at the outage end over every outage (and every training
-draw of a cross-trained row). Its interval is a cluster bootstrap over seeds (a seed's outages
-share its IMU unit and the filter's state, so they are not independent). The paired
-statistics (insbench.outputs.stats) are of log-ratios of the end errors of the same outages:
-the tests against ``ekf``, ``ekf-nhc`` and the oracle are Wilcoxon signed-rank tests of their
-per-seed means; the win rate counts outages. A learned or ablation row is held against its
-bar, the strongest classical filter of its cell (CLASSICAL_BARS: on the road usually
-``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``): the effect (median unit log-ratio as a change
-of the error, %) with its nested-bootstrap interval over seeds and training draws, the test,
-and how much of the unit values' spread is training and how much seed. The suite's primary
+draw of a cross-trained row). Its interval is a cluster bootstrap over seeds and draws,
+crossed (a seed's outages share its IMU unit and the filter's state, a draw's its model, so
+neither is independent). The paired statistics (insbench.outputs.stats) are of log-ratios of
+the end errors of the same outages: the tests against ``ekf``, ``ekf-nhc`` and the oracle are
+Wilcoxon signed-rank tests over seeds (in every training draw); the win rate counts outages.
+A learned or ablation row is held against its bar, the strongest classical filter of its cell
+(CLASSICAL_BARS: on the road usually ``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``): the
+effect (median unit log-ratio as a change of the error, %) with its crossed-bootstrap
+interval over seeds and training draws, the test, and how much of the unit values' spread is
+training and how much seed. The suite's primary
 rows (its pre-stated comparisons) get their p-values against the bar corrected within each
 scenario group, Holm (``p_holm``) and Benjamini-Hochberg (``p_bh``).
 """
@@ -357,9 +358,8 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                 n_below = n_floor = 0
                 if len(mine):
                     lo, hi = cluster_bootstrap_median_ci(
-                        mine.to_numpy(), mine.index.get_level_values("seed").to_numpy(),
-                        _generator(sid, f"{length:g}", method),
-                    )  # fmt: skip
+                        mine, _generator(sid, f"{length:g}", method)
+                    )
                     ekf, floor = series(BASELINE_METHOD), series(FLOOR_METHOD)
                     if method != BASELINE_METHOD and len(ekf):
                         vs_ekf = paired_effect(mine, ekf, _generator(sid, length, method, "ekf"))
@@ -419,12 +419,16 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
 
 def _corrected(board):
     """The board with ``p_holm`` and ``p_bh``: the primary rows' p-values against their bar,
-    adjusted within each scenario group (one family of comparisons); NaN for the others."""
+    adjusted within each scenario group (one family: every comparison it stated, so one
+    without a p-value, its runs failed say, counts as p = 1 and stays empty); NaN for the
+    other rows."""
     board = board.assign(p_holm=np.nan, p_bh=np.nan)
     for _, family in board[board.primary].groupby("scenario_id"):
         p = family.p_value_vs_bar.to_numpy()
-        board.loc[family.index, "p_holm"] = holm(p)
-        board.loc[family.index, "p_bh"] = benjamini_hochberg(p)
+        tested = np.isfinite(p)
+        stated = np.where(tested, p, 1.0)
+        board.loc[family.index, "p_holm"] = np.where(tested, holm(stated), np.nan)
+        board.loc[family.index, "p_bh"] = np.where(tested, benjamini_hochberg(stated), np.nan)
     return board
 
 
@@ -469,9 +473,11 @@ def write_tables(out_dir, specs, comparisons=None):
     runs, outages = collect_runs(out_dir, specs)
     paper = runs[runs.protocol != "outage"]
     lengths = {s.scenario_id: s.scenario.outage_s for s in specs}
-    stated = {} if comparisons is None else {"primary": comparisons.primary,
-                                             "bars": comparisons.bars}  # fmt: skip
-    boards = [leaderboard(paper) if len(paper) else None,
+    stated = {}
+    if comparisons is not None:
+        stated = {"primary": comparisons.primary, "bars": comparisons.bars or CLASSICAL_BARS}
+    # The paper protocol has neither training draws nor pre-stated comparisons.
+    boards = [leaderboard(paper).assign(primary=False, n_draws=1) if len(paper) else None,
               outage_leaderboard(runs, outages, lengths, **stated)]  # fmt: skip
     boards = [b for b in boards if b is not None and len(b)]
     board = pd.concat(boards, ignore_index=True) if boards else pd.DataFrame(columns=GROUP)

@@ -27,7 +27,7 @@ from ..protocol.metrics import rmse_3d
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
-from .leaderboard import ROLES, below_floor_flag, scenario_tag
+from .leaderboard import CLASSICAL_BARS, ROLES, below_floor_flag, scenario_tag
 from .style import REFERENCE_COLOR, at_scored, drawing_order, drawn_estimates, method_style
 
 CONVNETS = tuple(f"convnet-{depth}" for depth in ARCHITECTURES)
@@ -375,6 +375,38 @@ def outage_depth_figure(group):
     return fig
 
 
+def effect_figure(group):
+    """The pre-stated comparisons of one scenario group: each primary row's effect against
+    its bar (change of the end error, %, with its 95 % interval over seeds and training
+    draws) against the outage length, a mark where Holm's p < 0.05; None without primary
+    rows."""
+    primary = group[group.primary.astype(bool) & group.effect_vs_bar_pct.notna()]
+    if primary.empty:
+        return None
+    fig = _new_figure(7.5, 4.4)
+    ax = fig.subplots()
+    names = drawing_order(set(primary.method))
+    lengths = sorted(group.outage_s.unique())
+    for k, m in enumerate(names):
+        rows = primary[primary.method == m].set_index("outage_s").reindex(lengths)
+        x = np.arange(len(lengths)) + 0.07 * (k - 0.5 * (len(names) - 1))
+        med = rows.effect_vs_bar_pct.to_numpy()
+        lo, hi = rows.effect_ci95_lo_pct.to_numpy(), rows.effect_ci95_hi_pct.to_numpy()
+        color, style = method_style(m)
+        ax.errorbar(x, med, yerr=[med - lo, hi - med], marker="o", capsize=3, color=color,
+                    linestyle=style, label=m)  # fmt: skip
+        held = (rows.p_holm < 0.05).to_numpy()
+        ax.plot(x[held], med[held], "*", color=color, markersize=12, markeredgecolor="k")
+    ax.axhline(0.0, color="k", linewidth=0.8)
+    ax.set_xticks(np.arange(len(lengths)), [f"{x:g} s" for x in lengths])
+    ax.set_xlabel("outage length")
+    ax.set_ylabel("reduction of the end error vs the bar (%)")
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside right center", fontsize="small")
+    fig.suptitle("pre-stated comparisons: effect and 95 % interval (star: Holm p < 0.05)")
+    return fig
+
+
 def _learned_name(depth, suffix):
     return f"ridge{suffix}" if depth == "ridge" else f"convnet-{depth}{suffix}"
 
@@ -665,6 +697,8 @@ def primary_table(group):
                 row.append("-")
                 continue
             text = f"{effect_cell(r)} vs `{r.bar}`, p<sub>Holm</sub> {_fmt(r.p_holm, '.2g')}"
+            if r.n_failed:
+                text += f" ({int(r.n_failed)} of {int(r.n_runs)} runs failed: over the rest)"
             row.append(f"**{text}**" if r.p_holm < 0.05 else text)
         spread = cells.loc[m].training_share.median()
         row.append(_fmt(spread, ".2f"))
@@ -718,32 +752,43 @@ def _outage_section(out_dir, sid, group, runs):
         n = int(group.primary.astype(bool).sum())
         parts += ["### The pre-stated comparisons",
                   f"Each primary row against the strongest classical filter of its cell: the "
-                  "change of the end-of-outage error (median over seeds and training draws of "
-                  "the per-seed mean log-ratio; positive: smaller), its 95 % interval (nested "
-                  "bootstrap: seeds, then training draws), and the Wilcoxon p-value of the "
-                  f"per-seed means, Holm-corrected over this group's {n} comparisons (bold: "
-                  "under 0.05). The training share is how much of the unit values' variance "
-                  "is between training draws rather than between seeds.",
+                  "reduction of the end-of-outage error (median over seeds and training draws "
+                  "of a seed's mean log-ratio; positive: smaller), its 95 % interval "
+                  "(bootstrap of seeds and training draws, crossed: each draw's model is "
+                  "scored on every seed), and the p-value that the row differs from the bar "
+                  "in every training draw (the largest of the draws' one-sided signed-rank "
+                  f"p-values over seeds, doubled), Holm-corrected over this group's {n} "
+                  "comparisons (bold: under 0.05). The training share is how much of the "
+                  "seed-by-draw variance of the log-ratios is training's (a draw's model) "
+                  "rather than the seeds'.",
                   primary_table(group)]  # fmt: skip
+        effects = effect_figure(group)
+        if effects is not None:
+            caption = "The pre-stated comparisons: effect against the bar per outage length"
+            parts.append(_figure_part(out_dir, f"{sid}__effects", effects, caption))
     for length, by_length in group.groupby("outage_s", sort=True):
         parts += [f"### {length:g} s outages", outage_table(by_length)]
     parts += ["### In the literature's form", literature_table(group)]
     tracks = _load_tracks(out_dir, sid)
     if tracks:
-        rel = Path("figures") / f"{sid}__outage_error.png"
-        lengths = sorted(group.outage_s.unique())
-        _save(outage_error_figure(tracks, lengths), out_dir / rel)
-        caption = f"Error inside the outages over {_seeds(len(tracks))}"
-        parts += ["### Figures", f"![{caption}]({rel.as_posix()})\n\n*{caption}.*"]
+        errors = outage_error_figure(tracks, sorted(group.outage_s.unique()))
+        parts += ["### Figures", _figure_part(out_dir, f"{sid}__outage_error", errors,
+                                              f"Error inside the outages over "
+                                              f"{_seeds(len(tracks))}")]  # fmt: skip
         depth = outage_depth_figure(group)
         if depth is not None:
-            rel = Path("figures") / f"{sid}__outage_depth.png"
-            _save(depth, out_dir / rel)
             caption = "End-of-outage error against the regressor's depth, beside the bars"
-            parts.append(f"![{caption}]({rel.as_posix()})\n\n*{caption}.*")
+            parts.append(_figure_part(out_dir, f"{sid}__outage_depth", depth, caption))
     else:
         parts.append(f"No positions under `tracks/{sid}/`: figures skipped.")
     return "\n\n".join(parts)
+
+
+def _figure_part(out_dir, stem, fig, caption):
+    """Save fig as figures/<stem>.png of the results folder; its markdown with the caption."""
+    rel = Path("figures") / f"{stem}.png"
+    _save(fig, out_dir / rel)
+    return f"![{caption}]({rel.as_posix()})\n\n*{caption}.*"
 
 
 def precision_line(precision):
@@ -784,6 +829,19 @@ def _header(out_dir, manifest):
     precision = manifest.get("training_precision")
     if precision:
         lines.append("- training precision: " + precision_line(precision))
+    stated = suite.get("comparisons") or {}
+    if stated.get("primary"):
+        lines.append(f"- pre-stated comparisons: {', '.join(f'`{m}`' for m in stated['primary'])}"
+                     f" against the strongest of "
+                     f"{', '.join(f'`{m}`' for m in stated['bars'] or CLASSICAL_BARS)}, "
+                     "Holm-corrected within each scenario group")  # fmt: skip
+    if suite.get("training_draws", 1) > 1:
+        which = "primary" if stated.get("draws") == "primary" else "cross-trained"
+        lines.append(f"- training draws: {suite['training_draws']} per {which} row and "
+                     "scenario, independent training sets and initialisations (on recorded "
+                     "logs the same training logs, other initialisations)")  # fmt: skip
+    if suite.get("salted"):
+        lines.append(f"- salted: seed tree hidden, salt fingerprint `{suite['salt_fingerprint']}`")
     models = ex.get("models") or {}
     if any(models.values()):
         lines.append(f"- cross-trained models: {models['trained']} trained, {models['reused']} "
@@ -809,14 +867,22 @@ is the Wilcoxon signed-rank p-value.
 
 Outage protocol: per outage length, errors are the horizontal (and 3-D) position error at the
 outage end, its maximum and RMS over the outage, and the end error over the distance travelled
-in it; medians over every outage of that length. The 95 % interval resamples seeds (a seed's
-outages share one IMU unit and one filter, so they are not independent); `win vs ekf` counts
-outages, `p vs ekf` compares per-seed means (Wilcoxon signed-rank). `vs ekf %` and
+in it; medians over every outage of that length. The 95 % interval resamples seeds and
+training draws (a seed's outages share one IMU unit and one filter, a draw's one model, so
+they are not independent); `win vs ekf` counts outages, `p vs ekf` is the signed-rank test
+over seeds of a seed's mean log-ratio of the end errors (in every training draw). `vs ekf %` and
 `vs pure INS %` are the median's improvement over EKF coasting (the honest bar) and over
 `raw-ins`, the INS re-initialised from the aided state and mechanized without sensor-error
 correction (the literature's bar). Each learned and ablation row is also held against `bar`,
 the strongest classical filter of its cell (`ekf`, `ekf-sf`, the tuned `ekf-nhc` or the
-hand-set `ekf-nhc-fixed`, whichever has the least median there): `vs bar %` and `p vs bar`.
+hand-set `ekf-nhc-fixed`, or the suite's own list, whichever has the least median there):
+`effect vs bar %` is the median over seeds and training draws of a seed's mean log-ratio of
+the end errors, as a reduction (positive: smaller), with its 95 % interval (seeds and draws
+resampled, crossed); `p vs bar` the p-value that the row differs from the bar in every
+training draw (the largest of the draws' one-sided signed-rank p-values over seeds, doubled);
+`p Holm` its Holm correction within the scenario group's pre-stated comparisons (empty for
+other rows); `draws` the training draws pooled. `p vs ekf` and `p vs ekf-nhc` are the same
+test.
 Rows are grouped by role: classical, learned, ablation (a learned row with one part removed or
 changed), diagnostic (a test of the simulation, not ranked), reference. Rank is by the median
 end error. Every honest method is audited for causality on the first outage of each run (its
@@ -837,6 +903,11 @@ def _failures(runs):
     )
 
 
+LATER_COLUMNS = {"primary": False, "n_draws": 1, "effect_vs_bar_pct": np.nan,
+                 "effect_ci95_lo_pct": np.nan, "effect_ci95_hi_pct": np.nan, "p_holm": np.nan,
+                 "p_bh": np.nan, "training_share": np.nan}  # fmt: skip
+
+
 def write_report(out_dir):
     """Write ``report.md`` and ``figures/*.png`` of a suite's results folder.
 
@@ -853,6 +924,9 @@ def write_report(out_dir):
     """
     out_dir = Path(out_dir)
     board = _read_table(out_dir / "leaderboard.csv", BOARD_COLUMNS)
+    # A leaderboard written before the training draws and the corrected tests: read as one
+    # draw, no pre-stated comparison.
+    board = board.assign(**{c: v for c, v in LATER_COLUMNS.items() if c not in board})
     runs_path = out_dir / "runs.csv"
     runs = _read_table(runs_path, RUNS_COLUMNS) if runs_path.is_file() else None
     manifest = _read_manifest(out_dir / "manifest.json")

@@ -1,21 +1,26 @@
 """Statistics of the outage leaderboard: paired effects with intervals over seeds and training
 draws, their tests, and the corrections for testing many comparisons at once.
 
-The unit of evidence is the seed: a seed's outages share its IMU unit, its trajectory and the
-filter's state, so they are not independent, and every learned model of a training draw is
-scored on every seed. A comparison of a row with another on the same runs is made of the
-paired log-ratios log(e_row / e_other) of the end errors of the same outages; their mean over a
-seed's outages is the unit value u[seed, draw] of each training draw. Then
+A seed's outages share its IMU unit, its trajectory and the filter's state, so they are not
+independent; and each training draw's model is trained once and scored on every seed, so seeds
+and draws are crossed, not nested: a draw's luck is shared by all seeds. A comparison of a row
+with another on the same runs is made of the paired log-ratios log(e_row / e_other) of the end
+errors of the same outages; their mean over a seed's outages is the unit value u[seed, draw].
+Then
 
 - the effect is the median of the unit values, as a change of the error,
   100 (1 - exp(median u)) % (positive: the row's error is smaller);
-- its 95 % interval is a two-level (nested) bootstrap: seeds resampled with replacement, and
-  within each drawn seed its training draws (Davison & Hinkley 1997, sec. 3.8: resampling at
-  both stages of a two-stage design);
-- the test is Wilcoxon's signed-rank test of the per-seed means of u over the draws (the
-  seeds are the independent pairs), so effect and test are of the same kind;
-- the spread of u splits into training (between draws of a seed) and seed (between seeds)
-  by the one-way random-effects estimator (Searle, Casella & McCulloch 1992, sec. 3.5).
+- its 95 % interval resamples the crossed design: seeds and draws each with replacement, every
+  resampled seed with every resampled draw (the pigeonhole bootstrap; McCullagh 2000,
+  Owen 2007), so a draw's shared luck widens it as it should;
+- the test asks whether the row differs from the other in every training draw: Wilcoxon's
+  signed-rank test over seeds within each draw, one-sided in the direction of the effect, and
+  the largest of those p-values, doubled for the direction read from the data (an
+  intersection-union test, Berger 1982): a claim that holds for one trained model and not
+  another is not a claim about the method;
+- the spread of u splits into seed and training by the two-way analysis of variance without
+  replication (seed and draw main effects; the seed x draw residual is a draw's model on one
+  seed, so training too; Searle, Casella & McCulloch 1992, ch. 4).
 """
 
 import numpy as np
@@ -33,20 +38,16 @@ def log_ratios(mine, other):
     ----------
     mine : Series indexed by (seed, draw, outage)
     other : Series indexed by (seed, draw, outage)
-        The other row; a classical row has draw 0 only, and its outage is then paired with
-        the same outage of every draw of ``mine``.
+        The other row, read as its geometric mean over its training draws (a classical row
+        has draw 0 only), each outage paired with the same outage of every draw of ``mine``.
 
     Returns
     -------
     Series indexed by (seed, draw, outage), over the outages both have.
     """
-    if other.index.get_level_values("draw").nunique() == 1:
-        other = other.droplevel("draw")
-        theirs = other.reindex(mine.index.droplevel("draw")).to_numpy()
-    else:
-        theirs = other.reindex(mine.index).to_numpy()
-    out = pd.Series(np.log(np.maximum(mine.to_numpy(), TINY_M))
-                    - np.log(np.maximum(theirs, TINY_M)), index=mine.index)  # fmt: skip
+    theirs = np.log(np.maximum(other, TINY_M)).groupby(level=["seed", "outage"]).mean()
+    theirs = theirs.reindex(mine.index.droplevel("draw")).to_numpy()
+    out = pd.Series(np.log(np.maximum(mine.to_numpy(), TINY_M)) - theirs, index=mine.index)
     return out[np.isfinite(out)]
 
 
@@ -63,17 +64,15 @@ def as_change_pct(log_ratio):
     return 100.0 * (1.0 - np.exp(log_ratio))
 
 
-def nested_bootstrap(U, gen, resamples=BOOTSTRAP_RESAMPLES):
-    """Medians of U resampled at two levels: seeds (rows) with replacement, then within each
-    drawn seed its draws (its finite entries) with replacement; (resamples,) array."""
+def crossed_bootstrap(U, gen, resamples=BOOTSTRAP_RESAMPLES):
+    """Medians of U resampled as the crossed design it is: its rows (seeds) and its columns
+    (training draws) each with replacement, every drawn row with every drawn column; NaN
+    cells (a missing draw) are left out of a median. (resamples,) array."""
     n_seeds, n_draws = U.shape
-    # Each seed's finite draws first, so a draw index below its count picks a real draw.
-    counts = np.isfinite(U).sum(axis=1)
-    packed = np.take_along_axis(U, np.argsort(~np.isfinite(U), axis=1, kind="stable"), axis=1)
     rows = gen.integers(n_seeds, size=(resamples, n_seeds))
-    cols = np.floor(gen.random((resamples, n_seeds, n_draws)) * counts[rows][..., None])
-    values = packed[rows[..., None], cols.astype(int)]
-    return np.median(values.reshape(resamples, -1), axis=1)
+    cols = gen.integers(n_draws, size=(resamples, n_draws))
+    values = U[rows[:, :, None], cols[:, None, :]].reshape(resamples, -1)
+    return np.nanmedian(values, axis=1)
 
 
 def signed_rank_p(x, alternative="two-sided"):
@@ -88,39 +87,52 @@ def signed_rank_p(x, alternative="two-sided"):
     return float(wilcoxon(x, alternative=alternative).pvalue)
 
 
+def every_draw_p(U, effect):
+    """p-value of 'the row differs from the other in every training draw': the largest of
+    the draws' one-sided signed-rank p-values over seeds (in the direction of ``effect``, a
+    median log-ratio), doubled for that direction being read from the data, at most 1; with
+    one draw, the two-sided signed-rank test."""
+    if U.shape[1] == 1:
+        return signed_rank_p(U[:, 0])
+    side = "less" if effect < 0 else "greater"
+    per_draw = [signed_rank_p(U[:, d], side) for d in range(U.shape[1])]
+    if any(np.isnan(per_draw)):
+        return np.nan
+    return float(min(1.0, 2.0 * max(per_draw)))
+
+
 def variance_components(U):
-    """(sd_training, sd_seed) of the unit values: the standard deviation between training
-    draws of a seed, and between seeds beyond what the draws' mean carries of it (one-way
-    random-effects, method of moments, truncated at 0); NaN where it cannot be told (one
-    draw, or one seed)."""
-    n_draws = np.isfinite(U).sum(axis=1)
-    sd_training = sd_seed = np.nan
-    several = n_draws >= 2
-    within = np.nan
-    if several.any():
-        within = float(np.mean(np.nanvar(U[several], axis=1, ddof=1)))
-        sd_training = np.sqrt(within)
-    means = np.nanmean(U, axis=1)
-    if len(means) >= 2:
-        between = float(np.var(means, ddof=1))
-        if np.isfinite(within):
-            between -= within * float(np.mean(1.0 / n_draws))
-        sd_seed = np.sqrt(max(between, 0.0))
-    return sd_training, sd_seed
+    """(sd_training, sd_seed) of the unit values, from the seeds with every draw: the two-way
+    analysis of variance without replication, its mean squares MS_seed, MS_draw and MS_res
+    giving var_seed = (MS_seed - MS_res) / n_draws and var_draw = (MS_draw - MS_res) / n_seeds
+    (truncated at 0); training is the draw effect and the seed x draw residual (one draw's
+    model on one seed), sd_training = sqrt(var_draw + MS_res). NaN with one draw (seed and
+    training cannot be told apart) or fewer than two complete seeds."""
+    U = U[np.isfinite(U).all(axis=1)]
+    n_seeds, n_draws = U.shape
+    if n_draws < 2 or n_seeds < 2:
+        return np.nan, np.nan
+    seed_means, draw_means, grand = U.mean(axis=1), U.mean(axis=0), U.mean()
+    ms_seed = n_draws * np.var(seed_means, ddof=1)
+    ms_draw = n_seeds * np.var(draw_means, ddof=1)
+    residual = U - seed_means[:, None] - draw_means[None, :] + grand
+    ms_res = float(np.sum(residual**2)) / ((n_seeds - 1) * (n_draws - 1))
+    var_seed = max((ms_seed - ms_res) / n_draws, 0.0)
+    var_draw = max((ms_draw - ms_res) / n_seeds, 0.0)
+    return float(np.sqrt(var_draw + ms_res)), float(np.sqrt(var_seed))
 
 
-def paired_effect(mine, other, gen, alternative="two-sided"):
+def paired_effect(mine, other, gen):
     """A row against another on the same outages.
 
     Returns
     -------
     dict
         ``effect_pct`` (the median unit value as a change, %), ``ci95_lo_pct`` and
-        ``ci95_hi_pct`` (its nested-bootstrap interval, NaN with one seed), ``p`` (Wilcoxon
-        signed-rank of the per-seed means, ``alternative`` "less": the row's error smaller),
-        ``win_rate`` (the share of outages where the row's error is smaller), ``n_seeds``,
-        ``sd_training`` and ``sd_seed`` (of the unit values, log-ratio units), NaN where the two
-        share no outage.
+        ``ci95_hi_pct`` (its crossed-bootstrap interval, NaN with one seed), ``p``
+        (``every_draw_p``), ``win_rate`` (the share of outages where the row's error is
+        smaller), ``n_seeds``, ``sd_training`` and ``sd_seed`` (of the unit values, log-ratio
+        units); NaN where the two share no outage.
     """
     ratios = log_ratios(mine, other)
     if ratios.empty:
@@ -132,10 +144,10 @@ def paired_effect(mine, other, gen, alternative="two-sided"):
     lo = hi = np.nan
     if len(U) > 1:
         # The interval of the log-ratio's median, mapped: a larger ratio is a smaller change.
-        hi, lo = as_change_pct(np.percentile(nested_bootstrap(U, gen), [2.5, 97.5]))
+        hi, lo = as_change_pct(np.percentile(crossed_bootstrap(U, gen), [2.5, 97.5]))
     sd_training, sd_seed = variance_components(U)
     return {"effect_pct": float(as_change_pct(effect)), "ci95_lo_pct": float(lo),
-            "ci95_hi_pct": float(hi), "p": signed_rank_p(np.nanmean(U, axis=1), alternative),
+            "ci95_hi_pct": float(hi), "p": every_draw_p(U, effect),
             "win_rate": float(np.mean(ratios < 0)), "n_seeds": len(U),
             "sd_training": sd_training, "sd_seed": sd_seed}  # fmt: skip
 
@@ -165,14 +177,31 @@ def benjamini_hochberg(p):
     return out
 
 
-def cluster_bootstrap_median_ci(values, clusters, gen, resamples=BOOTSTRAP_RESAMPLES):
-    """95 % interval of the median over values, resampling whole clusters (seeds); NaN with
-    one cluster, where resampling its members would pretend they are independent."""
-    unique, cluster = np.unique(clusters, return_inverse=True)
-    if len(unique) == 1:
+def cluster_bootstrap_median_ci(values, gen, resamples=BOOTSTRAP_RESAMPLES):
+    """95 % interval of the median of a per-outage Series indexed by (seed, draw, outage),
+    resampling whole seeds and whole training draws, crossed (a seed's outages share its run,
+    a draw's its model: neither is independent); NaN with one seed, where resampling its
+    outages would pretend they are independent."""
+    cube = values.groupby(level=["seed", "draw"]).cumcount()
+    table = values.set_axis(pd.MultiIndex.from_arrays(
+        [values.index.get_level_values("seed"), values.index.get_level_values("draw"), cube],
+        names=["seed", "draw", "k"]))  # fmt: skip
+    # (seeds, draws, outages) with NaN where a seed has fewer outages or lacks a draw.
+    V = _cube(table)
+    n_seeds, n_draws, _ = V.shape
+    if n_seeds == 1:
         return np.nan, np.nan
-    members = [values[cluster == c] for c in range(len(unique))]
-    draws = gen.integers(len(unique), size=(resamples, len(unique)))
-    medians = [np.median(np.concatenate([members[c] for c in row])) for row in draws]
-    lo, hi = np.percentile(medians, [2.5, 97.5])
+    rows = gen.integers(n_seeds, size=(resamples, n_seeds))
+    cols = gen.integers(n_draws, size=(resamples, n_draws))
+    picked = V[rows[:, :, None], cols[:, None, :]].reshape(resamples, -1)
+    lo, hi = np.percentile(np.nanmedian(picked, axis=1), [2.5, 97.5])
     return float(lo), float(hi)
+
+
+def _cube(table):
+    """A Series indexed by (seed, draw, k) as a dense (seeds, draws, k) array, NaN-padded."""
+    levels = [np.unique(table.index.get_level_values(n), return_inverse=True)
+              for n in ("seed", "draw", "k")]  # fmt: skip
+    out = np.full([len(u) for u, _ in levels], np.nan)
+    out[tuple(inv for _, inv in levels)] = table.to_numpy(dtype=float)
+    return out

@@ -126,7 +126,7 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
                     test = episodes_of(reference, False)[1]
                     train = None if value["stored"] else episodes_of(reference, True, draw)[0]
                 else:
-                    train, test = episodes_of(reference, value["learns"])
+                    train, test = episodes_of(reference, value["learns"], draw)
                 causal = run.causal_view(test, 0) if outage and not reference else None
                 kind, value = proc.run(train, test, causal)
             if kind == "ok":

@@ -1,0 +1,259 @@
+"""The static site (`report RESULTS_DIR --html`): its pages, figures and recording links, all
+relative and offline; the leaderboard's sortable and filterable columns; and, in headless
+Chromium, the rows the script leaves shown equal leaderboard.csv's, with and without a filter."""
+
+import contextlib
+import io
+import re
+import shutil
+import struct
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from test_report import PNG_MAGIC
+
+from insbench.cli import main
+from insbench.harness.config import parse_suite
+from insbench.harness.runner import run_suite
+from insbench.outputs import site
+
+# Both protocols, several families, roles and outage lengths, unmodelled errors on and off: what
+# the filters choose between. Two seeds, so the intervals exist.
+SUITE = {
+    "suite": {"name": "site", "seeds": 2, "description": "two protocols <for the site's test>"},
+    "scenario": [
+        {"family": "paper", "grade": "paper", "duration_s": 60.0,
+         "methods": ["raw-ins", "oracle", "ridge"]},
+        {"protocol": "outage", "family": "land", "grade": "tactical", "duration_s": 500.0,
+         "convergence_s": 100.0, "outage_s": [10, 30], "aided_gap_s": 60.0, "n_train_runs": 2,
+         "unmodelled": ["temperature"], "methods": ["ekf", "const-vel", "oracle", "ridge-ekf"]},
+    ],
+}  # fmt: skip
+# The statistics columns of the outage protocol: shown when leaderboard.csv has them.
+OPTIONAL = ("effect_vs_bar_pct", "p_holm", "p_bh", "primary", "n_draws", "training_share")
+BROWSERS = ("chromium", "chromium-browser", "google-chrome")
+# Clicks on headers, run after the site's script: the outage table by its rank metric, the
+# paper table by method, twice (descending).
+CLICKS = """<script>
+function click(protocol, column, times) {
+  var th = document.querySelector(
+    'table[data-protocol="' + protocol + '"] th[data-column="' + column + '"]');
+  for (var i = 0; i < times; i++) { th.click(); }
+}
+click("outage", "end_h_median", 1);
+click("paper", "method", 2);
+</script>"""
+NETWORK = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:[a-z][a-z0-9+.-]*:)?//""", re.I)
+
+
+@pytest.fixture(scope="module")
+def out_dir(tmp_path_factory):
+    """A finished suite's folder (report and figures written by the suite), with its site."""
+    out = run_suite(parse_suite(SUITE), tmp_path_factory.mktemp("results"), jobs=1,
+                    progress=False).out_dir  # fmt: skip
+    assert site.write_site(out) == out / "site" / "index.html"
+    return out
+
+
+@pytest.fixture(scope="module")
+def board(out_dir):
+    return pd.read_csv(out_dir / "leaderboard.csv")
+
+
+class _Page(HTMLParser):
+    """What the tests read from a page: links, leaderboard headers and rows (all, and per
+    table: {protocol: {headers, sorts: each row's cells' sort values}}), select boxes."""
+
+    def __init__(self, text):
+        super().__init__()
+        self.links, self.headers, self.rows, self.selects, self.tables = [], [], [], {}, {}
+        self._select = self._table = None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        self.links += [a[k] for k in ("href", "src") if a.get(k)]
+        if tag == "table" and "data-protocol" in a:
+            self._table = self.tables.setdefault(a["data-protocol"], {"headers": [], "sorts": []})
+        elif tag == "th" and "sortable" in (a.get("class") or ""):
+            self.headers.append(a["data-column"])
+            self._table["headers"].append(a["data-column"])
+        elif tag == "tr" and "data-method" in a:
+            self.rows.append(a)
+            self._table["sorts"].append([])
+        elif tag == "td" and self._table is not None and "data-sort" in a:
+            self._table["sorts"][-1].append(a["data-sort"])
+        elif tag == "select":
+            self._select = self.selects.setdefault(a["name"], [])
+        elif tag == "option" and self._select is not None and a.get("value"):
+            self._select.append(a["value"])
+
+    def handle_endtag(self, tag):
+        if tag == "select":
+            self._select = None
+        elif tag == "table":
+            self._table = None
+
+
+def _keys(rows):
+    """Sorted (scenario_id, outage_s, method) of rendered rows' data attributes."""
+    return sorted((r["data-scenario"], r["data-outage"], r["data-method"]) for r in rows)
+
+
+def _board_keys(board):
+    outage = ["" if pd.isna(x) else f"{x:g}" for x in board.outage_s]
+    return sorted(zip(board.scenario_id, outage, board.method, strict=True))
+
+
+def _pages(out_dir):
+    return sorted((out_dir / "site").rglob("*.html"))
+
+
+def test_site_writes_index_cards_figures_and_relative_recording_links(out_dir, board):
+    index = out_dir / "site" / "index.html"
+    text = index.read_text()
+    assert "insbench: suite site" in text and "&lt;for the site&#39;s test&gt;" in text
+    cards = {p.stem for p in (out_dir / "site" / "methods").glob("*.html")}
+    assert cards == set(board.method)
+    figures = sorted(p.name for p in (out_dir / "figures").glob("*.png"))
+    assert figures and sorted(p.name for p in (out_dir / "site/figures").glob("*.png")) == figures
+    for name in figures:
+        copy = (out_dir / "site/figures" / name).read_bytes()
+        assert copy.startswith(PNG_MAGIC) and copy == (out_dir / "figures" / name).read_bytes()
+        assert f'src="figures/{name}"' in text
+    links = _Page(text).links
+    for sid in board.scenario_id.unique():
+        for rrd in (out_dir / "recordings" / sid).glob("*.rrd"):
+            assert f"../recordings/{sid}/{rrd.name}" in links
+            assert f"rerun recordings/{sid}/{rrd.name}" in text
+            assert f"python -m insbench view . --scenario {sid} --seed {rrd.stem}" in text
+    assert not list((out_dir / "site").rglob(".*.tmp")), "temporary file left behind"
+
+
+def test_every_link_is_relative_and_resolves_offline(out_dir):
+    for page in _pages(out_dir):
+        text = page.read_text()
+        assert not NETWORK.search(text), page
+        assert "http://" not in text and "https://" not in text, page
+        for link in _Page(text).links:
+            target = link.split("#")[0]
+            if target:
+                assert (page.parent / target).resolve().is_file(), (page.name, link)
+
+
+def test_leaderboards_are_sortable_and_filterable_by_the_csv_columns(out_dir, board):
+    page = _Page((out_dir / "site" / "index.html").read_text())
+    assert _keys(page.rows) == _board_keys(board)
+    for col in ("rank", "family", "grade", "unmodelled", "outage_s", "method", "role",
+                "rmse_3d_median", "end_h_median", "drift_pct_median", "bar"):  # fmt: skip
+        assert col in page.headers, col
+    # The rest as leaderboard.csv has them: a column it lacks or leaves empty is left out.
+    for col in ("p_value_vs_bar", *OPTIONAL):
+        assert (col in page.headers) == (col in board and board[col].notna().any()), col
+    assert set(page.selects) == {"family", "grade", "unmodelled", "outage", "role"}
+    assert set(page.selects["family"]) == set(board.family) == {"paper", "land"}
+    assert set(page.selects["unmodelled"]) == {"none", "temperature"}
+    assert page.selects["outage"] == ["10", "30"]
+    assert page.selects["role"] == ["classical", "learned", "reference"]
+
+
+def test_the_statistics_columns_render_when_present(out_dir, board, tmp_path):
+    """Effect with its interval, the adjusted p-values, primary comparisons, training draws:
+    shown when leaderboard.csv has them; a column it lacks is left out."""
+    extra = board.drop(columns=["bar"]).assign(
+        effect_vs_bar_pct=-12.34, effect_ci95_lo_pct=-20.0, effect_ci95_hi_pct=-4.5,
+        p_holm=0.0123, p_bh=0.00456, primary=board.method == "ekf", n_draws=5,
+        training_share=0.25,
+    )  # fmt: skip
+    extra.to_csv(tmp_path / "leaderboard.csv", index=False)
+    text = site.write_site(tmp_path).read_text()
+    page = _Page(text)
+    assert "bar" not in page.headers
+    for col in OPTIONAL:
+        assert col in page.headers, col
+    assert "-12 [-20, -4]" in text and "0.0046" in text and "no manifest.json" in text
+    primary = re.findall(r'<tr[^>]*data-method="([^"]+)"[^>]*class="primary"', text)
+    assert sorted(primary) == ["ekf"] * int((board.method == "ekf").sum())
+
+
+def test_report_html_writes_the_site_and_prints_its_index(board, tmp_path):
+    board.to_csv(tmp_path / "leaderboard.csv", index=False)
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["report", str(tmp_path), "--html"]) == 0
+    index = tmp_path / "site" / "index.html"
+    assert printed.getvalue().split() == [str(tmp_path / "report.md"), str(index)]
+    assert _keys(_Page(index.read_text()).rows) == _board_keys(board)
+    helped = io.StringIO()
+    with contextlib.redirect_stdout(helped):
+        assert main(["report", "--help"]) == 0
+    assert "--html" in helped.getvalue() and "opens offline" in " ".join(helped.getvalue().split())
+
+
+def _browser():
+    found = next(filter(None, map(shutil.which, BROWSERS)), None)
+    if found is None:
+        pytest.skip("headless Chromium not installed: apt-get install chromium")
+    return found
+
+
+def _chromium(browser, profile, *args):
+    command = [browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
+               f"--user-data-dir={profile}", *args]  # fmt: skip
+    return subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
+
+
+def _png_size(path):
+    """(width, height) from a PNG's header."""
+    head = Path(path).read_bytes()[:24]
+    assert head.startswith(PNG_MAGIC)
+    return struct.unpack(">II", head[16:24])
+
+
+@pytest.mark.parametrize(
+    "hash_, keep",
+    [("", lambda b: b.method.notna()),
+     ("#family=land", lambda b: b.family == "land"),
+     ("#outage=10&role=classical", lambda b: (b.outage_s == 10) & (b.role == "classical"))],
+)  # fmt: skip
+def test_headless_chromium_shows_the_leaderboard_rows(out_dir, board, tmp_path, hash_, keep):
+    browser = _browser()
+    url = (out_dir / "site" / "index.html").as_uri() + hash_
+    if not hash_:
+        shot = tmp_path / "index.png"
+        _chromium(browser, tmp_path / "profile", f"--screenshot={shot}",
+                  "--window-size=1400,2000", url)  # fmt: skip
+        assert _png_size(shot) == (1400, 2000) and shot.stat().st_size > 30_000
+    dom = _chromium(browser, tmp_path / "profile", "--dump-dom", url).stdout
+    rows = _Page(dom).rows
+    assert _keys(rows) == _board_keys(board), "the script lost or added rows"
+    shown = [r for r in rows if "hidden" not in r]
+    assert _keys(shown) == _board_keys(board[keep(board)])
+    assert len(shown) < len(rows) or not hash_
+    # The script ran: each table counts the rows it shows.
+    counts = re.findall(r'class="count">\((\d+) of (\d+) rows shown\)', dom)
+    assert sum(int(n) for n, _ in counts) == len(shown)
+    assert sum(int(n) for _, n in counts) == len(rows)
+
+
+def test_headless_chromium_sorts_a_table_by_a_clicked_header(out_dir, tmp_path):
+    browser = _browser()
+    index = tmp_path / "site" / "index.html"
+    shutil.copytree(out_dir / "site", index.parent)
+    index.write_text(index.read_text().replace("</body>", CLICKS + "</body>"))
+    tables = _Page(_chromium(browser, tmp_path / "profile", "--dump-dom", index.as_uri()).stdout)
+    tables = tables.tables
+
+    def column(protocol, name):
+        table = tables[protocol]
+        k = table["headers"].index(name)
+        return [row[k] for row in table["sorts"]]
+
+    end_h = column("outage", "end_h_median")
+    values = [float(v) for v in end_h if v]
+    assert values == sorted(values) and end_h[len(values) :] == [""] * (len(end_h) - len(values))
+    methods = column("paper", "method")
+    assert methods == sorted(methods, reverse=True) and len(set(methods)) > 1
