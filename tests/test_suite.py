@@ -249,7 +249,7 @@ def test_unknown_suite_name_lists_available(tmp_path):
     out = _cli("suite", "nosuch", cwd=tmp_path)
     assert (
         out.returncode == 2
-        and "available suites are bars, full, outage, paper, realism, smoke" in out.stderr
+        and "available suites are answer, bars, full, outage, paper, realism, smoke" in out.stderr
     )
 
 

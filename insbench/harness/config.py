@@ -171,6 +171,8 @@ class Suite:
         """The names a scenario's runs evaluate: its methods, then each drawn cross-trained
         row's draws 1..training_draws-1 ('convnet-deep-ekf@1', ...), draw by draw, so a job
         builds each draw's training set once."""
+        if self.training_draws == 1:
+            return tuple(methods)
         drawn = self._drawn(scenario, methods)
         extra = [drawn_name(m, d) for d in range(1, self.training_draws) for m in drawn]
         return (*methods, *extra)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from ..learned.architectures import ARCHITECTURES
 from ..protocol.metrics import rmse_3d
@@ -329,6 +330,7 @@ def depth_figure(board):
 LEARNED_FAMILIES = {"-ekf": "learned velocity in the EKF", "-coast": "learned coasting error",
                     "-nhc": "learned constraint covariance (AI-IMU)"}  # fmt: skip
 FAMILY_COLORS = ("#1f77b4", "#9467bd", "#8c564b")
+DEPTH_COLORS = ("#2ca02c", "#ff7f0e", "#d62728")  # shallow, medium, deep
 DEPTH_AXIS = ("ridge", *ARCHITECTURES)  # the linear control, then the Table 2 depths
 BARS = ("ekf", "ekf-nhc", "const-vel", "oracle")
 
@@ -376,10 +378,10 @@ def outage_depth_figure(group):
 
 
 def effect_figure(group):
-    """The pre-stated comparisons of one scenario group: each primary row's effect against
-    its bar (change of the end error, %, with its 95 % interval over seeds and training
-    draws) against the outage length, a mark where Holm's p < 0.05; None without primary
-    rows."""
+    """The pre-stated comparisons of one scenario group: each primary row's end error over
+    its bar's (the effect as a ratio, log scale: 0.5 halves the error, 2 doubles it, with its
+    95 % interval over seeds and training draws) against the outage length, a star where
+    Holm's p < 0.05; None without primary rows."""
     primary = group[group.primary.astype(bool) & group.effect_vs_bar_pct.notna()]
     if primary.empty:
         return None
@@ -390,20 +392,29 @@ def effect_figure(group):
     for k, m in enumerate(names):
         rows = primary[primary.method == m].set_index("outage_s").reindex(lengths)
         x = np.arange(len(lengths)) + 0.07 * (k - 0.5 * (len(names) - 1))
-        med = rows.effect_vs_bar_pct.to_numpy()
-        lo, hi = rows.effect_ci95_lo_pct.to_numpy(), rows.effect_ci95_hi_pct.to_numpy()
-        color, style = method_style(m)
-        ax.errorbar(x, med, yerr=[med - lo, hi - med], marker="o", capsize=3, color=color,
-                    linestyle=style, label=m)  # fmt: skip
+        # A reduction of r % is an error ratio of 1 - r / 100; the interval's ends swap.
+        ratio = 1.0 - rows.effect_vs_bar_pct.to_numpy() / 100.0
+        lo, hi = (1.0 - rows[c].to_numpy() / 100.0
+                  for c in ("effect_ci95_hi_pct", "effect_ci95_lo_pct"))  # fmt: skip
+        # Colour by depth, line and marker by family (the learned velocity or constraint).
+        depth = next((d for d in ARCHITECTURES if f"-{d}" in m), None)
+        color = DEPTH_COLORS[list(ARCHITECTURES).index(depth) % 3] if depth else "0.4"
+        hybrid = m.endswith("-ekf")
+        ax.errorbar(x, ratio, yerr=[ratio - lo, hi - ratio], marker="o" if hybrid else "s",
+                    capsize=3, color=color, linestyle="--" if hybrid else "-", label=m)  # fmt: skip
         held = (rows.p_holm < 0.05).to_numpy()
-        ax.plot(x[held], med[held], "*", color=color, markersize=12, markeredgecolor="k")
-    ax.axhline(0.0, color="k", linewidth=0.8)
+        ax.plot(x[held], ratio[held], "*", color=color, markersize=13, markeredgecolor="k")
+    ax.axhline(1.0, color="k", linewidth=0.8)
+    ax.set_yscale("log")
+    plain = FuncFormatter(lambda v, _: f"{v:g}")  # ratios read as 0.5, 2, not 5 x 10^-1
+    ax.yaxis.set_major_formatter(plain)
+    ax.yaxis.set_minor_formatter(plain)
     ax.set_xticks(np.arange(len(lengths)), [f"{x:g} s" for x in lengths])
     ax.set_xlabel("outage length")
-    ax.set_ylabel("reduction of the end error vs the bar (%)")
-    ax.grid(alpha=0.3)
+    ax.set_ylabel("end error / the bar's (below 1: better)")
+    ax.grid(alpha=0.3, which="both")
     fig.legend(loc="outside right center", fontsize="small")
-    fig.suptitle("pre-stated comparisons: effect and 95 % interval (star: Holm p < 0.05)")
+    fig.suptitle("pre-stated comparisons: error ratio and 95 % interval (star: Holm p < 0.05)")
     return fig
 
 
