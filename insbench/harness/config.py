@@ -38,7 +38,7 @@ from typing import get_args
 
 from .. import __version__
 from ..learned.precision import check_precision
-from ..protocol.api import keeps_model
+from ..protocol.api import LEARNED_ROLES, keeps_model
 from ..protocol.registry import (
     available_methods,
     drawn_name,
@@ -86,7 +86,6 @@ _SUITE_KEYS = {
 }
 _COMPARISON_KEYS = {"primary", "bars", "draws"}
 DRAWN = ("primary", "all")  # [comparisons].draws
-DRAWN_ROLES = ("learned", "ablation")  # the roles whose rows train training_draws times
 MAX_TRAINING_DRAWS = 20
 # Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
 MAX_SEEDS = 100_000
@@ -164,8 +163,8 @@ class Suite:
         """The learned and ablation rows of a scenario that train training_draws times (a
         tuned classical filter, a bar, trains once)."""
         drawn = self.comparisons.drawn
-        return [m for m in methods if drawn(m) and keeps_model(method_class(m), scenario)
-                and method_class(m).role in DRAWN_ROLES]  # fmt: skip
+        return [m for m in methods if drawn(m) and keeps_model(cls := method_class(m), scenario)
+                and cls.role in LEARNED_ROLES]  # fmt: skip
 
     def run_methods(self, scenario, methods):
         """The names a scenario's runs evaluate: its methods, then each drawn cross-trained
@@ -459,7 +458,7 @@ def _comparisons(table, scenarios):
     _check_keys("comparisons", table, _COMPARISON_KEYS)
     listed = {m for _, ms in scenarios for m in ms}
     out = {}
-    for key, roles in (("primary", ("learned", "ablation")), ("bars", ("classical",))):
+    for key, roles in (("primary", LEARNED_ROLES), ("bars", ("classical",))):
         if key not in table:
             continue
         names = table[key]

@@ -22,11 +22,10 @@ import numpy as np
 
 from ..learned.precision import precision_report
 from ..protocol.api import NotApplicable, keeps_model
-from ..protocol.evaluate import MethodResult, evaluate, training_model_seed
-from ..protocol.registry import make_method, split_draw
+from ..protocol.evaluate import MethodResult, cross_training, evaluate
+from ..protocol.registry import make_method
 from ..protocol.sandbox import exit_cause, exit_with, forbid_inspection, warm_for
 from ..protocol.scenario import build_run
-from ..sim.seeding import training_fingerprint
 from ..store import layout
 from ..store.atomic import atomic_path, write_json
 from ..store.checksum import intact, record_checksum, seal, set_aside
@@ -523,10 +522,8 @@ def models_missing(out_dir, spec, trained_after=None):
 
     store = ModelStore(out_dir, trained_after)
     for name in spec.methods:
-        draw = split_draw(name)[1]
-        method = make_method(name, random_state=training_model_seed(spec.salt, draw),
-                             **spec.params.get(name, {}))  # fmt: skip
-        training_fp = training_fingerprint(spec.salt, draw)
+        seed, training_fp = cross_training(spec.salt, name)
+        method = make_method(name, random_state=seed, **spec.params.get(name, {}))
         if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, training_fp):
             return True
     return False

@@ -33,8 +33,8 @@ import zlib
 
 import numpy as np
 import pandas as pd
-from scipy.stats import wilcoxon
 
+from ..protocol.api import LEARNED_ROLES
 from ..protocol.evaluate import CAUSAL_TOLERANCE_M
 from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..protocol.registry import split_draw
@@ -47,6 +47,7 @@ from .stats import (
     holm,
     log_ratios,
     paired_effect,
+    paired_test,
     signed_rank_p,
 )
 
@@ -167,12 +168,7 @@ def _paired(mine, other, alternative="two-sided"):
     if len(shared) == 0:
         return np.nan, np.nan
     diff = (mine[shared] - other[shared]).to_numpy()
-    win = float(np.mean(diff < 0))
-    if len(diff) < 2:
-        return win, np.nan
-    if np.all(diff == 0):
-        return win, 1.0
-    return win, float(wilcoxon(diff, alternative=alternative).pvalue)
+    return float(np.mean(diff < 0)), signed_rank_p(diff, alternative)
 
 
 def _per_seed(rows, metric="rmse_3d"):
@@ -362,11 +358,10 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                     )
                     ekf, floor = series(BASELINE_METHOD), series(FLOOR_METHOD)
                     if method != BASELINE_METHOD and len(ekf):
-                        vs_ekf = paired_effect(mine, ekf, _generator(sid, length, method, "ekf"))
-                        win, p = vs_ekf["win_rate"], vs_ekf["p"]
+                        win, p = paired_test(mine, ekf)
                     nhc = series(CONSTRAINED_METHOD)
                     if method != CONSTRAINED_METHOD and len(nhc):
-                        p_nhc = paired_effect(mine, nhc, _generator(sid, length, method))["p"]
+                        p_nhc = paired_test(mine, nhc)[1]
                     if method != FLOOR_METHOD and len(floor):
                         ratios = log_ratios(mine, floor)
                         n_floor, n_below = len(ratios), int((ratios < 0).sum())
@@ -450,7 +445,7 @@ def _versus_bar(mine, bar, series, role, gen):
     the bar's name, the effect with its interval, the Wilcoxon p-value, the win rate over
     outages, how many seeds, and the spread of the unit values split into training and seed
     (``training_share``, the training variance's share); empty for the other rows."""
-    if role not in ("learned", "ablation") or bar is None or not len(mine):
+    if role not in LEARNED_ROLES or bar is None or not len(mine):
         return dict.fromkeys(VERSUS_BAR, np.nan) | {"bar": ""}
     e = paired_effect(mine, series(bar), gen)
     total = e["sd_training"] ** 2 + e["sd_seed"] ** 2

@@ -610,14 +610,22 @@ def _figures(out_dir, sid, group, runs, leaky):
         yield "Table 5 analogue", save("table5_depth", depth_figure(group))
 
 
+def group_title(first):
+    """The heading of a scenario group, from its first leaderboard row."""
+    grade = f"{first.grade}{scenario_tag(first)}"
+    if first.protocol == "outage":
+        title = (f"outages: {first.family} / {grade} / {first.split} training, "
+                 f"{first.duration_s:g} s runs")  # fmt: skip
+        return title + (" - LEAKY training reading, not ranked" if first.leaky else "")
+    title = f"{first.family} / {grade} / {first.split}, {first.duration_s:g} s"
+    return title + (" - LEAKY split, not ranked" if first.leaky else "")
+
+
 def _scenario_section(out_dir, sid, group, runs):
     """Markdown of one scenario group; writes its figures."""
     first = group.iloc[0]
     leaky = bool(first.leaky)
-    head = (f"## {first.family} / {first.grade}{scenario_tag(first)} / {first.split}, "
-            f"{first.duration_s:g} s")  # fmt: skip
-    parts = [head + (" - LEAKY split, not ranked" if leaky else ""),
-             f"Scenario `{sid}`.{truth_note(first)}"]  # fmt: skip
+    parts = [f"## {group_title(first)}", f"Scenario `{sid}`.{truth_note(first)}"]
     parts += ["### Leaderboard", leaderboard_table(group)]
     consistency = consistency_lines(group)
     if consistency:
@@ -754,11 +762,7 @@ def truth_note(row):
 def _outage_section(out_dir, sid, group, runs):
     """Markdown of one outage-protocol scenario group; writes its figure."""
     first = group.iloc[0]
-    grade = f"{first.grade}{scenario_tag(first)}"
-    head = (f"## outages: {first.family} / {grade} / {first.split} training, "
-            f"{first.duration_s:g} s runs")  # fmt: skip
-    parts = [head + (" - LEAKY training reading, not ranked" if first.leaky else ""),
-             f"Scenario `{sid}`.{truth_note(first)}"]  # fmt: skip
+    parts = [f"## {group_title(first)}", f"Scenario `{sid}`.{truth_note(first)}"]
     if group.primary.astype(bool).any():
         n = int(group.primary.astype(bool).sum())
         parts += ["### The pre-stated comparisons",

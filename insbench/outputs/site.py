@@ -29,8 +29,16 @@ import pandas as pd
 
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
-from .leaderboard import OUTAGE_RANK_METRIC, ROLES, precisions, scenario_tag
-from .report import BOARD_COLUMNS, RUNS_COLUMNS, _fmt, _fmt_m, _read_manifest, _read_table
+from .leaderboard import OUTAGE_RANK_METRIC, ROLES, precisions
+from .report import (
+    BOARD_COLUMNS,
+    RUNS_COLUMNS,
+    _fmt,
+    _fmt_m,
+    _read_manifest,
+    _read_table,
+    group_title,
+)
 
 # The metric each protocol ranks by (insbench.outputs.leaderboard), and its column's label.
 RANK_METRICS = {
@@ -192,17 +200,6 @@ def _filters(board):
     return out
 
 
-def _group_title(first):
-    """The heading of a scenario group, as the report words it."""
-    grade = f"{first.grade}{scenario_tag(first)}"
-    if first.protocol == "outage":
-        title = f"outages: {first.family} / {grade} / {first.split} training, "
-        title += f"{first.duration_s:g} s runs"
-    else:
-        title = f"{first.family} / {grade} / {first.split}, {first.duration_s:g} s"
-    return title + (" - LEAKY, not ranked" if _flag(first.leaky) else "")
-
-
 def _captions(out_dir):
     """{figures/NAME.png: caption} from report.md's image links (the report words them)."""
     report = out_dir / "report.md"
@@ -226,7 +223,7 @@ def _groups(out_dir, board):
              "path": f"recordings/{sid}/{p.name}"}
             for p in sorted((out_dir / "recordings" / sid).glob("*.rrd"), key=_seed_key)
         ]  # fmt: skip
-        groups.append({"id": sid, "title": _group_title(rows.iloc[0]), "figures": figures,
+        groups.append({"id": sid, "title": group_title(rows.iloc[0]), "figures": figures,
                        "recordings": recordings})  # fmt: skip
     return groups
 

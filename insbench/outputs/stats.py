@@ -65,10 +65,11 @@ def as_change_pct(log_ratio):
 
 
 def crossed_bootstrap(U, gen, resamples=BOOTSTRAP_RESAMPLES):
-    """Medians of U resampled as the crossed design it is: its rows (seeds) and its columns
-    (training draws) each with replacement, every drawn row with every drawn column; NaN
-    cells (a missing draw) are left out of a median. (resamples,) array."""
-    n_seeds, n_draws = U.shape
+    """Medians of U (seeds, draws, ...) resampled as the crossed design it is: its seeds (first
+    axis) and its training draws (second) each with replacement, every drawn seed with every
+    drawn draw, with all that cell holds (a seed's outages, on further axes); NaN entries (a
+    missing draw or outage) are left out of a median. (resamples,) array."""
+    n_seeds, n_draws = U.shape[:2]
     rows = gen.integers(n_seeds, size=(resamples, n_seeds))
     cols = gen.integers(n_draws, size=(resamples, n_draws))
     values = U[rows[:, :, None], cols[:, None, :]].reshape(resamples, -1)
@@ -122,6 +123,22 @@ def variance_components(U):
     return float(np.sqrt(var_draw + ms_res)), float(np.sqrt(var_seed))
 
 
+def _units(mine, other):
+    """(ratios, U): the per-outage log-ratios of a row against another and their unit matrix;
+    U is None where the two share no outage."""
+    ratios = log_ratios(mine, other)
+    return ratios, (None if ratios.empty else unit_matrix(ratios)[1])
+
+
+def paired_test(mine, other):
+    """(win_rate, p) of a row against another on the same outages: the share of outages where
+    the row's error is smaller and ``every_draw_p``; NaN where they share no outage."""
+    ratios, U = _units(mine, other)
+    if U is None:
+        return np.nan, np.nan
+    return float(np.mean(ratios < 0)), every_draw_p(U, float(np.median(U[np.isfinite(U)])))
+
+
 def paired_effect(mine, other, gen):
     """A row against another on the same outages.
 
@@ -134,12 +151,11 @@ def paired_effect(mine, other, gen):
         smaller), ``n_seeds``, ``sd_training`` and ``sd_seed`` (of the unit values, log-ratio
         units); NaN where the two share no outage.
     """
-    ratios = log_ratios(mine, other)
-    if ratios.empty:
+    ratios, U = _units(mine, other)
+    if U is None:
         return {"effect_pct": np.nan, "ci95_lo_pct": np.nan, "ci95_hi_pct": np.nan,
                 "p": np.nan, "win_rate": np.nan, "n_seeds": 0, "sd_training": np.nan,
                 "sd_seed": np.nan}  # fmt: skip
-    _, U = unit_matrix(ratios)
     effect = float(np.median(U[np.isfinite(U)]))
     lo = hi = np.nan
     if len(U) > 1:
@@ -182,26 +198,19 @@ def cluster_bootstrap_median_ci(values, gen, resamples=BOOTSTRAP_RESAMPLES):
     resampling whole seeds and whole training draws, crossed (a seed's outages share its run,
     a draw's its model: neither is independent); NaN with one seed, where resampling its
     outages would pretend they are independent."""
-    cube = values.groupby(level=["seed", "draw"]).cumcount()
-    table = values.set_axis(pd.MultiIndex.from_arrays(
-        [values.index.get_level_values("seed"), values.index.get_level_values("draw"), cube],
-        names=["seed", "draw", "k"]))  # fmt: skip
-    # (seeds, draws, outages) with NaN where a seed has fewer outages or lacks a draw.
-    V = _cube(table)
-    n_seeds, n_draws, _ = V.shape
-    if n_seeds == 1:
+    V = _cube(values)
+    if len(V) == 1:
         return np.nan, np.nan
-    rows = gen.integers(n_seeds, size=(resamples, n_seeds))
-    cols = gen.integers(n_draws, size=(resamples, n_draws))
-    picked = V[rows[:, :, None], cols[:, None, :]].reshape(resamples, -1)
-    lo, hi = np.percentile(np.nanmedian(picked, axis=1), [2.5, 97.5])
+    lo, hi = np.percentile(crossed_bootstrap(V, gen, resamples), [2.5, 97.5])
     return float(lo), float(hi)
 
 
-def _cube(table):
-    """A Series indexed by (seed, draw, k) as a dense (seeds, draws, k) array, NaN-padded."""
-    levels = [np.unique(table.index.get_level_values(n), return_inverse=True)
-              for n in ("seed", "draw", "k")]  # fmt: skip
-    out = np.full([len(u) for u, _ in levels], np.nan)
-    out[tuple(inv for _, inv in levels)] = table.to_numpy(dtype=float)
+def _cube(values):
+    """A per-outage Series indexed by (seed, draw, outage) as a dense (seeds, draws, k) array of
+    each cell's outages in turn, NaN where a seed has fewer outages or lacks a draw."""
+    index = values.index
+    at = [np.unique(index.get_level_values(n), return_inverse=True)[1] for n in ("seed", "draw")]
+    at.append(values.groupby(level=["seed", "draw"]).cumcount().to_numpy())
+    out = np.full([a.max() + 1 for a in at], np.nan)
+    out[tuple(at)] = values.to_numpy(dtype=float)
     return out

@@ -161,6 +161,11 @@ class Estimate:
     info: dict | None = None
 
 
+# The roles of the rows that learn: each is held against a classical bar, and trains in a
+# suite's training draws.
+LEARNED_ROLES = ("learned", "ablation")
+
+
 class Method:
     """Base class of methods. Subclasses set ``name``, take their parameters as keyword
     arguments of ``__init__`` (stored under the same names), and override fit and predict."""

@@ -57,6 +57,13 @@ def training_model_seed(salt, draw=0):
     return model_seed(training_root(0, salt, draw))
 
 
+def cross_training(salt, name):
+    """(model seed, training fingerprint) of a cross-trained method's run name: its training
+    draw's (``<method>@<d>``, insbench.protocol.registry.split_draw)."""
+    draw = split_draw(name)[1]
+    return training_model_seed(salt, draw), training_fingerprint(salt, draw)
+
+
 def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None,
              isolate=True):  # fmt: skip
     """Fit and score each named method on run, each in a process of its own
@@ -114,8 +121,9 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
         draw = split_draw(name)[1]
         # A cross-trained model must not depend on the scored seed: its seed is its training
         # set's (the draw's).
-        seed = training_model_seed(run.salt, draw) if cross else model_seed(run.root)
-        training_fp = training_fingerprint(run.salt, draw)
+        seed, training_fp = cross_training(run.salt, name)
+        if not cross:
+            seed = model_seed(run.root)
         try:
             proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
                                   training_fp, models, timeouts.get(name), isolate)  # fmt: skip
