@@ -7,8 +7,9 @@ model) apart from its per-run cost (from the runs that reused it). The harness's
 per simulated hour is what the runs' time in their workers holds beyond the methods'
 (simulation, scoring, the causality audit, recording). Costs depend on the machine: rerun this
 on a finished suite after a change that moves them, on the machine that ran the suite: the
-table records that machine's CPU and probe rates (insbench.harness.cost.machine_rates) and
-the precision each method trained in, which scale the estimates on other machines.
+table records that machine's CPU and probe rates (insbench.harness.cost.machine_rates, as the
+suite's manifest recorded them, else measured now) and the precision each method trained in,
+which scale the estimates on other machines.
 
 ``--update`` keeps the table's other methods and its machine, and replaces (or adds) the rates
 of the methods the given folders ran: for new or changed methods, measured by a suite of
@@ -42,13 +43,21 @@ def measure(result_dirs, probe=True):
     train_s, train_h = defaultdict(float), defaultdict(float)
     precision = {}
     busy_s = method_s = hours = 0.0
+    recorded_rates = []
     for folder in map(Path, result_dirs):
         manifest = json.loads((folder / "manifest.json").read_text())
-        timings, execution = manifest["timings"], manifest["execution"]
-        # The runs' own time in their workers; older manifests only have the wall time, which
-        # also counts a worker idle at the end of the suite.
-        busy_s += timings.get("busy_s") or timings["runs_wall_s"] * execution["workers"]
-        method_s += sum(t["fit_s"] + t["predict_s"] for t in timings["methods"].values())
+        # Every invocation that computed this code's runs: a resume's or a rerun's manifest
+        # keeps the earlier ones, whose time its own record does not hold.
+        for inv in [*manifest.get("earlier_invocations", []), manifest]:
+            timings, execution = inv["timings"], inv["execution"]
+            if inv.get("code_hash") != manifest["code_hash"] or not execution["jobs_run"]:
+                continue
+            # The runs' own time in their workers; older manifests only have the wall time,
+            # which also counts a worker idle at the end of the suite.
+            busy_s += timings.get("busy_s") or timings["runs_wall_s"] * execution["workers"]
+            method_s += sum(t["fit_s"] + t["predict_s"] for t in timings["methods"].values())
+            if inv.get("machine_rates"):
+                recorded_rates.append(inv["machine_rates"])
         seen = set()
         for path in sorted(folder.glob("runs/*/*/*.json")):
             rec = json.loads(path.read_text())
@@ -76,7 +85,13 @@ def measure(result_dirs, probe=True):
         if (protocol, name) in precision:
             rate["precision"] = precision[protocol, name]
         methods[protocol][name] = rate
-    rates = machine_rates(tuple(sorted(set(precision.values()) | {"float32"}))) if probe else None
+    rates = None
+    if probe:
+        # The probe the runs' invocation measured (on the machine as the runs found it), else
+        # one measured now.
+        wanted = tuple(sorted(set(precision.values()) | {"float32"}))
+        rates = next((r for r in recorded_rates if set(wanted) <= set(r)), None)
+        rates = rates or machine_rates(wanted)
     return {
         "measured": "benchmarks/cost_model.py on " + ", ".join(map(str, result_dirs)),
         "machine": {

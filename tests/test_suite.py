@@ -94,6 +94,12 @@ def test_smoke_manifest(smoke):
     t = manifest["timings"]
     assert t["simulation_s"] > 0 and t["methods"]["ekf"]["runs"] == 6
     assert manifest["execution"]["jobs_run"] == 6
+    # The estimate the invocation started from and the rates it scaled the table by, beside
+    # the measured time, so a calibration reads the machine as the runs found it.
+    assert manifest["estimate"]["wall_s"] > 0 and manifest["estimate"]["work_s"] > 0
+    assert {"filter", "float32"} <= set(manifest["machine_rates"])
+    assert manifest["finished_utc"].endswith("+00:00")
+    assert manifest["earlier_invocations"] == []
 
 
 def test_diagnostics_reach_the_result_files(smoke):
@@ -124,6 +130,12 @@ def test_resume_recomputes_only_the_missing_result(smoke):
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert manifest["execution"]["jobs_run"] == 1 and manifest["execution"]["jobs_skipped"] == 5
     assert list(manifest["timings"]["methods"]) == ["ekf"]
+    # The first invocation's record survives the resume: the time of the reused runs.
+    (first,) = manifest["earlier_invocations"]
+    assert first["execution"]["jobs_run"] == 6 and first["timings"]["methods"]["ekf"]["runs"] == 6
+    assert first["code_hash"] == manifest["code_hash"] and first["timings"]["busy_s"] > 0
+    report = (run_dir / "report.md").read_text()
+    assert "earlier invocations: 1; they computed 6 runs in" in report
     assert victim.exists()
     assert {p: p.stat().st_mtime_ns for p in others} == mtimes
     # The run's recording and tracks are rewritten whole, not with the recomputed method only.

@@ -7,6 +7,7 @@ The outputs (pandas, matplotlib, rerun) and the model store (torch) are imported
 are computed and written, so planning a suite (``--dry-run``) loads none of them.
 """
 
+import json
 import os
 import signal
 import time
@@ -45,6 +46,7 @@ from ..store.provenance import (
     method_code_hash,
     package_versions,
     time_split,
+    utc_now,
 )
 from ..validation import InputError, require_memory, run_memory_bytes, storage_problem
 from .cost import format_duration, job_cost, job_costs, machine_speed, schedule_wall_s
@@ -665,7 +667,7 @@ def run_suite(
                               time.perf_counter() - t_start, record_errors, dict(recomputed),
                               {k: models[k] for k in ("trained", "reused")})  # fmt: skip
             write_json(out_dir / "manifest.json",
-                       _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler,
+                       _manifest(suite, plan, outcome, summaries, n_threads, scheduler,
                                  t_runs - t_start))  # fmt: skip
             write_report(out_dir)
         except OSError as exc:
@@ -708,18 +710,28 @@ def _progress(plan, enabled):
     )
 
 
-def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_wall_s):
-    """Config, versions, machine and where the time went (sums over this invocation's runs)."""
+def _manifest(suite, plan, outcome, summaries, n_threads, scheduler, runs_wall_s):
+    """Config, versions, machine and where the time went (sums over this invocation's runs),
+    beside the estimate the invocation started from and the rates it was scaled by; the
+    earlier invocations' records (``INVOCATION_KEYS`` of their manifests) under
+    ``earlier_invocations``, so a resume or a rerun keeps the time of the runs it reused."""
     return {
         "suite": suite.to_dict(),
         "seeds": list(suite.seeds),
         "code_hash": code_hash(),
         "versions": package_versions(),
         "git_commit": git_commit(),
+        "finished_utc": utc_now(),
         "machine": machine(),
+        "machine_rates": plan.speed.here,
+        "estimate": {
+            "wall_s": plan.wall_s() if plan.jobs else 0.0,
+            "work_s": sum(c.total_s for c in plan.costs),
+        },
+        "earlier_invocations": earlier_invocations(plan.out_dir / "manifest.json"),
         "training_precision": {**precision_report(), "methods": suite.precisions},
         "execution": {
-            "workers": n_workers,
+            "workers": plan.n_workers,
             "threads_per_job": n_threads,
             "scheduler": scheduler or "processes",
             "jobs_run": outcome.jobs_run,
@@ -735,3 +747,18 @@ def _manifest(suite, outcome, summaries, n_workers, n_threads, scheduler, runs_w
             **time_split(summaries),
         },
     }
+
+
+INVOCATION_KEYS = ("finished_utc", "git_commit", "code_hash", "machine", "machine_rates",
+                   "estimate", "execution", "timings")  # fmt: skip
+
+
+def earlier_invocations(path):
+    """The invocation records of the manifest at path (its own and its earlier ones, oldest
+    first); none where there is no readable manifest."""
+    try:
+        old = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return []
+    return [*old.get("earlier_invocations", []),
+            {k: old[k] for k in INVOCATION_KEYS if k in old}]  # fmt: skip

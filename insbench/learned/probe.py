@@ -17,9 +17,11 @@ PROBE_DEPTH, PROBE_WINDOW, PROBE_BATCH = "medium", 64, 16
 
 
 @functools.cache
-def training_step_s(precision, steps=3):
-    """Median wall seconds of one training step (forward in ``precision``, backward, Adam) of
-    the probe net on one thread, after one warm-up step; cached for the process."""
+def training_step_s(precision, steps=5):
+    """Wall seconds of one training step (forward in ``precision``, backward, Adam) of the
+    probe net on one thread: the least of ``steps`` after a warm-up step, the step least
+    disturbed by the rest of the machine (the rate is cached per machine and scales every
+    estimate made there, so it must not keep one moment's load); cached for the process."""
     import torch
 
     from .network import build_network, make_optimiser, to_tensor, torch_threads, train_epoch
@@ -36,4 +38,4 @@ def training_step_s(precision, steps=3):
             start = time.perf_counter()
             train_epoch(net, optimiser, x, y, order, PROBE_BATCH, precision=precision)
             times.append(time.perf_counter() - start)
-    return float(np.median(times[1:]))
+    return min(times[1:])

@@ -839,7 +839,13 @@ def _header(out_dir, manifest):
         f"{manifest['machine']['cpu_count']} cores; "
         f"{ex['workers']} workers x {ex['threads_per_job']} threads ({ex['scheduler']})",
         f"- this invocation: {ex['jobs_run']} runs computed, {ex['jobs_skipped']} reused, "
-        f"{len(ex['failed'])} method results failed, {tm['wall_s']:.1f} s wall",
+        f"{len(ex['failed'])} method results failed, {tm['wall_s']:.1f} s wall"
+        + (
+            f" (estimated {manifest['estimate']['wall_s']:.0f} s)"
+            if ex["jobs_run"] and "estimate" in manifest
+            else ""
+        ),
+        _earlier_line(manifest.get("earlier_invocations") or []),
     ]
     precision = manifest.get("training_precision")
     if precision:
@@ -862,6 +868,23 @@ def _header(out_dir, manifest):
         lines.append(f"- cross-trained models: {models['trained']} trained, {models['reused']} "
                      "reused from `models/`")  # fmt: skip
     return "\n".join(line for line in lines if line)
+
+
+def _earlier_line(earlier):
+    """The earlier invocations of a results folder: those that computed runs, with their
+    wall time, commit and machine (a resume's or a rerun's manifest keeps them)."""
+    if not earlier:
+        return ""
+    computed = [e for e in earlier if e.get("execution", {}).get("jobs_run")]
+    parts = [
+        f"{e['execution']['jobs_run']} runs in {e['timings']['wall_s']:.0f} s wall at "
+        f"`{(e.get('git_commit') or 'unknown')[:7]}` on "
+        f"{e.get('machine', {}).get('cpu_model') or 'an unknown CPU'}"
+        + (f" ({e['finished_utc']})" if e.get("finished_utc") else "")
+        for e in computed
+    ]
+    done = f"; they computed {'; '.join(parts)}" if parts else ", none computed a run"
+    return f"- earlier invocations: {len(earlier)}{done}"
 
 
 _READING = """\

@@ -7,6 +7,7 @@ import importlib.util
 import os
 import platform
 import subprocess
+from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -131,6 +132,11 @@ def machine():
         "cpu_model": cpu_model(),
         "cpu_count": os.cpu_count(),
     }
+
+
+def utc_now():
+    """Now, UTC, ISO 8601 to the second."""
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def time_split(summaries):
