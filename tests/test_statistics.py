@@ -204,7 +204,10 @@ def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
     spec = suite.expand()[0]
     assert spec.methods == ("ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc", "ridge-ekf@1")
     assert spec.params["ridge-ekf@1"] == spec.params["ridge-ekf"]
-    assert "2 trainings per scenario" in suite.draws_line()
+    # The drawn rows are named as the primary rows, not as the rows trained once.
+    assert "2 trainings per scenario of the primary rows (ridge-ekf); 1 of the other" in (
+        suite.draws_line()
+    )
     assert suite.to_dict()["comparisons"]["primary"] == ["ridge-ekf"]
     every = parse_suite({**SUITE, "comparisons": {"primary": ["ridge-ekf"], "draws": "all"}})
     assert "ridge-nhc@1" in every.expand()[0].methods

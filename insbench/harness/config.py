@@ -181,14 +181,15 @@ class Suite:
         drawn = sorted({m for sc, ms in self.scenarios for m in self._drawn(sc, ms)})
         if self.training_draws == 1 or not drawn:
             return "training draws: 1 per cross-trained row (no training variance measured)"
-        rest = ("every cross-trained learned row" if self.comparisons.draws == "all"
-                else "the primary rows; 1 of the other cross-trained rows")  # fmt: skip
+        which = ("every cross-trained learned row" if self.comparisons.draws == "all"
+                 else "the primary rows")  # fmt: skip
+        rest = "" if self.comparisons.draws == "all" else "; 1 of the other cross-trained rows"
         logs = any(sc.data for sc, _ in self.scenarios)
         sets = ("independent training sets and initialisations (on recorded logs: the same "
                 "training logs, other initialisations)" if logs
                 else "independent training sets and initialisations")  # fmt: skip
-        return (f"training draws: {self.training_draws} trainings per scenario of {rest} "
-                f"({', '.join(drawn)}), on {sets}")  # fmt: skip
+        return (f"training draws: {self.training_draws} trainings per scenario of {which} "
+                f"({', '.join(drawn)}){rest}, on {sets}")  # fmt: skip
 
     def expand(self):
         """RunSpecs, one per scenario x seed."""
