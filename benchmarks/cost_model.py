@@ -90,8 +90,9 @@ def measure(result_dirs, probe=True):
         # The probe the runs' invocation measured (on the machine as the runs found it), else
         # one measured now.
         wanted = tuple(sorted(set(precision.values()) | {"float32"}))
-        rates = next((r for r in recorded_rates if set(wanted) <= set(r)), None)
-        rates = rates or machine_rates(wanted)
+        rates = next((r for r in recorded_rates if set(wanted) <= set(r)), None) or (
+            machine_rates(wanted)
+        )
     return {
         "measured": "benchmarks/cost_model.py on " + ", ".join(map(str, result_dirs)),
         "machine": {

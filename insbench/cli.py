@@ -279,8 +279,7 @@ def _dry_run(suite, args):
           f"{len(plan.specs) - len(plan.jobs)} finished; {plan.n_models} scenario(s) train "
           "their cross-trained models")  # fmt: skip
     print(suite.draws_line())
-    cpu_s = sum(c.total_s for c in plan.costs)
-    print(f"estimated work: {format_duration(cpu_s)} of one worker "
+    print(f"estimated work: {format_duration(plan.work_s)} of one worker "
           f"(cost model: {cost_table()['measured']})")  # fmt: skip
     print(speed_line(plan.speed, suite.precisions))
     print(f"estimated wall time here, {plan.n_workers} workers (--jobs): "

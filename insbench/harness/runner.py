@@ -479,6 +479,11 @@ class Plan:
         """Methods the cost table does not hold (costed as their protocol's median)."""
         return sorted({m for c in self.costs for m in c.unknown})
 
+    @property
+    def work_s(self):
+        """Estimated seconds of one worker for every job."""
+        return sum(c.total_s for c in self.costs)
+
     def wall_s(self, n_workers=None):
         """Estimated wall seconds on n_workers (default: the planned ones)."""
         specs = [spec for spec, _ in self.jobs]
@@ -697,11 +702,9 @@ def _progress(plan, enabled):
     the cost model's, rescaled by the pace measured so far; it starts from the estimate."""
     from tqdm import tqdm
 
-    total = sum(c.total_s for c in plan.costs)
-    estimate = format_duration(plan.wall_s()) if plan.jobs else "0 s"
     return tqdm(
-        total=total,
-        desc=f"runs (estimate {estimate})",
+        total=plan.work_s,
+        desc=f"runs (estimate {format_duration(plan.wall_s())})",
         # tqdm prefixes the postfix with ", ": it reads as tqdm's own [elapsed<remaining, ...].
         bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]",
         disable=not enabled or not plan.jobs,
@@ -724,10 +727,7 @@ def _manifest(suite, plan, outcome, summaries, n_threads, scheduler, runs_wall_s
         "finished_utc": utc_now(),
         "machine": machine(),
         "machine_rates": plan.speed.here,
-        "estimate": {
-            "wall_s": plan.wall_s() if plan.jobs else 0.0,
-            "work_s": sum(c.total_s for c in plan.costs),
-        },
+        "estimate": {"wall_s": plan.wall_s(), "work_s": plan.work_s},
         "earlier_invocations": earlier_invocations(plan.out_dir / "manifest.json"),
         "training_precision": {**precision_report(), "methods": suite.precisions},
         "execution": {

@@ -875,13 +875,13 @@ def _earlier_line(earlier):
     wall time, commit and machine (a resume's or a rerun's manifest keeps them)."""
     if not earlier:
         return ""
-    computed = [e for e in earlier if e.get("execution", {}).get("jobs_run")]
     parts = [
         f"{e['execution']['jobs_run']} runs in {e['timings']['wall_s']:.0f} s wall at "
         f"`{(e.get('git_commit') or 'unknown')[:7]}` on "
-        f"{e.get('machine', {}).get('cpu_model') or 'an unknown CPU'}"
-        + (f" ({e['finished_utc']})" if e.get("finished_utc") else "")
-        for e in computed
+        f"{e['machine'].get('cpu_model') or 'an unknown CPU'}"
+        + (f" ({e['finished_utc']})" if "finished_utc" in e else "")
+        for e in earlier
+        if e["execution"]["jobs_run"]
     ]
     done = f"; they computed {'; '.join(parts)}" if parts else ", none computed a run"
     return f"- earlier invocations: {len(earlier)}{done}"
