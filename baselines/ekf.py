@@ -313,8 +313,11 @@ class Ekf(ib.Method):
                 lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], aids, lla, vel, quat, sensor)
                 kf.x[:] = 0.0
             if is_aid[k]:
-                parts = [aid.measure(n_k, vel, quat, n) for aid, d in zip(aids, due, strict=True)
-                         if n_k in d]  # fmt: skip
+                parts = [
+                    aid.measure(n_k, vel, quat, n)
+                    for aid, d in zip(aids, due, strict=True)
+                    if n_k in d
+                ]
                 kf.x, kf.P = update(kf.x, kf.P, *stack_measurements(parts))
                 lla, vel, quat, sensor = self._feed_back(kf.x[:, 0], aids, lla, vel, quat, sensor)
                 kf.x[:] = 0.0
@@ -436,8 +439,11 @@ def stack_measurements(parts):
 
     if len(parts) == 1:
         return parts[0]
-    return (np.concatenate([p[0] for p in parts]), block_diag(*[p[1] for p in parts]),
-            np.vstack([p[2] for p in parts]))  # fmt: skip
+    return (
+        np.concatenate([p[0] for p in parts]),
+        block_diag(*[p[1] for p in parts]),
+        np.vstack([p[2] for p in parts]),
+    )
 
 
 def body_velocity(vel, quat, n):

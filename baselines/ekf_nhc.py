@@ -40,10 +40,21 @@ MOUNT = slice(N_STATES, N_STATES + 2)  # the mounting's pitch and yaw error, rad
 N_STATES_NHC = N_STATES + 2
 MOVING_MPS = 1.0  # the boresight is fitted on, and no ZUPT fires at, samples this fast
 MIN_MOUNT_SIGMA_RAD = 1e-4  # the boresight's initial sigma where the training runs show none
-TUNED = ("sigma_lat_mps", "sigma_up_mps", "corr_time_lat_s", "corr_time_up_s",
-         "inflation_lat", "inflation_up", "mount_sigma_pitch_rad", "mount_sigma_yaw_rad",
-         "zupt_threshold", "zupt_sigma_mps", "zupt_detection", "zupt_false_alarm",
-         "n_samples")  # fmt: skip
+TUNED = (
+    "sigma_lat_mps",
+    "sigma_up_mps",
+    "corr_time_lat_s",
+    "corr_time_up_s",
+    "inflation_lat",
+    "inflation_up",
+    "mount_sigma_pitch_rad",
+    "mount_sigma_yaw_rad",
+    "zupt_threshold",
+    "zupt_sigma_mps",
+    "zupt_detection",
+    "zupt_false_alarm",
+    "n_samples",
+)
 
 
 def axle_velocity(vel_enu, quat_nb, gyro, mounting):
@@ -52,8 +63,9 @@ def axle_velocity(vel_enu, quat_nb, gyro, mounting):
     mounting, v^v = C_vb (C_bn v^n - omega x r^b); without a mounting, the body velocity."""
     from insbench.nav import rotate_array
 
-    v_b = rotate_array(np.asarray(quat_nb, dtype=float), np.asarray(vel_enu, dtype=float),
-                       inverse=True)  # fmt: skip
+    v_b = rotate_array(
+        np.asarray(quat_nb, dtype=float), np.asarray(vel_enu, dtype=float), inverse=True
+    )
     if mounting is None:
         return v_b
     return (v_b - np.cross(gyro, mounting.lever_arm_b)) @ mounting.mat_vb.T
@@ -86,8 +98,10 @@ def shoe_statistic(imu, ends, window, gravity, sigma_a, sigma_g):
 
 def noise_sigmas(grade, rate_hz):
     """Per-sample white-noise sigma of the accelerometers and gyros, m/s^2 and rad/s."""
-    return (grade.accel.noise_density * np.sqrt(rate_hz),
-            grade.gyro.noise_density * np.sqrt(rate_hz))  # fmt: skip
+    return (
+        grade.accel.noise_density * np.sqrt(rate_hz),
+        grade.gyro.noise_density * np.sqrt(rate_hz),
+    )
 
 
 def reference_residuals(episode, ends):
@@ -161,29 +175,38 @@ def tune_constraint(train, rate_hz, zupt_window_s, min_sigma_mps):
         rate = ep.imu.rate_hz
         stride = samples_in(1.0 / rate_hz, rate)
         window = max(2, int(round(zupt_window_s * rate)))
-        ends, v_v, speed = reference_residuals(ep, np.arange(max(stride, window),
-                                                             len(ep.imu) + 1, stride))  # fmt: skip
+        ends, v_v, speed = reference_residuals(
+            ep, np.arange(max(stride, window), len(ep.imu) + 1, stride)
+        )
         angle = boresight(v_v, speed)
         r = without_boresight(v_v, angle)
         angles.append(angle)
         residual.append(r[speed > PARKED_MPS])
         corr.append([correlation_time(r[:, j], stride / rate) for j in range(2)])
         speeds.append(speed)
-        stats.append(shoe_statistic(ep.imu, ends, window, gravity_of(ep),
-                                    *noise_sigmas(ep.grade, rate)))  # fmt: skip
+        stats.append(
+            shoe_statistic(ep.imu, ends, window, gravity_of(ep), *noise_sigmas(ep.grade, rate))
+        )
     residual, speed, stat = (np.concatenate(x) for x in (residual, speeds, stats))
     if not len(speed):
-        raise InputError(f"the training runs' references have no epoch at the constraint's "
-                         f"samples (every {1.0 / rate_hz:g} s of the IMU): nothing to tune "
-                         "ekf-nhc on; ekf-nhc-fixed needs no training")  # fmt: skip
+        raise InputError(
+            f"the training runs' references have no epoch at the constraint's "
+            f"samples (every {1.0 / rate_hz:g} s of the IMU): nothing to tune "
+            "ekf-nhc on; ekf-nhc-fixed needs no training"
+        )
     sigma = np.maximum(np.sqrt(np.mean(residual**2, axis=0)), min_sigma_mps)
     corr_s = np.median(np.array(corr), axis=0)
     mount = np.maximum(np.sqrt(np.mean(np.array(angles) ** 2, axis=0)), MIN_MOUNT_SIGMA_RAD)
-    out = {"sigma_lat_mps": sigma[0], "sigma_up_mps": sigma[1],
-           "corr_time_lat_s": corr_s[0], "corr_time_up_s": corr_s[1],
-           "inflation_lat": max(1.0, corr_s[0] * rate_hz),
-           "inflation_up": max(1.0, corr_s[1] * rate_hz),
-           "mount_sigma_pitch_rad": mount[0], "mount_sigma_yaw_rad": mount[1]}  # fmt: skip
+    out = {
+        "sigma_lat_mps": sigma[0],
+        "sigma_up_mps": sigma[1],
+        "corr_time_lat_s": corr_s[0],
+        "corr_time_up_s": corr_s[1],
+        "inflation_lat": max(1.0, corr_s[0] * rate_hz),
+        "inflation_up": max(1.0, corr_s[1] * rate_hz),
+        "mount_sigma_pitch_rad": mount[0],
+        "mount_sigma_yaw_rad": mount[1],
+    }
     out |= zupt_threshold(stat, speed)
     out["n_samples"] = len(speed)
     return {k: float(out[k]) for k in TUNED}
@@ -195,8 +218,12 @@ def zupt_threshold(stat, speed):
     (reference speed under PARKED_MPS), its false-alarm rate on the others, and the RMS speed
     of the samples it flags (floored at the sigma of a vehicle known to stand still)."""
     still = speed < PARKED_MPS
-    off = {"zupt_threshold": np.nan, "zupt_sigma_mps": np.nan, "zupt_detection": 0.0,
-           "zupt_false_alarm": 0.0}  # fmt: skip
+    off = {
+        "zupt_threshold": np.nan,
+        "zupt_sigma_mps": np.nan,
+        "zupt_detection": 0.0,
+        "zupt_false_alarm": 0.0,
+    }
     if not np.any(still):
         return off
     # A ZUPT at speed is a large error made with confidence: none on the training runs.
@@ -205,10 +232,12 @@ def zupt_threshold(stat, speed):
     fires = stat < gamma
     if not np.any(fires & still):
         return off
-    return {"zupt_threshold": gamma,
-            "zupt_sigma_mps": max(np.sqrt(np.mean(speed[fires] ** 2)), REST_VELOCITY_SIGMA_MPS),
-            "zupt_detection": np.mean(fires[still]),
-            "zupt_false_alarm": np.mean(fires[~still])}  # fmt: skip
+    return {
+        "zupt_threshold": gamma,
+        "zupt_sigma_mps": max(np.sqrt(np.mean(speed[fires] ** 2)), REST_VELOCITY_SIGMA_MPS),
+        "zupt_detection": np.mean(fires[still]),
+        "zupt_false_alarm": np.mean(fires[~still]),
+    }
 
 
 def constraint_rows(vel, quat, n, omega, mounting, c_vb):
@@ -227,8 +256,9 @@ def constraint_rows(vel, quat, n, omega, mounting, c_vb):
 def check_vehicle(method, vehicle):
     """NotApplicable unless the run's vehicle is one the method's constraint is for."""
     if vehicle not in method.vehicles:
-        raise ib.NotApplicable(f"{method.name}: {method.applies}; this run's vehicle is "
-                               f"{vehicle!r}")  # fmt: skip
+        raise ib.NotApplicable(
+            f"{method.name}: {method.applies}; this run's vehicle is {vehicle!r}"
+        )
 
 
 class EkfNhcFixed(Ekf):
@@ -248,8 +278,15 @@ class EkfNhcFixed(Ekf):
     vehicles = ("ground",)
     applies = "the non-holonomic constraint holds for ground vehicles"
 
-    def __init__(self, cov_rate_hz=10.0, gnss_sigma_floor_m=0.1, accel_bias_rw=None,
-                 gyro_bias_rw=None, nhc_rate_hz=10.0, nhc_sigma_mps=0.1):  # fmt: skip
+    def __init__(
+        self,
+        cov_rate_hz=10.0,
+        gnss_sigma_floor_m=0.1,
+        accel_bias_rw=None,
+        gyro_bias_rw=None,
+        nhc_rate_hz=10.0,
+        nhc_sigma_mps=0.1,
+    ):
         super().__init__(cov_rate_hz, gnss_sigma_floor_m, accel_bias_rw, gyro_bias_rw)
         self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
         self.nhc_sigma_mps = require_positive("nhc_sigma_mps", nhc_sigma_mps)
@@ -291,9 +328,16 @@ class EkfNhc(Ekf):
     vehicles = ("ground",)
     applies = "the non-holonomic constraint holds for ground vehicles"
 
-    def __init__(self, cov_rate_hz=10.0, gnss_sigma_floor_m=0.1, accel_bias_rw=None,
-                 gyro_bias_rw=None, nhc_rate_hz=2.0, zupt_window_s=0.5,
-                 min_sigma_mps=0.05):  # fmt: skip
+    def __init__(
+        self,
+        cov_rate_hz=10.0,
+        gnss_sigma_floor_m=0.1,
+        accel_bias_rw=None,
+        gyro_bias_rw=None,
+        nhc_rate_hz=2.0,
+        zupt_window_s=0.5,
+        min_sigma_mps=0.05,
+    ):
         super().__init__(cov_rate_hz, gnss_sigma_floor_m, accel_bias_rw, gyro_bias_rw)
         self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
         self.zupt_window_s = require_positive("zupt_window_s", zupt_window_s)
@@ -306,8 +350,9 @@ class EkfNhc(Ekf):
         if any(ep.reference_traj is None for ep in train):
             raise InputError(f"{self.name}: a training run has no reference trajectory")
         check_vehicle(self, train[0].vehicle)
-        self.constraint_ = tune_constraint(train, self.nhc_rate_hz, self.zupt_window_s,
-                                           self.min_sigma_mps)  # fmt: skip
+        self.constraint_ = tune_constraint(
+            train, self.nhc_rate_hz, self.zupt_window_s, self.min_sigma_mps
+        )
         return self
 
     def model_state(self):
@@ -333,8 +378,11 @@ class EkfNhc(Ekf):
         filter estimated by the end (``boresight_deg``, the survey's rotation less the true)."""
         ib.check_fitted(self, "constraint_")
         est = super().predict(test)
-        info = {**est.info, "constraint": dict(self.constraint_),
-                "boresight_deg": np.rad2deg(self._boresight[1:]).tolist()}  # fmt: skip
+        info = {
+            **est.info,
+            "constraint": dict(self.constraint_),
+            "boresight_deg": np.rad2deg(self._boresight[1:]).tolist(),
+        }
         return ib.Estimate(est.enu, est.cov, info)
 
     def constraint_variance(self, episode, samples):
@@ -374,8 +422,13 @@ class EkfNhc(Ekf):
         aids = [Aid(samples, constraint, feed_back)]
         if np.isfinite(c["zupt_threshold"]):
             window = max(2, int(round(self.zupt_window_s * episode.imu.rate_hz)))
-            stat = shoe_statistic(episode.imu, samples, window, gravity_of(episode),
-                                  *noise_sigmas(episode.grade, episode.imu.rate_hz))  # fmt: skip
+            stat = shoe_statistic(
+                episode.imu,
+                samples,
+                window,
+                gravity_of(episode),
+                *noise_sigmas(episode.grade, episode.imu.rate_hz),
+            )
             r = np.eye(3) * c["zupt_sigma_mps"] ** 2
 
             def zupt(n_k, vel, quat, n):

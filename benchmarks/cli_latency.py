@@ -26,8 +26,18 @@ methods = ["ekf"]
 """
 
 # Imports that take a second or so each on a 2-core machine.
-HEAVY = ("torch", "numba", "scipy.signal", "scipy.stats", "sklearn", "filterpy", "dask",
-         "pandas", "matplotlib", "rerun")  # fmt: skip
+HEAVY = (
+    "torch",
+    "numba",
+    "scipy.signal",
+    "scipy.stats",
+    "sklearn",
+    "filterpy",
+    "dask",
+    "pandas",
+    "matplotlib",
+    "rerun",
+)
 # Runs the command line as `python -m insbench` does, then names the heavy modules it loaded.
 CHILD = """import runpy, sys
 sys.argv = ["insbench", *{args!r}]
@@ -77,16 +87,25 @@ def time_command(args, cwd, repeats):
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        out = subprocess.run([sys.executable, "-m", "insbench", *args], cwd=cwd, env=env,
-                             capture_output=True, text=True)  # fmt: skip
+        out = subprocess.run(
+            [sys.executable, "-m", "insbench", *args],
+            cwd=cwd,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         times.append(time.perf_counter() - start)
     return statistics.median(times), out.returncode
 
 
 def heavy_imports(args, cwd):
     """The HEAVY modules ``python -m insbench args`` imports, space-separated, or "none"."""
-    out = subprocess.run([sys.executable, "-c", CHILD.format(args=args, heavy=HEAVY)], cwd=cwd,
-                         capture_output=True, text=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD.format(args=args, heavy=HEAVY)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+    )
     line = [x for x in out.stderr.splitlines() if x.startswith("heavy:")][-1]
     return line.removeprefix("heavy:").strip() or "none"
 

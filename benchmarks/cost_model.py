@@ -99,7 +99,7 @@ def measure(result_dirs, probe=True):
             "cpu_model": cpu_model(),
             "cpu_capability": cpu_capability(),
             "rates": rates,
-        },  # fmt: skip
+        },
         "units": "wall s of one worker (one thread) per simulated hour at 100 Hz",
         "run_overhead_s_per_h": round(max(busy_s - method_s, 0.0) / hours, 3),
         "methods": dict(methods),
@@ -110,8 +110,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", nargs="+", help="finished suites' results folders")
     parser.add_argument("--write", action="store_true", help=f"write the table to {TABLE}")
-    parser.add_argument("--update", action="store_true",
-                        help="replace only the rates of the methods these folders ran")  # fmt: skip
+    parser.add_argument(
+        "--update",
+        action="store_true",
+        help="replace only the rates of the methods these folders ran",
+    )
     args = parser.parse_args(argv)
     table = measure(args.results, probe=not args.update)
     if args.update:

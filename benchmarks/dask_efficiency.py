@@ -54,10 +54,16 @@ class CliCluster:
     def _start(self, name, args):
         log = open(self.folder / f"{name}.log", "w")
         self.logs.append(log)
-        self.procs.append(subprocess.Popen(
-            [sys.executable, "-m", "dask", *args], stdout=log, stderr=subprocess.STDOUT,
-            cwd=os.getcwd(), env=self.env, start_new_session=True,
-        ))  # fmt: skip
+        self.procs.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "dask", *args],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                cwd=os.getcwd(),
+                env=self.env,
+                start_new_session=True,
+            )
+        )
 
     def __enter__(self):
         from dask.distributed import Client
@@ -66,10 +72,21 @@ class CliCluster:
         t0 = time.perf_counter()
         try:
             sched_file = self.folder / "scheduler.json"
-            self._start("scheduler", [
-                "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                "--scheduler-file", str(sched_file), "--idle-timeout", str(IDLE_TIMEOUT_S),
-            ])  # fmt: skip
+            self._start(
+                "scheduler",
+                [
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    str(sched_file),
+                    "--idle-timeout",
+                    str(IDLE_TIMEOUT_S),
+                ],
+            )
             deadline = time.monotonic() + START_TIMEOUT_S
             while not sched_file.exists():
                 if self.procs[0].poll() is not None or time.monotonic() > deadline:
@@ -77,12 +94,24 @@ class CliCluster:
                 time.sleep(0.2)
             time.sleep(0.2)
             self.address = json.loads(sched_file.read_text())["address"]
-            self._start("worker", [
-                "worker", self.address, "--nworkers", str(self.n_workers), "--nthreads", "1",
-                "--no-dashboard", "--host", "127.0.0.1",
-                "--local-directory", str(self.folder / "space"),
-                "--death-timeout", str(START_TIMEOUT_S),
-            ])  # fmt: skip
+            self._start(
+                "worker",
+                [
+                    "worker",
+                    self.address,
+                    "--nworkers",
+                    str(self.n_workers),
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                    "--host",
+                    "127.0.0.1",
+                    "--local-directory",
+                    str(self.folder / "space"),
+                    "--death-timeout",
+                    str(START_TIMEOUT_S),
+                ],
+            )
             with Client(self.address, timeout=START_TIMEOUT_S) as client:
                 client.wait_for_workers(self.n_workers, timeout=START_TIMEOUT_S)
                 trim = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
@@ -114,28 +143,46 @@ def _measure(path, suite, root, jobs, record, worker_env):
     load = os.getloadavg()[0]
     if path == "local":
         t0 = time.perf_counter()
-        outcome = run_suite(suite, root / "results", jobs=jobs, fresh=True, record=record,
-                            progress=False)  # fmt: skip
+        outcome = run_suite(
+            suite, root / "results", jobs=jobs, fresh=True, record=record, progress=False
+        )
         wall, start_s = time.perf_counter() - t0, 0.0
     else:
         with CliCluster(jobs, root / "cluster", worker_env) as cluster:
             t0 = time.perf_counter()
-            outcome = run_suite(suite, root / "results", jobs=jobs, scheduler=cluster.address,
-                                fresh=True, record=record, progress=False)  # fmt: skip
+            outcome = run_suite(
+                suite,
+                root / "results",
+                jobs=jobs,
+                scheduler=cluster.address,
+                fresh=True,
+                record=record,
+                progress=False,
+            )
             wall, start_s = time.perf_counter() - t0, cluster.start_s
             print(f"    workers' MALLOC_TRIM_THRESHOLD_: {cluster.malloc_trim}", flush=True)
     if outcome.failed:
-        raise RuntimeError(f"{path}: {len(outcome.failed)} method results failed, e.g. "
-                           f"{outcome.failed[0]} (see {outcome.out_dir})")  # fmt: skip
-    return {"path": path, "wall_s": wall, "cluster_start_s": start_s, "load1_before": load,
-            "load1_after": os.getloadavg()[0], "runs": outcome.jobs_run,
-            "models": outcome.models, "out_dir": outcome.out_dir}  # fmt: skip
+        raise RuntimeError(
+            f"{path}: {len(outcome.failed)} method results failed, e.g. "
+            f"{outcome.failed[0]} (see {outcome.out_dir})"
+        )
+    return {
+        "path": path,
+        "wall_s": wall,
+        "cluster_start_s": start_s,
+        "load1_before": load,
+        "load1_after": os.getloadavg()[0],
+        "runs": outcome.jobs_run,
+        "models": outcome.models,
+        "out_dir": outcome.out_dir,
+    }
 
 
 def _same_results(a, b):
     cols = ["scenario_id", "seed", "method", *METRICS]
-    ra, rb = (pd.read_csv(d / "runs.csv")[cols].sort_values(cols[:3], ignore_index=True)
-              for d in (a, b))  # fmt: skip
+    ra, rb = (
+        pd.read_csv(d / "runs.csv")[cols].sort_values(cols[:3], ignore_index=True) for d in (a, b)
+    )
     return ra.equals(rb)
 
 
@@ -163,9 +210,12 @@ def main():
     methods = args.methods.split(",") if args.methods else None
     suite = load_suite(args.suite, seeds=args.seeds, methods=methods)
     n_runs = len(suite.expand())
-    print(f"suite {suite.name}: {n_runs} runs, {args.jobs} workers x 1 thread"
-          f"{', no malloc trim' if args.no_malloc_trim else ''}, "
-          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
+    print(
+        f"suite {suite.name}: {n_runs} runs, {args.jobs} workers x 1 thread"
+        f"{', no malloc trim' if args.no_malloc_trim else ''}, "
+        f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}",
+        flush=True,
+    )
     worker_env = NO_MALLOC_TRIM if args.no_malloc_trim else {}
     rows = []
     with tempfile.TemporaryDirectory(prefix="dask-efficiency-") as tmp:
@@ -174,28 +224,45 @@ def main():
             order = ("local", "dask") if i % 2 == 0 else ("dask", "local")
             pair = {}
             for path in order:
-                pair[path] = _measure(path, suite, base / f"pair{i}-{path}", args.jobs,
-                                      not args.no_record, worker_env)  # fmt: skip
+                pair[path] = _measure(
+                    path, suite, base / f"pair{i}-{path}", args.jobs, not args.no_record, worker_env
+                )
                 r = pair[path]
-                print(f"  pair {i} {path:5s} {r['wall_s']:7.1f} s  load "
-                      f"{r['load1_before']:.2f} -> {r['load1_after']:.2f}", flush=True)  # fmt: skip
+                print(
+                    f"  pair {i} {path:5s} {r['wall_s']:7.1f} s  load "
+                    f"{r['load1_before']:.2f} -> {r['load1_after']:.2f}",
+                    flush=True,
+                )
             same = _same_results(pair["local"]["out_dir"], pair["dask"]["out_dir"])
-            rows.append({"pair": i, "local_s": pair["local"]["wall_s"],
-                         "dask_s": pair["dask"]["wall_s"],
-                         "efficiency": pair["local"]["wall_s"] / pair["dask"]["wall_s"],
-                         "cluster_start_s": pair["dask"]["cluster_start_s"],
-                         "identical_results": same,
-                         "load1": [pair[p][k] for p in order
-                                   for k in ("load1_before", "load1_after")],
-                         "models": {p: pair[p]["models"] for p in order}})  # fmt: skip
+            rows.append(
+                {
+                    "pair": i,
+                    "local_s": pair["local"]["wall_s"],
+                    "dask_s": pair["dask"]["wall_s"],
+                    "efficiency": pair["local"]["wall_s"] / pair["dask"]["wall_s"],
+                    "cluster_start_s": pair["dask"]["cluster_start_s"],
+                    "identical_results": same,
+                    "load1": [pair[p][k] for p in order for k in ("load1_before", "load1_after")],
+                    "models": {p: pair[p]["models"] for p in order},
+                }
+            )
     table = pd.DataFrame(rows)
     print()
-    print(table[["pair", "local_s", "dask_s", "efficiency", "cluster_start_s",
-                 "identical_results"]].to_string(index=False, float_format="%.3f"))  # fmt: skip
-    summary = {"suite": suite.name, "seeds": len(suite.seeds), "runs": n_runs,
-               "jobs": args.jobs, "cpu_count": os.cpu_count(),
-               "malloc_trim": not args.no_malloc_trim,
-               "efficiency_median": float(table.efficiency.median()), "pairs": rows}  # fmt: skip
+    print(
+        table[
+            ["pair", "local_s", "dask_s", "efficiency", "cluster_start_s", "identical_results"]
+        ].to_string(index=False, float_format="%.3f")
+    )
+    summary = {
+        "suite": suite.name,
+        "seeds": len(suite.seeds),
+        "runs": n_runs,
+        "jobs": args.jobs,
+        "cpu_count": os.cpu_count(),
+        "malloc_trim": not args.no_malloc_trim,
+        "efficiency_median": float(table.efficiency.median()),
+        "pairs": rows,
+    }
     print(json.dumps(summary))
 
 

@@ -20,8 +20,13 @@ import insbench as ib
 from insbench.nav import local_enu_offset
 from insbench.protocol.metrics import nees
 
-CASES = (("paper", "air"), ("paper", "paper"), ("industrial", "land"), ("industrial", "air"),
-         ("tactical", "air"))  # fmt: skip
+CASES = (
+    ("paper", "air"),
+    ("paper", "paper"),
+    ("industrial", "land"),
+    ("industrial", "air"),
+    ("tactical", "air"),
+)
 
 
 def term_sets(grade):
@@ -65,8 +70,10 @@ def main():
     ]
     with get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(one, jobs)
-    print(f"{'grade':<11}{'family':<7}{'terms':<22}{'ekf NEES 3d / h / v':>24}"
-          f"{'ekf-sf NEES 3d / h / v':>26}")  # fmt: skip
+    print(
+        f"{'grade':<11}{'family':<7}{'terms':<22}{'ekf NEES 3d / h / v':>24}"
+        f"{'ekf-sf NEES 3d / h / v':>26}"
+    )
     for key, group in itertools.groupby(rows, key=lambda r: r[:3]):
         group = list(group)
         cells = []

@@ -51,8 +51,19 @@ def coast_budget(train, test):
     nav = ib.mechanize(ib.ImuData(imu.t, gyro, accel, imu.rate_hz), start)
     _, psd = ekf._noise_model(test.grade, imu.rate_hz)
     stride = int(round(imu.rate_hz / ekf.cov_rate_hz))
-    phi, q = error_transition(nav.lla, nav.vel_enu, nav.quat_nb, gyro, accel,
-                              1.0 / imu.rate_hz, stride, np.eye(3), np.eye(3), psd, 15)  # fmt: skip
+    phi, q = error_transition(
+        nav.lla,
+        nav.vel_enu,
+        nav.quat_nb,
+        gyro,
+        accel,
+        1.0 / imu.rate_hz,
+        stride,
+        np.eye(3),
+        np.eye(3),
+        psd,
+        15,
+    )
     p0 = out.cov[0]
     from_p0 = np.trace((phi @ p0 @ phi.T)[POS, POS])
     shares = {}
@@ -98,17 +109,20 @@ def main():
     with get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(one, jobs)
     shares = [f"share_{k}" for k in BLOCKS]
-    print(f"{'grade':<11}{'family':<7}{'ekf/orc':>8}{'sf/orc':>7}{'ekf m':>9}{'oracle m':>9}"
-          f"{'NEES':>6}{'sf':>6}{'final':>9}{'orc fin':>9}{'P0 sig':>9}{'Q sig':>9}   P0 "
-          "variance share: " + " ".join(s.removeprefix("share_") for s in shares))  # fmt: skip
+    print(
+        f"{'grade':<11}{'family':<7}{'ekf/orc':>8}{'sf/orc':>7}{'ekf m':>9}{'oracle m':>9}"
+        f"{'NEES':>6}{'sf':>6}{'final':>9}{'orc fin':>9}{'P0 sig':>9}{'Q sig':>9}   P0 "
+        "variance share: " + " ".join(s.removeprefix("share_") for s in shares)
+    )
     for g, f in itertools.product(GRADES, FAMILIES):
         mine = [r for r in rows if r["grade"] == g and r["family"] == f]
         med = {k: np.median([r[k] for r in mine]) for k in mine[0] if k not in ("grade", "family")}
-        print(f"{g:<11}{f:<7}{med['ratio']:>8.2f}{med['ratio_sf']:>7.2f}{med['ekf']:>9.3g}"
-              f"{med['oracle']:>9.3g}{med['nees']:>6.2g}{med['nees_sf']:>6.2g}"
-              f"{med['ekf_final']:>9.3g}{med['oracle_final']:>9.3g}{med['sigma_p0']:>9.3g}"
-              f"{med['sigma_q']:>9.3g}   "
-              + " ".join(f"{med[s]:.2f}" for s in shares))  # fmt: skip
+        print(
+            f"{g:<11}{f:<7}{med['ratio']:>8.2f}{med['ratio_sf']:>7.2f}{med['ekf']:>9.3g}"
+            f"{med['oracle']:>9.3g}{med['nees']:>6.2g}{med['nees_sf']:>6.2g}"
+            f"{med['ekf_final']:>9.3g}{med['oracle_final']:>9.3g}{med['sigma_p0']:>9.3g}"
+            f"{med['sigma_q']:>9.3g}   " + " ".join(f"{med[s]:.2f}" for s in shares)
+        )
 
 
 if __name__ == "__main__":

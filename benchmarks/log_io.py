@@ -51,8 +51,10 @@ def main():
         t3 = time.perf_counter()
         load.cache_clear()
         size = sum(p.stat().st_size for p in folder.iterdir()) / 2**20
-    print(f"{args.format}: write {t1 - t0:.2f} s, read {t2 - t1:.2f} s, run inputs "
-          f"{t3 - t2:.2f} s, {size:.1f} MiB")  # fmt: skip
+    print(
+        f"{args.format}: write {t1 - t0:.2f} s, read {t2 - t1:.2f} s, run inputs "
+        f"{t3 - t2:.2f} s, {size:.1f} MiB"
+    )
 
 
 if __name__ == "__main__":

@@ -77,10 +77,13 @@ def main():
                     sigma0 = [
                         np.sqrt(np.mean(var0[block][:2])) for block in (POS, VEL, ATT, GYRO_BIAS)
                     ]
-                    rows.setdefault(t_e - t_s, []).append((
-                        np.linalg.norm((end[j] - truth[j])[:2]), *sigma0,
-                        np.sqrt((p1[0, 0] + p1[1, 1]) / 2.0),
-                    ))  # fmt: skip
+                    rows.setdefault(t_e - t_s, []).append(
+                        (
+                            np.linalg.norm((end[j] - truth[j])[:2]),
+                            *sigma0,
+                            np.sqrt((p1[0, 0] + p1[1, 1]) / 2.0),
+                        )
+                    )
             for length, values in sorted(rows.items()):
                 err, pos, vel, tilt, bias, own = np.median(np.array(values), axis=0)
                 sigma0 = {"pos": pos, "vel": vel, "tilt": tilt, "gyro_bias": bias}

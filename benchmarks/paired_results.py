@@ -53,14 +53,22 @@ def compare(reference, candidate, methods=None):
             diff = b - a
             spread = a.std(ddof=1) if len(a) > 1 else np.nan
             moved = np.any(diff != 0)
-            out.append({
-                "scenario_id": sid, "method": method, "outage_s": length, "metric": metric,
-                "n_seeds": len(a), "reference_mean": a.mean(), "candidate_mean": b.mean(),
-                "mean_difference": diff.mean(), "reference_std": spread,
-                "difference_over_spread": abs(diff.mean()) / spread if spread else np.nan,
-                "p_wilcoxon": wilcoxon(a, b).pvalue if moved and len(a) > 5 else np.nan,
-                "identical": not moved,
-            })  # fmt: skip
+            out.append(
+                {
+                    "scenario_id": sid,
+                    "method": method,
+                    "outage_s": length,
+                    "metric": metric,
+                    "n_seeds": len(a),
+                    "reference_mean": a.mean(),
+                    "candidate_mean": b.mean(),
+                    "mean_difference": diff.mean(),
+                    "reference_std": spread,
+                    "difference_over_spread": abs(diff.mean()) / spread if spread else np.nan,
+                    "p_wilcoxon": wilcoxon(a, b).pvalue if moved and len(a) > 5 else np.nan,
+                    "identical": not moved,
+                }
+            )
     return pd.DataFrame(out)
 
 
@@ -75,9 +83,11 @@ def main(argv=None):
     if args.csv:
         table.to_csv(args.csv, index=False)
     moved = table[~table.identical]
-    print(f"{len(table)} cells paired, {int(table.identical.sum())} identical; "
-          f"{len(moved)} moved, of which {int((moved.difference_over_spread >= 1).sum())} by "
-          "at least the reference's seed-to-seed spread")  # fmt: skip
+    print(
+        f"{len(table)} cells paired, {int(table.identical.sum())} identical; "
+        f"{len(moved)} moved, of which {int((moved.difference_over_spread >= 1).sum())} by "
+        "at least the reference's seed-to-seed spread"
+    )
     if len(moved):
         summary = moved.groupby("method").agg(
             cells=("difference_over_spread", "size"),

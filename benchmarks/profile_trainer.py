@@ -137,8 +137,9 @@ def main(argv=None):
     parser.add_argument("--depths", default=",".join(ARCHITECTURES), help="comma list")
     parser.add_argument("--batch", type=int, default=64, help="windows per Adam step")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
-    parser.add_argument("--quick", action="store_true",
-                        help="float32 only on a CPU without native bfloat16")  # fmt: skip
+    parser.add_argument(
+        "--quick", action="store_true", help="float32 only on a CPU without native bfloat16"
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = parser.parse_args(argv)
     precisions = ("float32",) if args.quick and not native_bf16() else TRAINED
@@ -152,15 +153,26 @@ def main(argv=None):
             for p, c in variants
         ]
     if args.json:
-        print(json.dumps({"cpu": cpu, "threads": args.threads, "peak_gflops": peaks,
-                          "rows": rows}))  # fmt: skip
+        print(json.dumps({"cpu": cpu, "threads": args.threads, "peak_gflops": peaks, "rows": rows}))
         return
-    print(f"{cpu}: {args.threads} thread(s), {args.windows} windows, W = {args.window}, "
-          f"batch {args.batch}; "
-          f"measured peak (matmul {PEAK_N}): "
-          + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peaks.items()))  # fmt: skip
-    head = ("depth", "precision", "epoch s", "data", "forward", "backward", "optim", "valid",
-            "GFLOP/s", "% peak")  # fmt: skip
+    print(
+        f"{cpu}: {args.threads} thread(s), {args.windows} windows, W = {args.window}, "
+        f"batch {args.batch}; "
+        f"measured peak (matmul {PEAK_N}): "
+        + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peaks.items())
+    )
+    head = (
+        "depth",
+        "precision",
+        "epoch s",
+        "data",
+        "forward",
+        "backward",
+        "optim",
+        "valid",
+        "GFLOP/s",
+        "% peak",
+    )
     print("{:<8} {:<18} {:>8} {:>6} {:>8} {:>8} {:>6} {:>6} {:>8} {:>7}".format(*head))
     for r in rows:
         print(

@@ -36,8 +36,11 @@ def main():
             print(f"build_run {family:<4} {'ideal' if ideal else 'realistic':<9} {s:6.2f} s")
     for family, realistic in (("land", {"car": draw_car(1)}), ("air", {"turbulence": "light"})):
         for label, kwargs in (("realistic", realistic), ("ideal", {})):
-            s = best(lambda family=family, kwargs=kwargs: ib.make_trajectory(
-                family, 3600.0, 100.0, 1, **kwargs))  # fmt: skip
+            s = best(
+                lambda family=family, kwargs=kwargs: ib.make_trajectory(
+                    family, 3600.0, 100.0, 1, **kwargs
+                )
+            )
             print(f"make_trajectory {family:<4} {label:<9} {s:6.2f} s")
     t = np.arange(1.0, 3601.0)
     errors = GnssErrors(0.47, 0.95, 1.42, 2.85, 100.0, 0.002, 20.0, miscalibrated=True)

@@ -58,8 +58,10 @@ def main():
     longer = {}
     for m in methods:
         config = ib.make_method(m).get_config()
-        longer[m] = {"max_epochs": config["max_epochs"] * args.factor,
-                     "patience": config["patience"] * args.factor}  # fmt: skip
+        longer[m] = {
+            "max_epochs": config["max_epochs"] * args.factor,
+            "patience": config["patience"] * args.factor,
+        }
     errors, training = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         store, scratch = ModelStore(args.models or tmp), ModelStore(tmp)
@@ -82,17 +84,31 @@ def main():
     for m in methods:
         a = df[df.method == m].groupby(["length", "seed"]).end_h.mean()
         b = df[df.method == f"{m} (x{args.factor})"].groupby(["length", "seed"]).end_h.mean()
-        paired[m] = {length: float(wilcoxon(a[length], b[length]).pvalue)
-                     if np.any(a[length] != b[length]) else 1.0
-                     for length in table.index}  # fmt: skip
+        paired[m] = {
+            length: float(wilcoxon(a[length], b[length]).pvalue)
+            if np.any(a[length] != b[length])
+            else 1.0
+            for length in table.index
+        }
     fields = ("train_wall_s", "epochs_run", "best_epoch", "n_train", "training_set_s")
     costs = {m: {k: info.get(k) for k in fields} for m, info in training.items()}
     if args.json:
-        print(json.dumps({"median_end_h": table.to_dict(), "rank": ranks.to_dict(),
-                          "p_default_vs_longer": paired, "training": costs}, indent=2))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "median_end_h": table.to_dict(),
+                    "rank": ranks.to_dict(),
+                    "p_default_vs_longer": paired,
+                    "training": costs,
+                },
+                indent=2,
+            )
+        )
         return
-    print(f"scenario: {sc.family}/{sc.grade}, unmodelled {sc.unmodelled or 'none'}, "
-          f"{args.seeds} seeds, {args.threads} threads")  # fmt: skip
+    print(
+        f"scenario: {sc.family}/{sc.grade}, unmodelled {sc.unmodelled or 'none'}, "
+        f"{args.seeds} seeds, {args.threads} threads"
+    )
     print("\ntraining:")
     for m, c in costs.items():
         print(

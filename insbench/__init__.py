@@ -71,8 +71,15 @@ def __getattr__(name):
         from .nav import solution as source
     elif name == "mechanize":
         from .nav import strapdown as source
-    elif name in ("Episode", "Estimate", "Method", "NotApplicable", "NotFittedError",
-                  "Privileged", "check_fitted"):  # fmt: skip
+    elif name in (
+        "Episode",
+        "Estimate",
+        "Method",
+        "NotApplicable",
+        "NotFittedError",
+        "Privileged",
+        "check_fitted",
+    ):
         from .protocol import api as source
     elif name == "score":
         from .protocol import metrics as source
@@ -88,8 +95,7 @@ def __getattr__(name):
         from .sim import grades as source
     elif name in ("ImuData", "ImuErrors", "compensate", "corrupt", "ideal_imu"):
         from .sim import imu as source
-    elif name in ("DEFAULT_ORIGIN_LLA", "FAMILIES", "Trajectory", "make_trajectory",
-                  "stationary"):  # fmt: skip
+    elif name in ("DEFAULT_ORIGIN_LLA", "FAMILIES", "Trajectory", "make_trajectory", "stationary"):
         from .sim import trajectory as source
     elif name == "InputError":
         from . import validation as source

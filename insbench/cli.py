@@ -85,8 +85,10 @@ def _cmd_run(args):
     for name in names:
         offered = getattr(method_class(name), "protocols", ())
         if scenario.protocol not in offered:
-            raise InputError(f"--method {name}: has no reading in protocol "
-                             f"{scenario.protocol!r}; it runs in {', '.join(offered)}")  # fmt: skip
+            raise InputError(
+                f"--method {name}: has no reading in protocol "
+                f"{scenario.protocol!r}; it runs in {', '.join(offered)}"
+            )
     from .protocol.api import NotApplicable
     from .protocol.evaluate import evaluate
 
@@ -162,8 +164,12 @@ def _cmd_list(args):
         for g in GRADES.values():
             print(f"  {g.name:<18}{g.source}")
     if args.families or show_all:
-        print("trajectory families:", ", ".join(FAMILIES), "(or log:FOLDER, an imported log's "
-              "route; data = [...] runs on recorded logs: docs/data.md)")  # fmt: skip
+        print(
+            "trajectory families:",
+            ", ".join(FAMILIES),
+            "(or log:FOLDER, an imported log's "
+            "route; data = [...] runs on recorded logs: docs/data.md)",
+        )
     if args.suites or show_all:
         from .harness.config import available_suites
 
@@ -187,8 +193,9 @@ def _cmd_suite(args):
         )
     if args.method_timeout_s is not None:
         require_positive("--method-timeout-s", args.method_timeout_s)
-    suite = load_suite(args.name, seeds=args.seeds, methods=methods, salt=_salt(args),
-                       precision=args.precision)  # fmt: skip
+    suite = load_suite(
+        args.name, seeds=args.seeds, methods=methods, salt=_salt(args), precision=args.precision
+    )
     if args.dry_run:
         return _dry_run(suite, args)
     from .harness.runner import Interrupted, Stopped, results_dir, run_suite
@@ -223,8 +230,10 @@ def _cmd_suite(args):
         f"{len(outcome.failed)} method results failed, {outcome.wall_s:.1f} s"
     )
     if any(outcome.models.values()):
-        print(f"models: {outcome.models['trained']} trained, {outcome.models['reused']} reused "
-              f"(kept in {outcome.out_dir / 'models'})")  # fmt: skip
+        print(
+            f"models: {outcome.models['trained']} trained, {outcome.models['reused']} reused "
+            f"(kept in {outcome.out_dir / 'models'})"
+        )
     for reason, n in sorted(outcome.recomputed.items()):
         print(f"{n} results recomputed: {reason}")
     print(f"leaderboard: {outcome.out_dir / 'leaderboard.csv'}")
@@ -273,23 +282,32 @@ def _dry_run(suite, args):
 
     plan = plan_suite(suite, args.out, args.jobs, args.fresh, record=not args.no_record)
     n_methods = sum(len(m) for _, m in plan.jobs)
-    print(f"suite {suite.name}: {len(plan.specs)} runs ({len(suite.seeds)} seeds, "
-          f"{len(suite.scenarios)} scenarios) -> {plan.out_dir}")  # fmt: skip
-    print(f"to compute: {len(plan.jobs)} runs ({n_methods} method results), "
-          f"{len(plan.specs) - len(plan.jobs)} finished; {plan.n_models} scenario(s) train "
-          "their cross-trained models")  # fmt: skip
+    print(
+        f"suite {suite.name}: {len(plan.specs)} runs ({len(suite.seeds)} seeds, "
+        f"{len(suite.scenarios)} scenarios) -> {plan.out_dir}"
+    )
+    print(
+        f"to compute: {len(plan.jobs)} runs ({n_methods} method results), "
+        f"{len(plan.specs) - len(plan.jobs)} finished; {plan.n_models} scenario(s) train "
+        "their cross-trained models"
+    )
     print(suite.draws_line())
-    print(f"estimated work: {format_duration(plan.work_s)} of one worker "
-          f"(cost model: {cost_table()['measured']})")  # fmt: skip
+    print(
+        f"estimated work: {format_duration(plan.work_s)} of one worker "
+        f"(cost model: {cost_table()['measured']})"
+    )
     print(speed_line(plan.speed, suite.precisions))
-    print(f"estimated wall time here, {plan.n_workers} workers (--jobs): "
-          f"{format_duration(plan.wall_s())}")  # fmt: skip
+    print(
+        f"estimated wall time here, {plan.n_workers} workers (--jobs): "
+        f"{format_duration(plan.wall_s())}"
+    )
     print("on N Dask workers (one thread each, as fast as this machine's cores):")
     for n in DRY_RUN_WORKERS:
         print(f"  {n:>3} workers: {format_duration(plan.wall_s(n))}")
     if plan.unknown_costs:
-        print("not in the cost table, costed as the median method: "
-              + ", ".join(plan.unknown_costs))  # fmt: skip
+        print(
+            "not in the cost table, costed as the median method: " + ", ".join(plan.unknown_costs)
+        )
     print("dry run: nothing was computed or written to the results folder")
     return 0
 
@@ -297,8 +315,10 @@ def _dry_run(suite, args):
 def _results_arg(path):
     out = Path(path)
     if not (out / "leaderboard.csv").is_file():
-        raise InputError(f"RESULTS_DIR = {str(path)!r}: no leaderboard.csv there; give the folder "
-                         "a suite printed (results/<suite>/<id>)")  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(path)!r}: no leaderboard.csv there; give the folder "
+            "a suite printed (results/<suite>/<id>)"
+        )
     return out
 
 
@@ -334,8 +354,9 @@ def _cmd_export(args):
     out = export_results(args.results_dir, out_dir=args.out, formats=args.format)
     print(f"exported {out.n_runs} runs ({len(out.files)} files) -> {out.out_dir}")
     for sid, seed, method, n in out.dropped:
-        print(f"{method} on {sid} seed {seed}: {n} scored epochs without a finite position "
-              "left out")  # fmt: skip
+        print(
+            f"{method} on {sid} seed {seed}: {n} scored epochs without a finite position left out"
+        )
     print(f"layout, frame and epochs: {out.out_dir / 'README.txt'}")
     return 0
 
@@ -345,13 +366,19 @@ def _cmd_import(args):
 
     options = dict(_option(text) for text in args.option or ())
     info = import_log(args.format, args.src, args.dst, args.table_format, args.overwrite, **options)
-    flags = [name for name in ("reference_independent", "gnss_in_reference", "gnss_synthetic")
-             if getattr(info, name)]  # fmt: skip
-    print(f"{info.source}: {info.duration_s:.6g} s, {info.vehicle}, grade {info.grade} -> "
-          f"{args.dst}")  # fmt: skip
+    flags = [
+        name
+        for name in ("reference_independent", "gnss_in_reference", "gnss_synthetic")
+        if getattr(info, name)
+    ]
+    print(
+        f"{info.source}: {info.duration_s:.6g} s, {info.vehicle}, grade {info.grade} -> {args.dst}"
+    )
     kind = "independent" if info.reference_independent else "NOT independent"
-    print(f"reference: {kind} of the IMU, accuracy {info.reference_sigma_m:g} m; flags: "
-          f"{', '.join(flags) or '-'}")  # fmt: skip
+    print(
+        f"reference: {kind} of the IMU, accuracy {info.reference_sigma_m:g} m; flags: "
+        f"{', '.join(flags) or '-'}"
+    )
     for warning in info.warnings:
         print(f"warning: {warning}")
     return 0
@@ -497,8 +524,11 @@ def build_parser():
     )
     p.add_argument("--out", default="results", help="results root (default ./results)")
     p.add_argument("--methods", help="comma-separated methods replacing the suite's")
-    p.add_argument("--fresh", action="store_true",
-                   help="recompute finished results and retrain the stored models")  # fmt: skip
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="recompute finished results and retrain the stored models",
+    )
     p.add_argument("--salt", help=argparse.SUPPRESS)  # refused with the way to give one
     p.add_argument(
         "--salt-file",
@@ -588,16 +618,23 @@ def build_parser():
         "scenarios name with data = [...]. Nothing is written unless every check passes. "
         "Formats: " + "; ".join(f"{k}: {what}" for k, (_, what) in FORMATS.items()) + ".",
     )
-    p.add_argument("format", choices=tuple(FORMATS), metavar="FORMAT",
-                   help=", ".join(FORMATS))  # fmt: skip
+    p.add_argument("format", choices=tuple(FORMATS), metavar="FORMAT", help=", ".join(FORMATS))
     p.add_argument("src", metavar="SRC", help="the recording: a folder or file in that format")
     p.add_argument("dst", metavar="DST", help="the log folder to write (must not exist)")
-    p.add_argument("--table-format", choices=("parquet", "csv"), default="parquet",
-                   help="table files (default parquet)")  # fmt: skip
+    p.add_argument(
+        "--table-format",
+        choices=("parquet", "csv"),
+        default="parquet",
+        help="table files (default parquet)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing DST")
-    p.add_argument("--option", action="append", metavar="KEY=VALUE",
-                   help="an importer's option, e.g. gyro=uncalibrated (comma2k19), "
-                   "gnss_sigma_h_m=2.5 (KITTI, EuRoC); repeatable")  # fmt: skip
+    p.add_argument(
+        "--option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="an importer's option, e.g. gyro=uncalibrated (comma2k19), "
+        "gnss_sigma_h_m=2.5 (KITTI, EuRoC); repeatable",
+    )
     p.set_defaults(func=_cmd_import)
 
     p = sub.add_parser("list", help="methods, grades, families and suites")

@@ -105,25 +105,34 @@ def format_report(report):
     p = report["passed"]
     lines = [f"{'check':<44}{'value':>16}  verdict", "-" * 68]
     for fam, err in report["roundtrip_max_error_m"].items():
-        lines.append(f"{'round trip ' + fam + ', 3000 s @ 100 Hz (m)':<44}{err:>16.3e}  "
-                     f"{ok[err < ROUNDTRIP_TOL_M]}")  # fmt: skip
+        lines.append(
+            f"{'round trip ' + fam + ', 3000 s @ 100 Hz (m)':<44}{err:>16.3e}  "
+            f"{ok[err < ROUNDTRIP_TOL_M]}"
+        )
     worst = max(max(v.values()) for v in report["stationary_residuals"].values())
-    lines.append(f"{'stationary +g up / earth rate, worst (SI)':<44}{worst:>16.3e}  "
-                 f"{ok[p['sign_conventions']]}")  # fmt: skip
+    lines.append(
+        f"{'stationary +g up / earth rate, worst (SI)':<44}{worst:>16.3e}  "
+        f"{ok[p['sign_conventions']]}"
+    )
     for grade, r in report["allan_ratio"].items():
         for sensor, v in r.items():
-            lines.append(f"{'Allan dev @ 1 s / density, ' + grade + ' ' + sensor:<44}{v:>16.3f}  "
-                         f"{ok[abs(v - 1.0) < ALLAN_TOL]}")  # fmt: skip
-    lines.append(f"{'strapdown throughput (samples/s)':<44}"
-                 f"{report['strapdown_samples_per_s']:>16,.0f}")  # fmt: skip
+            lines.append(
+                f"{'Allan dev @ 1 s / density, ' + grade + ' ' + sensor:<44}{v:>16.3f}  "
+                f"{ok[abs(v - 1.0) < ALLAN_TOL]}"
+            )
+    lines.append(
+        f"{'strapdown throughput (samples/s)':<44}{report['strapdown_samples_per_s']:>16,.0f}"
+    )
     tp = report["training_precision"]
     for precision, step in tp["step_s"].items():
         what = f"training step {precision}, {PROBE_DEPTH} net x {PROBE_BATCH} (s)"
         lines.append(f"{what:<44}{step:>16.4f}")
     ratio = tp["step_s"]["bfloat16"] / tp["step_s"]["float32"]
     units = ", ".join(tp["bf16_units"]) or "none"
-    lines.append(f"CPU {tp['cpu_capability']}, bfloat16 units: {units}; bfloat16 step {ratio:.2f}x "
-                 f"float32's: 'auto' trains in {tp['auto']}")  # fmt: skip
+    lines.append(
+        f"CPU {tp['cpu_capability']}, bfloat16 units: {units}; bfloat16 step {ratio:.2f}x "
+        f"float32's: 'auto' trains in {tp['auto']}"
+    )
     lines.append("-" * 68)
     lines.append("all checks passed" if all(p.values()) else "SOME CHECKS FAILED")
     return "\n".join(lines)

@@ -28,9 +28,11 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 def require_name(key, value):
     """Return value if it is a plain name (NAME_PATTERN): never a path, never empty."""
     if not (isinstance(value, str) and NAME_PATTERN.fullmatch(value) and ".." not in value):
-        raise InputError(f"{key} = {value!r}: must be a plain name of at most 64 letters, "
-                         "digits, '_', '-' and '.', starting with a letter or digit (it names "
-                         "a file of the results folder)")  # fmt: skip
+        raise InputError(
+            f"{key} = {value!r}: must be a plain name of at most 64 letters, "
+            "digits, '_', '-' and '.', starting with a letter or digit (it names "
+            "a file of the results folder)"
+        )
     return value
 
 

@@ -97,8 +97,9 @@ def test_dryden_parameters_refuse_bad_input():
 def test_dryden_spectra_and_variances():
     sigma, length = aero.dryden_parameters(100.0, "moderate")  # L_u = 263 m, L_w = 100 m
     speed, rate_hz = 80.0, 10.0
-    gusts = aero.dryden_gusts(int(4 * 3600 * rate_hz), rate_hz, speed, sigma, length,
-                              np.random.default_rng(1))  # fmt: skip
+    gusts = aero.dryden_gusts(
+        int(4 * 3600 * rate_hz), rate_hz, speed, sigma, length, np.random.default_rng(1)
+    )
     np.testing.assert_allclose(gusts.var(axis=0), sigma**2, rtol=0.1)
     f_hz, psd_hz = welch(gusts, fs=rate_hz, nperseg=2048, axis=0)
     omega, psd = 2.0 * np.pi * f_hz, psd_hz / (2.0 * np.pi)  # one-sided per rad/s
@@ -107,13 +108,16 @@ def test_dryden_spectra_and_variances():
         [
             sigma[0] ** 2 * 2.0 * tau[0] / np.pi / (1.0 + (tau[0] * omega) ** 2),
             *(
-                sigma[i] ** 2 * tau[i] / np.pi * (1.0 + 3.0 * (tau[i] * omega) ** 2)
+                sigma[i] ** 2
+                * tau[i]
+                / np.pi
+                * (1.0 + 3.0 * (tau[i] * omega) ** 2)
                 / (1.0 + (tau[i] * omega) ** 2) ** 2
                 for i in (1, 2)
             ),
         ],
         axis=1,
-    )  # fmt: skip
+    )
     # Bands well inside 0.2 V / L_u = 0.06 rad/s .. 0.2 x Nyquist = 6.3 rad/s.
     edges = np.geomspace(0.3, 3.0, 6)
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
@@ -198,8 +202,9 @@ def test_wind_and_light_turbulence():
         vel_body = _body(euler, vel_enu)
         assert np.std(vel_body[:, 1]) > 0.3 and np.std(vel_body[:, 2]) > 0.3
         # The air mass moves at the mean wind plus the gust; the aircraft drifts with it.
-        wind_mean = aero.mean_wind_enu(np.array([1500.0]), info["wind_speed_10m_mps"],
-                                      info["wind_direction_rad"])  # fmt: skip
+        wind_mean = aero.mean_wind_enu(
+            np.array([1500.0]), info["wind_speed_10m_mps"], info["wind_direction_rad"]
+        )
         np.testing.assert_allclose(np.mean(info["wind_enu"], axis=0), wind_mean[0], atol=1.5)
         assert 6.0 < np.linalg.norm(wind_mean) < 25.0
         assert np.linalg.norm(np.mean(vel_enu - vel, axis=0) - wind_mean[0]) < 1.5

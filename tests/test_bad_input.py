@@ -20,8 +20,15 @@ methods = ["raw-ins", "ridge"]
 [methods.ridge]
 window = {window}
 """
-GOOD = {"name": '"bad"', "seeds": 1, "head": "", "duration": 60, "sigma": 1.5, "window": 32,
-        "extra": ""}  # fmt: skip
+GOOD = {
+    "name": '"bad"',
+    "seeds": 1,
+    "head": "",
+    "duration": 60,
+    "sigma": 1.5,
+    "window": 32,
+    "extra": "",
+}
 
 RUN_CASES = [
     (["--duration-s", "1e12"], "duration_s = 1000000000000.0 at imu_rate_hz = 100.0"),
@@ -139,8 +146,12 @@ def test_suite_refuses_bad_options(capsys, tmp_path, args, message):
 
 def test_a_refused_salt_is_not_echoed(capsys, tmp_path):
     out = tmp_path / "results"
-    _refused(capsys, ["suite", "smoke", "--out", str(out), "--salt", "s3cr3t-7f3a"],
-             "--salt = (not echoed)", out)  # fmt: skip
+    _refused(
+        capsys,
+        ["suite", "smoke", "--out", str(out), "--salt", "s3cr3t-7f3a"],
+        "--salt = (not echoed)",
+        out,
+    )
     main(["suite", "smoke", "--out", str(out), "--salt", "s3cr3t-7f3a"])
     assert "s3cr3t" not in capsys.readouterr().err
 
@@ -154,11 +165,14 @@ def test_suite_refuses_bad_files(capsys, tmp_path, change, message):
 
 
 def test_the_real_command_line_prints_one_line_and_no_traceback(tmp_path):
-    for args in (["run", "--method", "ekf", "--duration-s", "1e12"],
-                 ["run", "--method", "ekf", "--seed", "-1"],
-                 ["suite", "smoke", "--jobs", "0", "--out", str(tmp_path / "r")]):  # fmt: skip
-        out = subprocess.run([sys.executable, "-m", "insbench", *args], capture_output=True,
-                             text=True, cwd=tmp_path)  # fmt: skip
+    for args in (
+        ["run", "--method", "ekf", "--duration-s", "1e12"],
+        ["run", "--method", "ekf", "--seed", "-1"],
+        ["suite", "smoke", "--jobs", "0", "--out", str(tmp_path / "r")],
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "insbench", *args], capture_output=True, text=True, cwd=tmp_path
+        )
         assert out.returncode == 2 and out.stdout == ""
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
     assert list(tmp_path.iterdir()) == []

@@ -30,8 +30,14 @@ from insbench.sim.imu import corrupt, ideal_imu
 from insbench.sim.trajectory import stationary
 
 # The realistic road vehicle (slip grows with lateral acceleration, a surveyed mounting).
-SMALL = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=900.0,
-                    outage_s=(30.0,), n_train_runs=2)  # fmt: skip
+SMALL = ib.Scenario(
+    protocol="outage",
+    family="land",
+    grade="tactical",
+    duration_s=900.0,
+    outage_s=(30.0,),
+    n_train_runs=2,
+)
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +52,17 @@ class _Poison:
         raise AssertionError(f"predict read the reference trajectory ({name})")
 
 
-@pytest.mark.parametrize("name", ["ekf-nhc", "ridge-nhc", "convnet-shallow-nhc",
-                                  "convnet-shallow-speed-nhc", "convnet-shallow-ekf-yz",
-                                  "convnet-shallow-ronin"])  # fmt: skip
+@pytest.mark.parametrize(
+    "name",
+    [
+        "ekf-nhc",
+        "ridge-nhc",
+        "convnet-shallow-nhc",
+        "convnet-shallow-speed-nhc",
+        "convnet-shallow-ekf-yz",
+        "convnet-shallow-ronin",
+    ],
+)
 def test_new_rows_are_unchanged_by_a_poisoned_scored_reference(small_run, name):
     """Tuned and trained on the training runs only: a test episode whose reference would
     raise on any read gives the same estimate as the clean one."""
@@ -91,16 +105,24 @@ def test_ekf_nhc_estimates_the_error_of_the_mounting_survey(small_run):
     run, train, test = small_run
     est = ib.make_method("ekf-nhc").fit(train).predict(test)
     told = run.facts()["mounting_told"]["euler_vb_deg"]
-    c_true, c_told = (mat_from_euler_array(np.deg2rad(np.asarray(e, dtype=float))[None])[0]
-                      for e in (run.traj.motion["euler_vb_deg"], told))  # fmt: skip
+    c_true, c_told = (
+        mat_from_euler_array(np.deg2rad(np.asarray(e, dtype=float))[None])[0]
+        for e in (run.traj.motion["euler_vb_deg"], told)
+    )
     error = np.rad2deg(Rotation.from_matrix(c_true @ c_told.T).as_rotvec())
     assert np.max(np.abs(error[1:])) > 0.3  # the survey erred: something to find
     np.testing.assert_allclose(est.info["boresight_deg"], error[1:], atol=0.2)
 
 
 def test_ekf_nhc_is_not_applicable_to_an_aircraft_and_its_diagnostic_is():
-    air = ib.Scenario(protocol="outage", family="air", grade="tactical", duration_s=900.0,
-                      outage_s=(30.0,), n_train_runs=1)  # fmt: skip
+    air = ib.Scenario(
+        protocol="outage",
+        family="air",
+        grade="tactical",
+        duration_s=900.0,
+        outage_s=(30.0,),
+        n_train_runs=1,
+    )
     train, _ = ib.build_run(air, 0).episodes(training=True)
     with pytest.raises(ib.NotApplicable, match="ground vehicles"):
         ib.make_method("ekf-nhc").fit(train)
@@ -113,8 +135,9 @@ def test_ekf_nhc_is_not_applicable_to_an_aircraft_and_its_diagnostic_is():
 def test_boresight_and_its_removal_recover_a_known_mounting_error():
     gen = np.random.default_rng(0)
     vx = gen.uniform(5.0, 25.0, 500)
-    v_v = np.column_stack([vx, 0.01 * vx + 0.02 * gen.normal(size=500),
-                           -0.005 * vx + 0.02 * gen.normal(size=500)])  # fmt: skip
+    v_v = np.column_stack(
+        [vx, 0.01 * vx + 0.02 * gen.normal(size=500), -0.005 * vx + 0.02 * gen.normal(size=500)]
+    )
     angles = boresight(v_v, vx)
     np.testing.assert_allclose(angles, [0.005, 0.01], atol=2e-4)
     assert np.std(without_boresight(v_v, angles), axis=0) == pytest.approx([0.02, 0.02], rel=0.1)
@@ -175,12 +198,21 @@ def test_ai_imu_variance_is_bounded_and_larger_in_turns(small_run):
 
 
 def test_each_ablation_differs_from_its_parent_only_in_what_it_names():
-    allowed = {"name", "role", "__doc__", "__module__", "__qualname__", "__firstlineno__",
-               "__static_attributes__"}  # fmt: skip
+    allowed = {
+        "name",
+        "role",
+        "__doc__",
+        "__module__",
+        "__qualname__",
+        "__firstlineno__",
+        "__static_attributes__",
+    }
     parent = method_class("convnet-shallow-ekf")
-    for name, named in (("convnet-shallow-ekf-yz", {"measured_rows"}),
-                        ("convnet-shallow-ekf-always", {"default_aid"}),
-                        ("convnet-shallow-ronin", {"predict", "step_s"})):  # fmt: skip
+    for name, named in (
+        ("convnet-shallow-ekf-yz", {"measured_rows"}),
+        ("convnet-shallow-ekf-always", {"default_aid"}),
+        ("convnet-shallow-ronin", {"predict", "step_s"}),
+    ):
         cls = method_class(name)
         assert cls.__bases__ == (parent,) and cls.role == "ablation", name
         assert set(vars(cls)) - allowed == named, name
@@ -220,8 +252,19 @@ def test_speed_ablation_adds_one_forward_row_to_ekf_nhc(small_run):
 
 def test_age_table_is_the_rms_per_age():
     age = np.repeat([5.0, 10.0], 4)
-    err = np.array([[1, 0, 0], [-1, 0, 0], [1, 0, 0], [-1, 0, 0],
-                    [2, 2, 0], [-2, 2, 0], [2, -2, 0], [-2, -2, 0]], dtype=float)  # fmt: skip
+    err = np.array(
+        [
+            [1, 0, 0],
+            [-1, 0, 0],
+            [1, 0, 0],
+            [-1, 0, 0],
+            [2, 2, 0],
+            [-2, 2, 0],
+            [2, -2, 0],
+            [-2, -2, 0],
+        ],
+        dtype=float,
+    )
     ages, rms = age_table(age, err)
     np.testing.assert_array_equal(ages, [5.0, 10.0])
     np.testing.assert_allclose(rms, [[1, 0, 0], [2, 2, 0]])
@@ -229,13 +272,15 @@ def test_age_table_is_the_rms_per_age():
 
 def test_learned_rows_are_held_against_the_strongest_classical_filter(monkeypatch):
     seeds = range(6)
-    runs, outages = _outage_rows({
-        "oracle": {s: [1.0, 1.0] for s in seeds},
-        "ekf": {s: [10.0 + s, 12.0 + s] for s in seeds},
-        "ekf-nhc": {s: [6.0 + s, 7.0 + s] for s in seeds},
-        "convnet-shallow-nhc": {s: [5.0 + s, 6.0 + s] for s in seeds},
-        "ekf-nhc-air": {s: [0.5, 0.5] for s in seeds},
-    })  # fmt: skip
+    runs, outages = _outage_rows(
+        {
+            "oracle": {s: [1.0, 1.0] for s in seeds},
+            "ekf": {s: [10.0 + s, 12.0 + s] for s in seeds},
+            "ekf-nhc": {s: [6.0 + s, 7.0 + s] for s in seeds},
+            "convnet-shallow-nhc": {s: [5.0 + s, 6.0 + s] for s in seeds},
+            "ekf-nhc-air": {s: [0.5, 0.5] for s in seeds},
+        }
+    )
     board = outage_leaderboard(runs, outages, {"o": (60.0,)}).set_index("method")
     row = board.loc["convnet-shallow-nhc"]
     assert row.role == "learned" and row.bar == "ekf-nhc"

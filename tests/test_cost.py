@@ -110,10 +110,21 @@ def test_plan_skips_finished_runs_and_stored_models(tmp_path):
 
 def test_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "insbench", "suite", "full", "--dry-run", "--jobs", "2",
-         "--out", str(tmp_path / "r")],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "insbench",
+            "suite",
+            "full",
+            "--dry-run",
+            "--jobs",
+            "2",
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stderr
     n_runs = len(load_suite("full").expand())
     assert f"{n_runs} runs" in out.stdout
@@ -167,5 +178,8 @@ def test_the_real_probes_take_their_time():
 
 def test_format_duration():
     assert [format_duration(s) for s in (42, 600, 5400, 3725)] == [
-        "42 s", "10 min", "1 h 30 min", "1 h 02 min"
-    ]  # fmt: skip
+        "42 s",
+        "10 min",
+        "1 h 30 min",
+        "1 h 02 min",
+    ]

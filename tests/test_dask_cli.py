@@ -95,17 +95,36 @@ def cluster(tmp_path_factory):
     """(scheduler address, Client) of a running CLI-started cluster; torn down at module end."""
     tmp = tmp_path_factory.mktemp("dask")
     # Workers that may start the method processes (docs/running.md), as a user starts them.
-    env = {**os.environ, "RERUN_ANALYTICS": "0", "RERUN_DISABLE_ANALYTICS": "1",
-           "MPLBACKEND": "Agg", "CI": "1", "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}  # fmt: skip
+    env = {
+        **os.environ,
+        "RERUN_ANALYTICS": "0",
+        "RERUN_DISABLE_ANALYTICS": "1",
+        "MPLBACKEND": "Agg",
+        "CI": "1",
+        "DASK_DISTRIBUTED__WORKER__DAEMON": "False",
+    }
     scheduler_file = tmp / "scheduler.json"
     log_paths = [tmp / "scheduler.log", tmp / "worker.log"]
     procs, logs, client = [], [open(p, "w") for p in log_paths], None
     try:
-        procs.append(_start(
-            ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(scheduler_file), "--idle-timeout", str(IDLE_TIMEOUT_S)],
-            logs[0], env,
-        ))  # fmt: skip
+        procs.append(
+            _start(
+                [
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    str(scheduler_file),
+                    "--idle-timeout",
+                    str(IDLE_TIMEOUT_S),
+                ],
+                logs[0],
+                env,
+            )
+        )
         deadline = time.monotonic() + START_TIMEOUT_S
         while not scheduler_file.exists():
             if procs[0].poll() is not None or time.monotonic() > deadline:
@@ -114,12 +133,27 @@ def cluster(tmp_path_factory):
         time.sleep(0.2)  # the file is written in one go, but let the write finish
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:"), address
-        procs.append(_start(
-            ["worker", address, "--nworkers", str(N_WORKERS), "--nthreads", "1",
-             "--no-dashboard", "--host", "127.0.0.1", "--local-directory", str(tmp / "space"),
-             "--death-timeout", str(START_TIMEOUT_S)],
-            logs[1], env,
-        ))  # fmt: skip
+        procs.append(
+            _start(
+                [
+                    "worker",
+                    address,
+                    "--nworkers",
+                    str(N_WORKERS),
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                    "--host",
+                    "127.0.0.1",
+                    "--local-directory",
+                    str(tmp / "space"),
+                    "--death-timeout",
+                    str(START_TIMEOUT_S),
+                ],
+                logs[1],
+                env,
+            )
+        )
         client = Client(address, timeout=START_TIMEOUT_S)
         try:
             client.wait_for_workers(N_WORKERS, timeout=START_TIMEOUT_S)
@@ -141,9 +175,9 @@ def _results(out_dir):
     for path in sorted((out_dir / "runs").rglob("*.json")):
         rec = json.loads(path.read_text())
         out[rec["scenario_id"], rec["seed"], rec["method"]] = {
-            k: rec[k] for k in ("key", "code_hash", "status", "metrics", "outage_metrics",
-                                "n_params")
-        }  # fmt: skip
+            k: rec[k]
+            for k in ("key", "code_hash", "status", "metrics", "outage_metrics", "n_params")
+        }
     return out
 
 
@@ -157,10 +191,24 @@ def _runs_table(out_dir):
 def _suite_cli(suite_file, out, address):
     """``python -m insbench suite`` against the cluster; asserts exit 0."""
     proc = subprocess.run(
-        [sys.executable, "-m", "insbench", "suite", str(suite_file), "--out", str(out),
-         "--jobs", "2", "--scheduler", address, "--no-record", "--no-progress"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "insbench",
+            "suite",
+            str(suite_file),
+            "--out",
+            str(out),
+            "--jobs",
+            "2",
+            "--scheduler",
+            address,
+            "--no-record",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if proc.returncode != 0 and code_hash.__wrapped__() != code_hash():
         # The workers imported the code at start; a CLI process started after an edit plans
         # with the new code, and the workers rightly refuse its runs.
@@ -186,8 +234,9 @@ def test_cli_started_cluster_matches_process_pool(cluster, tmp_path):
 
     pool = run_suite(suite, tmp_path / "pool", jobs=2, record=False, progress=False)
     before = sum(_executed(client).values())
-    dask = run_suite(suite, tmp_path / "dask", jobs=2, scheduler=address, record=False,
-                     progress=False)  # fmt: skip
+    dask = run_suite(
+        suite, tmp_path / "dask", jobs=2, scheduler=address, record=False, progress=False
+    )
     assert sum(_executed(client).values()) - before == n_runs  # ran on the cluster's workers
     stdout = _suite_cli(suite_file, tmp_path / "cli", address)
     assert f"{n_runs} runs computed, 0 reused, 0 method results failed" in stdout

@@ -79,8 +79,9 @@ def test_transition_is_the_linearised_mechanization():
     gyro, accel = imu.gyro[k0 : k0 + m], imu.accel[k0 : k0 + m]
     # Perturbations about the size of the filter's errors: 1 m, 1 cm/s, 0.1 mrad, 1 mg,
     # 2 deg/h, 0.1 % scale factor, 1 mrad misalignment.
-    size = np.concatenate([np.repeat([1.0, 1e-2, 1e-4, 1e-2, 1e-5, 1e-3, 1e-3], 3),
-                           np.full(12, 1e-3)])  # fmt: skip
+    size = np.concatenate(
+        [np.repeat([1.0, 1e-2, 1e-4, 1e-2, 1e-5, 1e-3, 1e-3], 3), np.full(12, 1e-3)]
+    )
     rows, cols = np.array(OFF_DIAGONAL).T
     for i in range(33):
         dx = np.zeros(33)
@@ -121,8 +122,9 @@ def test_biases_are_observable_with_turns():
     """Bias-only IMU, low noise, 600 s of aiding on a road with turns: every bias is
     estimated (sigma < 10 % of the datasheet value) and within 3 sigma of the drawn one."""
     grade = quiet(0.01)
-    sc = ib.Scenario(family="land", grade=grade, duration_s=600.0, train_fraction=0.999,
-                     terms=("bias", "noise"))  # fmt: skip
+    sc = ib.Scenario(
+        family="land", grade=grade, duration_s=600.0, train_fraction=0.999, terms=("bias", "noise")
+    )
     for seed in (0, 1):
         run, out = aided(sc, seed)
         e = error_state(run, out)
@@ -203,8 +205,7 @@ def test_low_rate_covariance_changes_estimates_by_far_less_than_sigma():
 
 def test_interleaved_split_with_noise_free_reference_positions():
     """Leaky split: aided at the even epochs (sigma 0, floored to 0.1 m), scored at the odd."""
-    sc = ib.Scenario(duration_s=300.0, split="interleaved", gnss_sigma_h_m=0.0,
-                     gnss_sigma_v_m=0.0)  # fmt: skip
+    sc = ib.Scenario(duration_s=300.0, split="interleaved", gnss_sigma_h_m=0.0, gnss_sigma_v_m=0.0)
     run = ib.build_run(sc, 0)
     train, test = run.episodes()
     est = Ekf().fit(train).predict(test)

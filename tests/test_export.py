@@ -24,13 +24,26 @@ TUM_HEADER_LINES = 5
 TINY = {
     "suite": {"name": "exp", "seeds": 1},
     "scenario": [
-        {"family": "paper", "grade": "paper", "duration_s": 60.0,
-         "split": ["temporal", "interleaved"], "methods": ["raw-ins", "oracle", "ekf"]},
-        {"protocol": "outage", "family": "land", "grade": "tactical", "duration_s": 300.0,
-         "convergence_s": 60.0, "outage_s": [10, 30], "aided_gap_s": 30.0,
-         "outage_jitter_s": 10.0, "methods": ["raw-ins", "oracle", "last-fix", "ekf"]},
+        {
+            "family": "paper",
+            "grade": "paper",
+            "duration_s": 60.0,
+            "split": ["temporal", "interleaved"],
+            "methods": ["raw-ins", "oracle", "ekf"],
+        },
+        {
+            "protocol": "outage",
+            "family": "land",
+            "grade": "tactical",
+            "duration_s": 300.0,
+            "convergence_s": 60.0,
+            "outage_s": [10, 30],
+            "aided_gap_s": 30.0,
+            "outage_jitter_s": 10.0,
+            "methods": ["raw-ins", "oracle", "last-fix", "ekf"],
+        },
     ],
-}  # fmt: skip
+}
 
 
 def _cli(*args):
@@ -112,8 +125,9 @@ def test_evo_ape_of_the_kitti_files_is_rmse_3d(results):
         assert ref.num_poses == len(tracks["test_idx"])
         for method, stored in rmse.items():
             est = file_interface.read_kitti_poses_file(str(kitti / f"{method}.txt"))
-            result = main_ape.ape(ref, est, PoseRelation.translation_part, align=False,
-                                  correct_scale=False)  # fmt: skip
+            result = main_ape.ape(
+                ref, est, PoseRelation.translation_part, align=False, correct_scale=False
+            )
             assert result.stats["rmse"] == pytest.approx(stored, rel=REL_TOL), (sid, method)
 
 
@@ -154,8 +168,9 @@ def test_kitti_files_are_line_aligned_without_header(results):
             assert "#" not in text
             rows = np.array([line.split(" ") for line in text.splitlines()], dtype=float)
             assert rows.shape == (len(scored), 12)
-            np.testing.assert_array_equal(rows[:, [0, 1, 2, 4, 5, 6, 8, 9, 10]],
-                                          np.tile(np.eye(3).ravel(), (len(rows), 1)))  # fmt: skip
+            np.testing.assert_array_equal(
+                rows[:, [0, 1, 2, 4, 5, 6, 8, 9, 10]], np.tile(np.eye(3).ravel(), (len(rows), 1))
+            )
             want = tracks["truth_enu"][scored] if name == "reference" else tracks[f"enu__{name}"]
             np.testing.assert_array_equal(rows[:, [3, 7, 11]], want)
 
@@ -186,8 +201,13 @@ def test_an_estimate_with_gaps_gets_its_own_kitti_pair(results, tmp_path):
     pair = [run / "kitti" / f"ekf{s}.txt" for s in ("", ".reference", ".times")]
     assert [len(_data_lines(p)) for p in pair] == [n - 3] * 3
     ref = file_interface.read_kitti_poses_file(str(pair[1]))
-    got = main_ape.ape(ref, file_interface.read_kitti_poses_file(str(pair[0])),
-                       PoseRelation.translation_part, align=False, correct_scale=False)  # fmt: skip
+    got = main_ape.ape(
+        ref,
+        file_interface.read_kitti_poses_file(str(pair[0])),
+        PoseRelation.translation_part,
+        align=False,
+        correct_scale=False,
+    )
     assert got.stats["rmse"] == pytest.approx(want, rel=REL_TOL)
     assert not (run / "kitti" / "oracle.reference.txt").exists()
 
@@ -215,8 +235,9 @@ def test_the_cli_writes_where_and_what_it_is_told(results, tmp_path, capsys):
 def test_bad_input_exits_2_and_writes_nothing(results, tmp_path, case, expect):
     out_dir, _ = results
     target = tmp_path / "out"
-    results_dir = {"missing": tmp_path / "nowhere", "not_results": tmp_path,
-                   "format": out_dir}[case]  # fmt: skip
+    results_dir = {"missing": tmp_path / "nowhere", "not_results": tmp_path, "format": out_dir}[
+        case
+    ]
     before = sorted(p for p in tmp_path.rglob("*"))
     args = ["export", str(results_dir), "--out", str(target)]
     done = _cli(*args, *(["--format", "tum,csv"] if case == "format" else []))

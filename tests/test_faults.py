@@ -131,9 +131,16 @@ METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "k
 def _plugin(root, package, dist, methods, constant=1.0):
     """A package and its dist-info under root: what pip leaves for a plugin."""
     (root / package).mkdir(parents=True, exist_ok=True)
-    classes = {"mutate": "Mutate", "stackwalk": "StackWalk", "saltread": "SaltRead",
-               "constant": "Constant", "exits": "Exits", "sleeper": "Sleeper",
-               "killworker": "KillWorker", "ekf": "Constant"}  # fmt: skip
+    classes = {
+        "mutate": "Mutate",
+        "stackwalk": "StackWalk",
+        "saltread": "SaltRead",
+        "constant": "Constant",
+        "exits": "Exits",
+        "sleeper": "Sleeper",
+        "killworker": "KillWorker",
+        "ekf": "Constant",
+    }
     (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
     info = root / f"{package}-0.1.dist-info"
     info.mkdir(exist_ok=True)
@@ -151,12 +158,20 @@ def plugins(tmp_path_factory):
 
 def _cli(args, plugin_dir, cwd, env=None, **kw):
     env = {**os.environ, "PYTHONPATH": str(plugin_dir), **(env or {})}
-    return subprocess.run([sys.executable, "-m", "insbench", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, env=env, timeout=900, **kw)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "insbench", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        **kw,
+    )
 
 
 def _suite(path, methods, seeds=1, extra="", name="faults"):
-    path.write_text(textwrap.dedent(f"""\
+    path.write_text(
+        textwrap.dedent(f"""\
         [suite]
         name = "{name}"
         seeds = {seeds}
@@ -164,7 +179,8 @@ def _suite(path, methods, seeds=1, extra="", name="faults"):
         [[scenario]]
         duration_s = 300
         methods = {json.dumps(methods)}
-        """))  # fmt: skip
+        """)
+    )
     return path
 
 
@@ -177,13 +193,33 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     """The stack walker, the salt reader and the in-place editor score exactly the free INS;
     the methods after the editor score as they do without it; a method that exits, one that
     hangs and one that kills its worker are recorded with the cause, and the rest stands."""
-    names = ["mutate", "stackwalk", "saltread", "constant", "raw-ins", "ekf", "last-fix",
-             "exits", "sleeper", "killworker"]  # fmt: skip
+    names = [
+        "mutate",
+        "stackwalk",
+        "saltread",
+        "constant",
+        "raw-ins",
+        "ekf",
+        "last-fix",
+        "exits",
+        "sleeper",
+        "killworker",
+    ]
     hostile = _suite(tmp_path / "hostile.toml", names)
     salt = {"INSBENCH_SALT": "a-salt-nobody-may-see-7f3a9c"}
     t0 = time.monotonic()
-    args = ["suite", hostile, "--out", tmp_path / "h", "--jobs", "2", "--no-record",
-            "--no-progress", "--method-timeout-s", "5"]  # fmt: skip
+    args = [
+        "suite",
+        hostile,
+        "--out",
+        tmp_path / "h",
+        "--jobs",
+        "2",
+        "--no-record",
+        "--no-progress",
+        "--method-timeout-s",
+        "5",
+    ]
     out = _cli(args, plugins, tmp_path, env=salt)
     assert out.returncode == 1, out.stderr  # failed methods, a finished suite
     assert time.monotonic() - t0 < 600  # a bound against a hang, not a timing assertion
@@ -211,8 +247,7 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
 def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp_path):
     mine = _plugin(tmp_path / "mine", "changing_plugin", "changing-plugin", ["constant"])
     suite = _suite(tmp_path / "s.toml", ["raw-ins", "constant"])
-    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-record",
-            "--no-progress"]  # fmt: skip
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-record", "--no-progress"]
     assert _cli(args, mine, tmp_path).returncode == 0
     _plugin(tmp_path / "mine", "changing_plugin", "changing-plugin", ["constant"], constant=2.0)
     again = _cli(args, mine, tmp_path)
@@ -361,7 +396,8 @@ def test_one_suite_per_results_folder(tmp_path, capsys):
 
 
 def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
-    (tmp_path / "s.toml").write_text(textwrap.dedent("""\
+    (tmp_path / "s.toml").write_text(
+        textwrap.dedent("""\
         [suite]
         name = "stop"
         [[scenario]]
@@ -371,9 +407,18 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
         duration_s = 300
         split = "interleaved"
         methods = ["raw-ins", "sleeper"]
-        """))  # fmt: skip
-    args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1",
-            "--no-record", "--no-progress"]  # fmt: skip
+        """)
+    )
+    args = [
+        "suite",
+        tmp_path / "s.toml",
+        "--out",
+        tmp_path / "r",
+        "--jobs",
+        "1",
+        "--no-record",
+        "--no-progress",
+    ]
     env = {**os.environ, "PYTHONPATH": str(plugins)}
     # Files, not pipes: a descendant that outlived the suite would hold a pipe open, and the
     # assertion below names it instead of the wait hanging on the pipe.
@@ -381,9 +426,15 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
         # As a terminal starts it: Ctrl-C's default action, even where this test runs with
         # SIGINT ignored (a background job of a non-interactive shell: Python then never
         # raises KeyboardInterrupt).
-        proc = subprocess.Popen([sys.executable, "-m", "insbench", *map(str, args)],
-                                cwd=tmp_path, env=env, stdout=out, stderr=err_file,
-                                start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "insbench", *map(str, args)],
+            cwd=tmp_path,
+            env=env,
+            stdout=out,
+            stderr=err_file,
+            start_new_session=True,
+            preexec_fn=_default_sigint,
+        )
     try:
         deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
         while time.monotonic() < deadline and len(list(tmp_path.rglob("raw-ins.json"))) < 2:
@@ -436,8 +487,22 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(runner, "_write_tracks", full)
-    code = main(["suite", "smoke", "--seeds", "1", "--jobs", "1", "--out", str(tmp_path),
-                 "--methods", "raw-ins", "--no-progress", "--no-record"])  # fmt: skip
+    code = main(
+        [
+            "suite",
+            "smoke",
+            "--seeds",
+            "1",
+            "--jobs",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--methods",
+            "raw-ins",
+            "--no-progress",
+            "--no-record",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1, err
     assert "No space left on device" in err and ".npz" in err and "runs finished and kept" in err
@@ -466,8 +531,9 @@ def finished(tmp_path_factory):
         ("manifest.json=[]", "manifest.json is not an insbench manifest"),
     ],
 )
-def test_report_on_a_damaged_folder_says_so_in_one_line(finished, tmp_path, capsys, damage,
-                                                        message):  # fmt: skip
+def test_report_on_a_damaged_folder_says_so_in_one_line(
+    finished, tmp_path, capsys, damage, message
+):
     import shutil
 
     from insbench.cli import main

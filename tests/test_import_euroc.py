@@ -16,10 +16,12 @@ from insbench.sim.trajectory import make_trajectory
 T0_NS = 1403636579758555392  # MH_01_easy's first imu0 stamp
 GT_FROM_S = 0.5  # the ground truth starts after the IMU, as in the dataset
 ACCEL_BIAS = np.array([0.1, -0.2, 0.15])  # what the ground truth's b_a holds
-GT_HEADER = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], "
-             "q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], "
-             "b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], "
-             "b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]")  # fmt: skip
+GT_HEADER = (
+    "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], "
+    "q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], "
+    "b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], "
+    "b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]"
+)
 T_BS_IDENTITY = """T_BS:
   cols: 4
   rows: 4
@@ -85,8 +87,10 @@ def write_sequence(folder, traj, imu, tilt_deg=0.0):
     ts = T0_NS + np.rint(imu.t * 1e9).astype(np.int64) - np.rint(imu.t[0] * 1e9).astype(np.int64)
     accel = imu.accel + ACCEL_BIAS
     # The IMU in full precision (17 digits), as the dataset's own files print it.
-    lines = [IMU_HEADER] + [f"{s}," + ",".join(f"{v:.17g}" for v in (*w, *a))
-                            for s, w, a in zip(ts, imu.gyro, accel, strict=True)]  # fmt: skip
+    lines = [IMU_HEADER] + [
+        f"{s}," + ",".join(f"{v:.17g}" for v in (*w, *a))
+        for s, w, a in zip(ts, imu.gyro, accel, strict=True)
+    ]
     (mav / "imu0" / "data.csv").write_text("\n".join(lines) + "\n")
     k = np.flatnonzero(traj.t >= GT_FROM_S)
     mat_rn = nav.mat_enu_ecef(traj.origin_lla) @ np.swapaxes(nav.mat_enu_ecef(traj.lla[k]), 1, 2)
@@ -95,17 +99,20 @@ def write_sequence(folder, traj, imu, tilt_deg=0.0):
     vel = np.einsum("ij,njk,nk->ni", tilt, mat_rn, traj.vel_enu[k])
     quat = quat_from_matrix(tilt @ mat_rn @ rotation(traj.quat_nb[k]).as_matrix())
     gt_ts = T0_NS + np.rint((traj.t[k] - imu.t[0]) * 1e9).astype(np.int64)
-    rows = np.concatenate([pos, quat, vel, np.zeros((len(k), 3)), np.tile(ACCEL_BIAS, (len(k), 1))],
-                          axis=1)  # fmt: skip
-    lines = [GT_HEADER] + [f"{s}," + ",".join(f"{v:.6f}" for v in row)
-                           for s, row in zip(gt_ts, rows, strict=True)]  # fmt: skip
+    rows = np.concatenate(
+        [pos, quat, vel, np.zeros((len(k), 3)), np.tile(ACCEL_BIAS, (len(k), 1))], axis=1
+    )
+    lines = [GT_HEADER] + [
+        f"{s}," + ",".join(f"{v:.6f}" for v in row) for s, row in zip(gt_ts, rows, strict=True)
+    ]
     (mav / "state_groundtruth_estimate0" / "data.csv").write_text("\n".join(lines) + "\n")
     return folder, k
 
 
 def enu(table, origin):
-    lla = np.stack([np.deg2rad(table["lat_deg"]), np.deg2rad(table["lon_deg"]),
-                    table["height_m"]], axis=1)  # fmt: skip
+    lla = np.stack(
+        [np.deg2rad(table["lat_deg"]), np.deg2rad(table["lon_deg"]), table["height_m"]], axis=1
+    )
     return nav.lla_to_enu(lla, origin)
 
 
@@ -125,8 +132,9 @@ def origin_deg(traj):
 def test_sequence_round_trips(tmp_path, run):
     traj, imu = run
     src, k = write_sequence(tmp_path / "MH_01_easy", traj, imu)
-    info = import_log("euroc", src, tmp_path / "log", origin_lla_deg=origin_deg(traj),
-                      gnss_rate_hz=10.0)  # fmt: skip
+    info = import_log(
+        "euroc", src, tmp_path / "log", origin_lla_deg=origin_deg(traj), gnss_rate_hz=10.0
+    )
     log = read_log(tmp_path / "log")
     assert info.digest == log.info.digest
     # Times: s from the first IMU sample, to the nanosecond.
@@ -252,8 +260,11 @@ def test_headers_are_checked(sequence):
         read_source("euroc", sequence)
     imu_csv.write_text(good)
     # Units left out are fine (some tools write them only once).
-    replace_line(imu_csv, 1, "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y,w_RS_S_z,"
-                 "a_RS_S_x [m s^-2],a_RS_S_y,a_RS_S_z")  # fmt: skip
+    replace_line(
+        imu_csv,
+        1,
+        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y,w_RS_S_z,a_RS_S_x [m s^-2],a_RS_S_y,a_RS_S_z",
+    )
     read_source("euroc", sequence)
     gt_csv = sequence / "mav0" / "state_groundtruth_estimate0" / "data.csv"
     lines = gt_csv.read_text().splitlines()

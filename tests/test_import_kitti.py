@@ -35,9 +35,38 @@ def oxts_rows(traj, imu, every=1):
     wx, wy, wz = imu.gyro[k].T
     n = len(k)
     pos_acc = POS_ACCURACY_M + 0.01 * np.sin(np.arange(n))  # median POS_ACCURACY_M
-    cols = [lat, lon, alt, roll, pitch, yaw, vn, ve, vf, vl, vu, ax, ay, az, ax, ay, az,
-            wx, wy, wz, wx, wy, wz, pos_acc, np.full(n, 0.01), np.full(n, 4.0),
-            np.full(n, 11.0), np.full(n, 6.0), np.full(n, 6.0), np.full(n, 6.0)]  # fmt: skip
+    cols = [
+        lat,
+        lon,
+        alt,
+        roll,
+        pitch,
+        yaw,
+        vn,
+        ve,
+        vf,
+        vl,
+        vu,
+        ax,
+        ay,
+        az,
+        ax,
+        ay,
+        az,
+        wx,
+        wy,
+        wz,
+        wx,
+        wy,
+        wz,
+        pos_acc,
+        np.full(n, 0.01),
+        np.full(n, 4.0),
+        np.full(n, 11.0),
+        np.full(n, 6.0),
+        np.full(n, 6.0),
+        np.full(n, 6.0),
+    ]
     assert len(cols) == len(OXTS_FIELDS)
     return np.stack(cols, axis=1), imu.t[k]
 
@@ -60,8 +89,9 @@ def angle_between(q1, q2):
 
 
 def enu(table, origin):
-    lla = np.stack([np.deg2rad(table["lat_deg"]), np.deg2rad(table["lon_deg"]),
-                    table["height_m"]], axis=1)  # fmt: skip
+    lla = np.stack(
+        [np.deg2rad(table["lat_deg"]), np.deg2rad(table["lon_deg"]), table["height_m"]], axis=1
+    )
     return nav.lla_to_enu(lla, origin)
 
 

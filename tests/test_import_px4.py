@@ -58,14 +58,25 @@ def _sensor_combined(imu, snapshot=False):
         t, gyro, accel = np.r_[t[0] - 0.16, t], np.r_[gyro[:1], gyro], np.r_[accel[:1], accel]
     n = len(t)
     frd_gyro, frd_accel = flu_from_frd(gyro), flu_from_frd(accel)  # FLU<->FRD: one matrix
-    fields = [("uint64_t", "timestamp"), ("float", "gyro_rad", 3), ("uint32_t", "gyro_integral_dt"),
-              ("int32_t", "accelerometer_timestamp_relative"),
-              ("float", "accelerometer_m_s2", 3), ("uint32_t", "accelerometer_integral_dt"),
-              ("uint8_t", "accelerometer_clipping")]  # fmt: skip
+    fields = [
+        ("uint64_t", "timestamp"),
+        ("float", "gyro_rad", 3),
+        ("uint32_t", "gyro_integral_dt"),
+        ("int32_t", "accelerometer_timestamp_relative"),
+        ("float", "accelerometer_m_s2", 3),
+        ("uint32_t", "accelerometer_integral_dt"),
+        ("uint8_t", "accelerometer_clipping"),
+    ]
     dt = np.full(n, round(1e6 / imu.rate_hz))
-    columns = {"timestamp": _us(t), "gyro_rad": frd_gyro, "gyro_integral_dt": dt,
-               "accelerometer_timestamp_relative": np.zeros(n), "accelerometer_m_s2": frd_accel,
-               "accelerometer_integral_dt": dt, "accelerometer_clipping": np.zeros(n)}  # fmt: skip
+    columns = {
+        "timestamp": _us(t),
+        "gyro_rad": frd_gyro,
+        "gyro_integral_dt": dt,
+        "accelerometer_timestamp_relative": np.zeros(n),
+        "accelerometer_m_s2": frd_accel,
+        "accelerometer_integral_dt": dt,
+        "accelerometer_clipping": np.zeros(n),
+    }
     return "sensor_combined", fields, columns
 
 
@@ -101,14 +112,18 @@ def _global_position(traj, new, ellipsoid):
     fields, columns = _stamped(traj.t[idx], new)
     lla = traj.lla[idx]
     fields += [("double", "lat"), ("double", "lon"), ("float", "alt")]
-    columns.update(lat=np.degrees(lla[:, 0]), lon=np.degrees(lla[:, 1]),
-                   alt=lla[:, 2] - UNDULATION_M)  # fmt: skip
+    columns.update(
+        lat=np.degrees(lla[:, 0]), lon=np.degrees(lla[:, 1]), alt=lla[:, 2] - UNDULATION_M
+    )
     if ellipsoid:
         fields.append(("float", "alt_ellipsoid"))
         columns["alt_ellipsoid"] = lla[:, 2]
     fields += [("float", "eph"), ("float", "epv"), ("uint8_t", "lat_lon_reset_counter")]
-    columns.update(eph=np.full(len(idx), 0.4), epv=np.full(len(idx), 0.7),
-                   lat_lon_reset_counter=np.zeros(len(idx)))  # fmt: skip
+    columns.update(
+        eph=np.full(len(idx), 0.4),
+        epv=np.full(len(idx), 0.7),
+        lat_lon_reset_counter=np.zeros(len(idx)),
+    )
     return "vehicle_global_position", fields, columns
 
 
@@ -121,15 +136,24 @@ def _gps(traj, spelling, ellipsoid):
     columns = {"timestamp": _us(traj.t[idx]) + int(GPS_DELAY_MS * 1000)}
     if spelling == "deg":  # sensor_gps in new PX4
         name = "sensor_gps"
-        fields += [("double", "latitude_deg"), ("double", "longitude_deg"),
-                   ("double", "altitude_msl_m"), ("double", "altitude_ellipsoid_m")]  # fmt: skip
-        columns.update(latitude_deg=lat, longitude_deg=lon, altitude_msl_m=h - UNDULATION_M,
-                       altitude_ellipsoid_m=h)  # fmt: skip
+        fields += [
+            ("double", "latitude_deg"),
+            ("double", "longitude_deg"),
+            ("double", "altitude_msl_m"),
+            ("double", "altitude_ellipsoid_m"),
+        ]
+        columns.update(
+            latitude_deg=lat,
+            longitude_deg=lon,
+            altitude_msl_m=h - UNDULATION_M,
+            altitude_ellipsoid_m=h,
+        )
     else:  # vehicle_gps_position up to PX4 v1.13: 1e-7 deg and mm integers
         name = "vehicle_gps_position"
         fields += [("int32_t", "lat"), ("int32_t", "lon"), ("int32_t", "alt")]
-        columns.update(lat=np.round(lat * 1e7), lon=np.round(lon * 1e7),
-                       alt=np.round((h - UNDULATION_M) * 1e3))  # fmt: skip
+        columns.update(
+            lat=np.round(lat * 1e7), lon=np.round(lon * 1e7), alt=np.round((h - UNDULATION_M) * 1e3)
+        )
         if ellipsoid:
             fields.append(("int32_t", "alt_ellipsoid"))
             columns["alt_ellipsoid"] = np.round(h * 1e3)
@@ -137,12 +161,15 @@ def _gps(traj, spelling, ellipsoid):
     for k, c in enumerate(("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")):
         fields.append(("float", c))
         columns[c] = ned[:, k]
-    fields += [("float", "eph"), ("float", "epv"), ("uint8_t", "fix_type"),
-               ("bool", "vel_ned_valid")]  # fmt: skip
+    fields += [
+        ("float", "eph"),
+        ("float", "epv"),
+        ("uint8_t", "fix_type"),
+        ("bool", "vel_ned_valid"),
+    ]
     fix = np.full(n, 3)
     fix[:2] = 2
-    columns.update(eph=np.full(n, 1.2), epv=np.full(n, 2.1), fix_type=fix,
-                   vel_ned_valid=np.ones(n))  # fmt: skip
+    columns.update(eph=np.full(n, 1.2), epv=np.full(n, 2.1), fix_type=fix, vel_ned_valid=np.ones(n))
     return name, fields, columns
 
 
@@ -150,21 +177,40 @@ def _gps(traj, spelling, ellipsoid):
 # GNSS, in the global position). "old": PX4 v1.11 (the sample's); "new": sensor_gps and
 # timestamp_sample, without the global position's alt_ellipsoid (older PX4 had none) so the
 # receiver's undulation puts it on the ellipsoid; "msl": a receiver that reports no ellipsoid.
-KINDS = {"old": ("int", False, True, True), "new": ("deg", True, True, False),
-         "msl": ("int", False, False, False)}  # fmt: skip
+KINDS = {
+    "old": ("int", False, True, True),
+    "new": ("deg", True, True, False),
+    "msl": ("int", False, False, False),
+}
 
 
 def _write(path, traj, imu, kind, drop=(), snapshot=False):
     spelling, new, gnss_ellipsoid, ref_ellipsoid = KINDS[kind]
-    topics = [_sensor_combined(imu, snapshot), _attitude(traj, new), _local_position(traj, new),
-              _global_position(traj, new, ref_ellipsoid),
-              _gps(traj, spelling, gnss_ellipsoid)]  # fmt: skip
+    topics = [
+        _sensor_combined(imu, snapshot),
+        _attitude(traj, new),
+        _local_position(traj, new),
+        _global_position(traj, new, ref_ellipsoid),
+        _gps(traj, spelling, gnss_ellipsoid),
+    ]
     topics = [t for t in topics if t[0] not in drop]
-    params = {"EKF2_GPS_DELAY": GPS_DELAY_MS, "EKF2_IMU_POS_X": 0.1, "EKF2_IMU_POS_Y": 0.0,
-              "EKF2_IMU_POS_Z": 0.0, "EKF2_GPS_POS_X": 0.1, "EKF2_GPS_POS_Y": 0.2,
-              "EKF2_GPS_POS_Z": -0.3, "SYS_AUTOSTART": 4001}  # fmt: skip
-    write_ulog(path, topics, info={"sys_name": "PX4", "ver_hw": "INSBENCH_SIM"},
-               parameters=params, start_us=BOOT_US - 1000)  # fmt: skip
+    params = {
+        "EKF2_GPS_DELAY": GPS_DELAY_MS,
+        "EKF2_IMU_POS_X": 0.1,
+        "EKF2_IMU_POS_Y": 0.0,
+        "EKF2_IMU_POS_Z": 0.0,
+        "EKF2_GPS_POS_X": 0.1,
+        "EKF2_GPS_POS_Y": 0.2,
+        "EKF2_GPS_POS_Z": -0.3,
+        "SYS_AUTOSTART": 4001,
+    }
+    write_ulog(
+        path,
+        topics,
+        info={"sys_name": "PX4", "ver_hw": "INSBENCH_SIM"},
+        parameters=params,
+        start_us=BOOT_US - 1000,
+    )
     return path
 
 
@@ -185,8 +231,13 @@ def test_writer_makes_a_valid_ulog(written, flight):
     ulog = pyulog.ULog(str(path))
     names = {d.name for d in ulog.data_list}
     gnss = "sensor_gps" if kind == "new" else "vehicle_gps_position"
-    assert names == {"sensor_combined", "vehicle_attitude", "vehicle_local_position",
-                     "vehicle_global_position", gnss}  # fmt: skip
+    assert names == {
+        "sensor_combined",
+        "vehicle_attitude",
+        "vehicle_local_position",
+        "vehicle_global_position",
+        gnss,
+    }
     sc = ulog.get_dataset("sensor_combined")
     assert np.array_equal(sc.data["timestamp"], _us(imu.t))
     np.testing.assert_allclose(sc.data["accelerometer_m_s2[2]"], -imu.accel[:, 2], rtol=1e-6)
@@ -265,12 +316,14 @@ def short_flight():
 
 @pytest.mark.parametrize(
     "topic, text",
-    [("vehicle_global_position", "no estimator position"),
-     ("vehicle_attitude", "attitude"),
-     ("vehicle_local_position", "velocity"),
-     ("sensor_combined", "no IMU samples"),
-     ("vehicle_gps_position", "no GNSS receiver output")],
-)  # fmt: skip
+    [
+        ("vehicle_global_position", "no estimator position"),
+        ("vehicle_attitude", "attitude"),
+        ("vehicle_local_position", "velocity"),
+        ("sensor_combined", "no IMU samples"),
+        ("vehicle_gps_position", "no GNSS receiver output"),
+    ],
+)
 def test_missing_topic_is_one_clear_error(short_flight, tmp_path, topic, text):
     traj, imu = short_flight
     path = _write(tmp_path / "flight.ulg", traj, imu, "old", drop=(topic,))
@@ -284,16 +337,23 @@ def test_missing_topic_is_one_clear_error(short_flight, tmp_path, topic, text):
 def test_options_and_sources(short_flight, tmp_path):
     traj, imu = short_flight
     path = _write(tmp_path / "flight.ulg", traj, imu, "new", snapshot=True)
-    log = px4.read(path, vehicle="ground", grade="industrial", licence="CC-BY-4.0",
-                   gnss_delay_s=0.0)  # fmt: skip
+    log = px4.read(
+        path, vehicle="ground", grade="industrial", licence="CC-BY-4.0", gnss_delay_s=0.0
+    )
     np.testing.assert_allclose(log.imu["t"], imu.t + BOOT_US * 1e-6, rtol=0, atol=1e-9)
     assert any("snapshot" in w for w in log.info.warnings), log.info.warnings
-    assert (log.info.vehicle, log.info.grade, log.info.licence) == ("ground", "industrial",
-                                                                   "CC-BY-4.0")  # fmt: skip
+    assert (log.info.vehicle, log.info.grade, log.info.licence) == (
+        "ground",
+        "industrial",
+        "CC-BY-4.0",
+    )
     first = GPS_STEP * 3 / 200.0 + BOOT_US * 1e-6 + GPS_DELAY_MS * 1e-3  # stamps as logged
     assert log.gnss["t"][0] == pytest.approx(first, abs=1e-9)
-    assert log.where == {"imu": f"{path}:sensor_combined", "gnss": f"{path}:sensor_gps",
-                         "reference": f"{path}:vehicle_global_position"}  # fmt: skip
+    assert log.where == {
+        "imu": f"{path}:sensor_combined",
+        "gnss": f"{path}:sensor_gps",
+        "reference": f"{path}:vehicle_global_position",
+    }
     assert log.info.source == "PX4 ULog flight.ulg (INSBENCH_SIM, PX4 unknown version)"
     with pytest.raises(LogError, match="option 'vehicel': the px4 importer takes vehicle"):
         read_source("px4", path, vehicel="air")

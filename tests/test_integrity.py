@@ -152,10 +152,22 @@ def _alive(pids):
 
 def test_workers_exit_when_the_suite_process_is_killed(tmp_path):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "insbench", "suite", "smoke", "--jobs", "2", "--out",
-         str(tmp_path), "--no-progress", "--no-record"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "insbench",
+            "suite",
+            "smoke",
+            "--jobs",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--no-record",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     workers = []
     try:
         deadline = time.monotonic() + 120  # a bound against a hang, not a timing assertion

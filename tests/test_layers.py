@@ -11,8 +11,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 # Where each installed package's files live (setuptools package-dir in pyproject.toml).
-SOURCES = {"insbench": ROOT / "insbench", "insbench.baselines": ROOT / "baselines",
-           "insbench.suites": ROOT / "suites"}  # fmt: skip
+SOURCES = {
+    "insbench": ROOT / "insbench",
+    "insbench.baselines": ROOT / "baselines",
+    "insbench.suites": ROOT / "suites",
+}
 # Bottom first; a module may import its own layer (without a circle) and the ones below.
 # "insbench" is the facade (``import insbench as ib``): it re-exports the layers under it.
 LAYERS = {
@@ -59,8 +62,10 @@ def imports(name, path, known):
             base = base[: len(base) - node.level + 1] if node.level else []
             source = ".".join(base + ([node.module] if node.module else []))
             # `from pkg import sub` imports the submodule when there is one.
-            targets = [f"{source}.{a.name}" if f"{source}.{a.name}" in known else source
-                       for a in node.names]  # fmt: skip
+            targets = [
+                f"{source}.{a.name}" if f"{source}.{a.name}" in known else source
+                for a in node.names
+            ]
         else:
             continue
         found |= {t for t in targets if t == "insbench" or t.startswith("insbench.")}

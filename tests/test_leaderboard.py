@@ -11,13 +11,24 @@ def _runs(values, failed=()):
     rows = []
     for method, per_seed in values.items():
         for seed, rmse in enumerate(per_seed):
-            row = dict(scenario_id="s", protocol="paper", family="paper", grade="paper",
-                       unmodelled="none", ideal="vehicle+gnss+start", split="temporal",
-                       leaky=False, duration_s=100.0,
-                       truth="simulated", truth_sigma_m=0.0,
-                       seed=seed, method=method,
-                       status="failed" if (method, seed) in failed else "ok",
-                       reference=method == "oracle", n_params=0)  # fmt: skip
+            row = dict(
+                scenario_id="s",
+                protocol="paper",
+                family="paper",
+                grade="paper",
+                unmodelled="none",
+                ideal="vehicle+gnss+start",
+                split="temporal",
+                leaky=False,
+                duration_s=100.0,
+                truth="simulated",
+                truth_sigma_m=0.0,
+                seed=seed,
+                method=method,
+                status="failed" if (method, seed) in failed else "ok",
+                reference=method == "oracle",
+                n_params=0,
+            )
             row.update({m: rmse for m in METRICS})
             row.update(fit_s=1.0, predict_s=0.1, train_cpu_s=np.nan, epochs_run=np.nan)
             row["below_floor"] = method != "oracle" and rmse < values["oracle"][seed]
@@ -26,12 +37,16 @@ def _runs(values, failed=()):
 
 
 def test_ranks_medians_and_paired_statistics():
-    board = leaderboard(_runs({
-        "oracle": [5, 5, 5, 5, 5, 5],
-        "ekf": [10, 11, 12, 13, 14, 15],
-        "good": [8, 9, 10, 11, 12, 13],
-        "bad": [20, 21, 22, 23, 24, 25],
-    })).set_index("method")  # fmt: skip
+    board = leaderboard(
+        _runs(
+            {
+                "oracle": [5, 5, 5, 5, 5, 5],
+                "ekf": [10, 11, 12, 13, 14, 15],
+                "good": [8, 9, 10, 11, 12, 13],
+                "bad": [20, 21, 22, 23, 24, 25],
+            }
+        )
+    ).set_index("method")
     assert board.loc["good", "rank"] == 1 and board.loc["ekf", "rank"] == 2
     assert board.loc["bad", "rank"] == 3 and pd.isna(board.loc["oracle", "rank"])
     assert board.loc["good", "rmse_3d_median"] == pytest.approx(10.5)
@@ -43,11 +58,15 @@ def test_ranks_medians_and_paired_statistics():
 
 
 def test_below_floor_needs_a_paired_test_not_one_run():
-    board = leaderboard(_runs({
-        "oracle": [10, 10, 10, 10, 10, 10],
-        "lucky": [9, 11, 12, 9.5, 13, 11],  # under the floor on 2 seeds: chance
-        "leaky": [1, 2, 1, 2, 1, 2],  # under it on every seed
-    })).set_index("method")  # fmt: skip
+    board = leaderboard(
+        _runs(
+            {
+                "oracle": [10, 10, 10, 10, 10, 10],
+                "lucky": [9, 11, 12, 9.5, 13, 11],  # under the floor on 2 seeds: chance
+                "leaky": [1, 2, 1, 2, 1, 2],  # under it on every seed
+            }
+        )
+    ).set_index("method")
     assert board.loc["lucky", "below_floor"] == 2 and board.loc["lucky", "below_floor_p"] > 0.05
     assert board.loc["leaky", "below_floor"] == 6 and board.loc["leaky", "below_floor_p"] < 0.05
 

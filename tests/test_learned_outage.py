@@ -20,21 +20,39 @@ from insbench.store.models import ModelStore
 ROOT = Path(__file__).resolve().parent.parent
 LEARNED = ("ridge-ekf", "convnet-shallow-ekf", "ridge-coast", "convnet-shallow-coast")
 FAST = {"convnet-shallow-ekf": {"max_epochs": 2}, "convnet-shallow-coast": {"max_epochs": 2}}
-SMALL = ib.Scenario(protocol="outage", family="land", grade="industrial", duration_s=900.0,
-                    outage_s=(30.0,), n_train_runs=2)  # fmt: skip
+SMALL = ib.Scenario(
+    protocol="outage",
+    family="land",
+    grade="industrial",
+    duration_s=900.0,
+    outage_s=(30.0,),
+    n_train_runs=2,
+)
 
 
 # Where a reference may be read (the training runs'), and the prediction path, which may not.
 TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
-PREDICTION = ("predict", "_aids", "velocity_aid", "measure", "constraint", "constraint_variance",
-              "predict_targets")  # fmt: skip
+PREDICTION = (
+    "predict",
+    "_aids",
+    "velocity_aid",
+    "measure",
+    "constraint",
+    "constraint_variance",
+    "predict_targets",
+)
 
 
-@pytest.mark.parametrize("path", ["insbench/learned/velocity_ekf.py",
-                                  "insbench/learned/coast_error.py",
-                                  "insbench/learned/gaussian.py",
-                                  "insbench/learned/nhc_covariance.py",
-                                  "baselines/ekf_nhc.py"])  # fmt: skip
+@pytest.mark.parametrize(
+    "path",
+    [
+        "insbench/learned/velocity_ekf.py",
+        "insbench/learned/coast_error.py",
+        "insbench/learned/gaussian.py",
+        "insbench/learned/nhc_covariance.py",
+        "baselines/ekf_nhc.py",
+    ],
+)
 def test_predict_reads_no_truth_and_no_reference(path):
     """Structural: the reference trajectory is read only where the training set is built (or
     the constraint tuned), the prediction path never calls those, and nothing touches the
@@ -89,9 +107,17 @@ def test_regressor_learns_a_known_function_and_is_calibrated(model):
     0.29 RMS), the standardised residuals have a standard deviation within [0.85, 1.2], and
     the net's sigma is larger where the noise is (truth: 4 times; chance: 1)."""
     x, _, y, _ = _synthetic(3000, np.random.default_rng(0))
-    training = ({"alpha": None, "val_fraction": 0.2} if model == "ridge" else
-                {"max_epochs": 20, "patience": 5, "batch_size": 64, "learning_rate": 1e-3,
-                 "val_fraction": 0.2})  # fmt: skip
+    training = (
+        {"alpha": None, "val_fraction": 0.2}
+        if model == "ridge"
+        else {
+            "max_epochs": 20,
+            "patience": 5,
+            "batch_size": 64,
+            "learning_rate": 1e-3,
+            "val_fraction": 0.2,
+        }
+    )
     reg = GaussianRegressor(model, 32, 9, 3, training, seed=0, n_threads=2)
     reg.fit(x, y)
     x_test, truth, y_test, sigma = _synthetic(3000, np.random.default_rng(1))
@@ -133,8 +159,12 @@ def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monke
         assert np.array_equal(same[m].enu, first[m].enu)  # bit-identical from the stored model
         assert same[m].info["train_wall_s"] == first[m].info["train_wall_s"]
     changed = {**FAST, "convnet-shallow-coast": {"max_epochs": 3}}
-    assert evaluate(small_run, names, params=changed, models=store)[
-        "convnet-shallow-coast"].timing["model"] == "trained"  # fmt: skip
+    assert (
+        evaluate(small_run, names, params=changed, models=store)["convnet-shallow-coast"].timing[
+            "model"
+        ]
+        == "trained"
+    )
     method = ib.make_method("ridge-ekf")
     before = store.path(method, SMALL, None)
     monkeypatch.setattr(model_store, "code_hash", lambda: "other-code")

@@ -39,14 +39,25 @@ def simulated_log(duration_s=120.0, rate_hz=100.0, seed=1, family="land"):
     reference |= {f"vel_{a}": ref.vel_enu[:, i] for i, a in enumerate("enu")}
     reference |= {f"q{a}": ref.quat_nb[:, i] for i, a in enumerate("wxyz")}
     fix = traj.select(slice(0, None, int(rate_hz / 10)))
-    gnss = {"t": fix.t, "lat_deg": np.rad2deg(fix.lla[:, 0]), "lon_deg": np.rad2deg(fix.lla[:, 1]),
-            "height_m": fix.lla[:, 2]}  # fmt: skip
+    gnss = {
+        "t": fix.t,
+        "lat_deg": np.rad2deg(fix.lla[:, 0]),
+        "lon_deg": np.rad2deg(fix.lla[:, 1]),
+        "height_m": fix.lla[:, 2],
+    }
     table = {"t": imu.t} | {f"gyro_{a}": imu.gyro[:, i] for i, a in enumerate("xyz")}
     table |= {f"accel_{a}": imu.accel[:, i] for i, a in enumerate("xyz")}
     origin = np.rad2deg(traj.origin_lla[:2]).tolist() + [float(traj.origin_lla[2])]
-    info = LogInfo(source="simulated", licence="MIT", vehicle="ground", origin_lla_deg=origin,
-                   grade="industrial", reference_independent=True, gnss_in_reference=False,
-                   reference_sigma_m=0.01)  # fmt: skip
+    info = LogInfo(
+        source="simulated",
+        licence="MIT",
+        vehicle="ground",
+        origin_lla_deg=origin,
+        grade="industrial",
+        reference_independent=True,
+        gnss_in_reference=False,
+        reference_sigma_m=0.01,
+    )
     return RecordedLog(info, table, gnss, reference), traj
 
 
@@ -113,33 +124,67 @@ def _broken(log, table, **columns):
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda log: replace(log, imu={k: v for k, v in log.imu.items() if k != "gyro_z"}),
-         "imu: column 'gyro_z' missing"),
+        (
+            lambda log: replace(log, imu={k: v for k, v in log.imu.items() if k != "gyro_z"}),
+            "imu: column 'gyro_z' missing",
+        ),
         (lambda log: _broken(log, "imu", extra=log.imu["t"]), "column 'extra' unknown"),
-        (lambda log: _broken(log, "imu", accel_x=np.where(np.arange(len(log.imu["t"])) == 7,
-                                                          np.nan, log.imu["accel_x"])),
-         "imu row 7: accel_x is nan"),
-        (lambda log: _broken(log, "imu", t=np.where(np.arange(len(log.imu["t"])) == 9,
-                                                    log.imu["t"][8], log.imu["t"])),
-         "imu row 9: time stamp t = 0.09 repeats"),
-        (lambda log: _broken(log, "imu", t=np.where(np.arange(len(log.imu["t"])) == 9, 0.05,
-                                                    log.imu["t"])), "goes back from"),
-        (lambda log: _broken(log, "imu", t=log.imu["t"] + (log.imu["t"] > 30.0) * 0.5),
-         "a gap of 0.51 s before this row"),
-        (lambda log: _broken(log, "imu", gyro_z=np.rad2deg(log.imu["gyro_z"]) + 40.0),
-         "in deg/s? convert to rad/s"),
-        (lambda log: _broken(log, "imu", **{f"accel_{a}": log.imu[f"accel_{a}"] / 9.80665
-                                            for a in "xyz"}), "in g? multiply by 9.80665"),
-        (lambda log: _broken(log, "reference", lat_deg=np.deg2rad(log.reference["lat_deg"]),
-                             lon_deg=np.deg2rad(log.reference["lon_deg"])),
-         "lat_deg and lon_deg must be degrees"),
-        (lambda log: _broken(log, "reference", qw=log.reference["qw"] * 2.0),
-         "must be a unit quaternion"),
-        (lambda log: _broken(log, "gnss", lon_deg=log.gnss["lon_deg"] + 400.0),
-         "gnss row 0: lon_deg"),
+        (
+            lambda log: _broken(
+                log,
+                "imu",
+                accel_x=np.where(np.arange(len(log.imu["t"])) == 7, np.nan, log.imu["accel_x"]),
+            ),
+            "imu row 7: accel_x is nan",
+        ),
+        (
+            lambda log: _broken(
+                log,
+                "imu",
+                t=np.where(np.arange(len(log.imu["t"])) == 9, log.imu["t"][8], log.imu["t"]),
+            ),
+            "imu row 9: time stamp t = 0.09 repeats",
+        ),
+        (
+            lambda log: _broken(
+                log, "imu", t=np.where(np.arange(len(log.imu["t"])) == 9, 0.05, log.imu["t"])
+            ),
+            "goes back from",
+        ),
+        (
+            lambda log: _broken(log, "imu", t=log.imu["t"] + (log.imu["t"] > 30.0) * 0.5),
+            "a gap of 0.51 s before this row",
+        ),
+        (
+            lambda log: _broken(log, "imu", gyro_z=np.rad2deg(log.imu["gyro_z"]) + 40.0),
+            "in deg/s? convert to rad/s",
+        ),
+        (
+            lambda log: _broken(
+                log, "imu", **{f"accel_{a}": log.imu[f"accel_{a}"] / 9.80665 for a in "xyz"}
+            ),
+            "in g? multiply by 9.80665",
+        ),
+        (
+            lambda log: _broken(
+                log,
+                "reference",
+                lat_deg=np.deg2rad(log.reference["lat_deg"]),
+                lon_deg=np.deg2rad(log.reference["lon_deg"]),
+            ),
+            "lat_deg and lon_deg must be degrees",
+        ),
+        (
+            lambda log: _broken(log, "reference", qw=log.reference["qw"] * 2.0),
+            "must be a unit quaternion",
+        ),
+        (
+            lambda log: _broken(log, "gnss", lon_deg=log.gnss["lon_deg"] + 400.0),
+            "gnss row 0: lon_deg",
+        ),
         (lambda log: _broken(log, "gnss", t=log.gnss["t"] + 1e4), "no fix inside the span"),
     ],
-)  # fmt: skip
+)
 def test_bad_tables_refused_and_nothing_written(tmp_path, sim_log, change, message):
     _, log, _ = sim_log
     with pytest.raises(LogError, match=message.replace("?", r"\?").replace("(", r"\(")):
@@ -163,8 +208,15 @@ def test_route_drives_the_simulator_exactly(sim_log):
     """family = 'log:PATH': the reference's route, smoothed, is the truth; the ideal IMU of it
     mechanizes back onto it (the simulator's round trip), and the grade's errors apply."""
     folder, _, truth = sim_log
-    sc = Scenario(protocol="outage", family=f"log:{folder}", grade="tactical", convergence_s=30,
-                  outage_s=(10.0,), aided_gap_s=10.0, outage_jitter_s=5.0)  # fmt: skip
+    sc = Scenario(
+        protocol="outage",
+        family=f"log:{folder}",
+        grade="tactical",
+        convergence_s=30,
+        outage_s=(10.0,),
+        aided_gap_s=10.0,
+        outage_jitter_s=5.0,
+    )
     assert sc.family_label == "route-sim" and sc.vehicle == "ground"
     assert sc.duration_s == 120.0
     run = build_run(sc, 0)
@@ -257,8 +309,9 @@ def test_comma2k19_importer_round_trip(tmp_path):
         import_log("comma2k19", tmp_path / "drive", tmp_path / "log2")
 
 
-needs_comma = pytest.mark.skipif(not COMMA.is_dir(), reason=f"{COMMA}: absent (a clone "
-                                 "without ../shared/data)")  # fmt: skip
+needs_comma = pytest.mark.skipif(
+    not COMMA.is_dir(), reason=f"{COMMA}: absent (a clone without ../shared/data)"
+)
 
 
 @needs_comma
@@ -267,8 +320,14 @@ def test_real_comma2k19_minute_end_to_end(tmp_path):
     a shortened convergence span and 10 s outages; errors of metres, not kilometres."""
     info = import_log("comma2k19", COMMA, tmp_path / "log")
     assert 59.0 < info.duration_s < 61.0 and info.gnss_in_reference
-    sc = Scenario(protocol="outage", data=(str(tmp_path / "log"),), convergence_s=20.0,
-                  outage_s=(10.0,), aided_gap_s=10.0, outage_jitter_s=5.0)  # fmt: skip
+    sc = Scenario(
+        protocol="outage",
+        data=(str(tmp_path / "log"),),
+        convergence_s=20.0,
+        outage_s=(10.0,),
+        aided_gap_s=10.0,
+        outage_jitter_s=5.0,
+    )
     run = build_run(sc, 0)
     f_n = np.median(np.linalg.norm(run.meas.accel, axis=1))
     assert 9.7 < f_n < 9.9  # a car on a highway: the specific force is about g
@@ -283,8 +342,9 @@ def test_real_comma2k19_minute_end_to_end(tmp_path):
 @needs_comma
 def test_import_cli(tmp_path):
     def cli(*args):
-        return subprocess.run([sys.executable, "-m", "insbench", *map(str, args)],
-                              capture_output=True, text=True)  # fmt: skip
+        return subprocess.run(
+            [sys.executable, "-m", "insbench", *map(str, args)], capture_output=True, text=True
+        )
 
     bad = cli("import", "comma2k19", COMMA, tmp_path / "a", "--option", "gyro=raw")
     assert bad.returncode == 2 and "gyro = 'raw': allowed values" in bad.stderr
@@ -309,8 +369,10 @@ def test_suite_on_logs(sim_log, tmp_path):
     folder, _, _ = sim_log
     (tmp_path / "logs").symlink_to(folder.parent)
     suite_file = tmp_path / "logs.toml"
-    base = {"suite": {"name": "logs"}, "scenario": [
-        {"protocol": "outage", "data": ["logs/sim"], "methods": ["ridge-ekf"]}]}  # fmt: skip
+    base = {
+        "suite": {"name": "logs"},
+        "scenario": [{"protocol": "outage", "data": ["logs/sim"], "methods": ["ridge-ekf"]}],
+    }
     with pytest.raises(ConfigError, match="learns, and the scenario is on recorded logs"):
         parse_suite(base, str(suite_file))
     suite_file.write_text(
@@ -319,9 +381,22 @@ def test_suite_on_logs(sim_log, tmp_path):
         '[[scenario]]\nprotocol = "outage"\ndata = ["logs/sim"]\nconvergence_s = 30\n'
         'outage_s = [10]\naided_gap_s = 10\noutage_jitter_s = 5\nmethods = ["raw-ins", "ekf"]\n'
     )
-    done = subprocess.run([sys.executable, "-m", "insbench", "suite", str(suite_file), "--out",
-                           str(tmp_path / "res"), "--jobs", "1", "--no-progress"],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "insbench",
+            "suite",
+            str(suite_file),
+            "--out",
+            str(tmp_path / "res"),
+            "--jobs",
+            "1",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     assert "skipped: log" in done.stdout and "convergence_s = 300" in done.stdout
     record = json.loads(next((tmp_path / "res").rglob("ekf.json")).read_text())
@@ -342,9 +417,11 @@ def test_fixes_are_causal_and_never_invented(tmp_path):
     write_log(log, tmp_path / "ten")
     _, _, epochs, fixes = recorded_inputs(tmp_path / "ten", 100.0, 10)  # 10 Hz epochs
     assert fixes.available.all()
-    moved = replace(log, gnss=log.gnss | {
-        c: np.where(log.gnss["t"] > 30.0, log.gnss[c] + 1.0, log.gnss[c])
-        for c in ("lat_deg",)})  # fmt: skip
+    moved = replace(
+        log,
+        gnss=log.gnss
+        | {c: np.where(log.gnss["t"] > 30.0, log.gnss[c] + 1.0, log.gnss[c]) for c in ("lat_deg",)},
+    )
     write_log(moved, tmp_path / "jump")
     _, _, epochs, jumped = recorded_inputs(tmp_path / "jump", 100.0, 100)
     at_30 = np.flatnonzero(np.isclose(jumped.t, 30.0))[0]
@@ -367,8 +444,11 @@ def test_reference_lever_arm_moves_the_truth_to_the_imu(tmp_path, sim_log):
     from insbench.nav.earth import enu_to_lla
 
     lla = enu_to_lla(moved, truth.origin_lla)
-    shifted = log.reference | {"lat_deg": np.rad2deg(lla[:, 0]),
-                               "lon_deg": np.rad2deg(lla[:, 1]), "height_m": lla[:, 2]}  # fmt: skip
+    shifted = log.reference | {
+        "lat_deg": np.rad2deg(lla[:, 0]),
+        "lon_deg": np.rad2deg(lla[:, 1]),
+        "height_m": lla[:, 2],
+    }
     info = replace(log.info, reference_lever_arm_m=arm)
     write_log(replace(log, reference=shifted, info=info), tmp_path / "arm")
     traj, *_ = recorded_inputs(tmp_path / "arm", 100.0, 100)
@@ -403,16 +483,28 @@ def _imu(log, **columns):
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda log: _imu(log, **{f"accel_{a}": -log.imu[f"accel_{a}"] for a in "yz"},
-                          **{f"gyro_{a}": -log.imu[f"gyro_{a}"] for a in "yz"}),
-         "forward-right-down axes. negate y and z"),
-        (lambda log: _imu(log, **{f"gyro_{a}": np.rad2deg(log.imu[f"gyro_{a}"]) for a in "xyz"}),
-         "in deg/s. convert to rad/s"),
-        (lambda log: replace(log, reference=log.reference | {
-            "vel_e": log.reference["vel_n"], "vel_n": log.reference["vel_e"]}),
-         "velocities point elsewhere than its positions move"),
+        (
+            lambda log: _imu(
+                log,
+                **{f"accel_{a}": -log.imu[f"accel_{a}"] for a in "yz"},
+                **{f"gyro_{a}": -log.imu[f"gyro_{a}"] for a in "yz"},
+            ),
+            "forward-right-down axes. negate y and z",
+        ),
+        (
+            lambda log: _imu(log, **{f"gyro_{a}": np.rad2deg(log.imu[f"gyro_{a}"]) for a in "xyz"}),
+            "in deg/s. convert to rad/s",
+        ),
+        (
+            lambda log: replace(
+                log,
+                reference=log.reference
+                | {"vel_e": log.reference["vel_n"], "vel_n": log.reference["vel_e"]},
+            ),
+            "velocities point elsewhere than its positions move",
+        ),
     ],
-)  # fmt: skip
+)
 def test_axes_and_units_checked_against_the_reference(tmp_path, sim_log, change, message):
     _, log, _ = sim_log
     with pytest.raises(LogError, match=message):
@@ -451,8 +543,9 @@ def test_run_toml_is_in_the_key(tmp_path, sim_log):
     shutil.copytree(folder, tmp_path / "log")
     before = Scenario(data=(str(tmp_path / "log"),)).to_dict()["data_sha256"]
     path = tmp_path / "log" / "run.toml"
-    path.write_text(path.read_text().replace("reference_independent = true",
-                                             "reference_independent = false"))  # fmt: skip
+    path.write_text(
+        path.read_text().replace("reference_independent = true", "reference_independent = false")
+    )
     after = Scenario(data=(str(tmp_path / "log"),))
     assert after.to_dict()["data_sha256"] != before
     assert after.truth == "non-independent reference"

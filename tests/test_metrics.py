@@ -26,8 +26,11 @@ def test_metrics_against_hand_computed_values():
 
 def test_paper_table_5_average_is_mean_of_table_4_axes():
     # rmse_avg3 reproduces the seed paper's Table 5 from its Table 4.
-    for e, n, u, avg in ((23.63, 22.10, 81.50, 42.41), (5.08, 6.93, 66.47, 26.16),
-                         (2.39, 6.31, 14.10, 7.60)):  # fmt: skip
+    for e, n, u, avg in (
+        (23.63, 22.10, 81.50, 42.41),
+        (5.08, 6.93, 66.47, 26.16),
+        (2.39, 6.31, 14.10, 7.60),
+    ):
         truth = np.zeros((1, 3))
         assert ib.score(np.array([[e, n, u]]), truth)["rmse_avg3"] == pytest.approx(avg, abs=0.01)
 

@@ -22,8 +22,14 @@ from insbench.store.layout import recording_path
 
 # Short runs with every length but the longest: enough outages per run to test the physics.
 # Two cross-training runs: enough to tune ekf-nhc (the tests of learning have their own).
-SHORT = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=1800.0,
-                    outage_s=(10.0, 30.0, 60.0, 120.0), n_train_runs=2)  # fmt: skip
+SHORT = ib.Scenario(
+    protocol="outage",
+    family="land",
+    grade="tactical",
+    duration_s=1800.0,
+    outage_s=(10.0, 30.0, 60.0, 120.0),
+    n_train_runs=2,
+)
 SEEDS = range(6)
 
 
@@ -138,8 +144,9 @@ def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
             within = train[0]
             assert within.leaky and spy.scenario.leaky
             ref_t = within.reference_traj.t
-            assert not np.any((ref_t[:, None] > run.outages[:, 0] + 1e-9)
-                              & (ref_t[:, None] <= run.outages[:, 1]))  # fmt: skip
+            assert not np.any(
+                (ref_t[:, None] > run.outages[:, 0] + 1e-9) & (ref_t[:, None] <= run.outages[:, 1])
+            )
     ib.protocol.registry._registered.pop("spy")
 
 
@@ -213,13 +220,24 @@ def test_per_outage_metrics_and_pure_ins():
 
 
 def test_ekf_nhc_is_skipped_on_aircraft_not_failed(tmp_path):
-    suite = parse_suite({
-        "suite": {"name": "o", "seeds": 1},
-        "scenario": [{"protocol": "outage", "family": ["air", "land"], "grade": "tactical",
-                      "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [10, 30],
-                      "aided_gap_s": 60.0, "n_train_runs": 2,
-                      "methods": ["ekf", "ekf-nhc", "oracle"]}],
-    })  # fmt: skip
+    suite = parse_suite(
+        {
+            "suite": {"name": "o", "seeds": 1},
+            "scenario": [
+                {
+                    "protocol": "outage",
+                    "family": ["air", "land"],
+                    "grade": "tactical",
+                    "duration_s": 700.0,
+                    "convergence_s": 100.0,
+                    "outage_s": [10, 30],
+                    "aided_gap_s": 60.0,
+                    "n_train_runs": 2,
+                    "methods": ["ekf", "ekf-nhc", "oracle"],
+                }
+            ],
+        }
+    )
     outcome = run_suite(suite, tmp_path, jobs=1, progress=False)
     assert outcome.failed == []
     board = pd.read_csv(outcome.out_dir / "leaderboard.csv")
@@ -262,15 +280,34 @@ def _outage_rows(values):
     for method, per_seed in values.items():
         for seed, ends in per_seed.items():
             for k, e in enumerate(ends):
-                rows.append(dict(scenario_id="o", protocol="outage", family="land",
-                                 grade="tactical", unmodelled="none", ideal="none",
-                                 split="cross",
-                                 leaky=False, duration_s=3600.0, truth="simulated",
-                                 truth_sigma_m=0.0,
-                                 seed=seed, method=method, reference=method == "oracle",
-                                 outage=k, start_s=100.0 * k, outage_s=60.0, end_h=e,
-                                 end_3d=e, max_h=e, rms_h=e / 2, rms_3d=e / 2, drift_pct=1.0,
-                                 nees_mean=np.nan))  # fmt: skip
+                rows.append(
+                    dict(
+                        scenario_id="o",
+                        protocol="outage",
+                        family="land",
+                        grade="tactical",
+                        unmodelled="none",
+                        ideal="none",
+                        split="cross",
+                        leaky=False,
+                        duration_s=3600.0,
+                        truth="simulated",
+                        truth_sigma_m=0.0,
+                        seed=seed,
+                        method=method,
+                        reference=method == "oracle",
+                        outage=k,
+                        start_s=100.0 * k,
+                        outage_s=60.0,
+                        end_h=e,
+                        end_3d=e,
+                        max_h=e,
+                        rms_h=e / 2,
+                        rms_3d=e / 2,
+                        drift_pct=1.0,
+                        nees_mean=np.nan,
+                    )
+                )
     outages = pd.DataFrame(rows)
     runs = outages.groupby(
         [
@@ -297,12 +334,14 @@ def _outage_rows(values):
 
 def test_outage_leaderboard_ranks_per_length_with_paired_statistics():
     seeds = range(6)
-    runs, outages = _outage_rows({
-        "oracle": {s: [1.0, 1.0] for s in seeds},
-        "ekf": {s: [10.0 + s, 12.0 + s] for s in seeds},
-        "raw-ins": {s: [20.0 + s, 24.0 + s] for s in seeds},
-        "good": {s: [5.0 + s, 6.0 + s] for s in seeds},
-    })  # fmt: skip
+    runs, outages = _outage_rows(
+        {
+            "oracle": {s: [1.0, 1.0] for s in seeds},
+            "ekf": {s: [10.0 + s, 12.0 + s] for s in seeds},
+            "raw-ins": {s: [20.0 + s, 24.0 + s] for s in seeds},
+            "good": {s: [5.0 + s, 6.0 + s] for s in seeds},
+        }
+    )
     board = outage_leaderboard(runs, outages, {"o": (60.0,)}).set_index("method")
     assert board.loc["good", "rank"] == 1 and board.loc["ekf", "rank"] == 2
     assert pd.isna(board.loc["oracle", "rank"])
@@ -313,7 +352,8 @@ def test_outage_leaderboard_ranks_per_length_with_paired_statistics():
         100 * (1 - med["good"] / med["ekf"])
     )
     assert board.loc["good", "improvement_vs_raw_pct"] == pytest.approx(
-        100 * (1 - med["good"] / med["raw-ins"]))  # fmt: skip
+        100 * (1 - med["good"] / med["raw-ins"])
+    )
     lo, hi = board.loc["good", ["end_h_ci95_lo", "end_h_ci95_hi"]]
     assert lo <= board.loc["good", "end_h_median"] <= hi
     assert board.loc["good", "n_outages"] == 12 and board.loc["good", "below_floor"] == 0
@@ -334,8 +374,12 @@ class Interpolator(ib.Method):
 
     def predict(self, test):
         ok = test.fixes.available
-        return ib.Estimate(enu=np.stack([np.interp(test.t, test.fixes.t[ok], test.fixes.enu[ok, i])
-                                         for i in range(3)], axis=1))  # fmt: skip
+        return ib.Estimate(
+            enu=np.stack(
+                [np.interp(test.t, test.fixes.t[ok], test.fixes.enu[ok, i]) for i in range(3)],
+                axis=1,
+            )
+        )
 
 
 def test_a_method_that_reads_later_fixes_is_caught_and_not_ranked(tmp_path, monkeypatch):
@@ -348,12 +392,23 @@ def test_a_method_that_reads_later_fixes_is_caught_and_not_ranked(tmp_path, monk
     assert "causal_change_m" not in res["oracle"].metrics  # reference rows are not audited
     # The smoother is far better than any filter: exactly why it must not be ranked.
     assert res["interpolator"].outage_metrics[-1]["end_h"] < res["ekf"].outage_metrics[-1]["end_h"]
-    suite = parse_suite({
-        "suite": {"name": "c", "seeds": 2},
-        "scenario": [{"protocol": "outage", "family": "land", "grade": "tactical",
-                      "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [60],
-                      "aided_gap_s": 60.0, "methods": ["ekf", "interpolator"]}],
-    })  # fmt: skip
+    suite = parse_suite(
+        {
+            "suite": {"name": "c", "seeds": 2},
+            "scenario": [
+                {
+                    "protocol": "outage",
+                    "family": "land",
+                    "grade": "tactical",
+                    "duration_s": 700.0,
+                    "convergence_s": 100.0,
+                    "outage_s": [60],
+                    "aided_gap_s": 60.0,
+                    "methods": ["ekf", "interpolator"],
+                }
+            ],
+        }
+    )
     outcome = run_suite(suite, tmp_path, jobs=1, progress=False)
     board = pd.read_csv(outcome.out_dir / "leaderboard.csv").set_index("method")
     assert board.loc["interpolator", "n_noncausal"] == 2

@@ -20,11 +20,18 @@ from insbench.store.models import ModelStore
 TINY = {
     "suite": {"name": "tiny-precision", "seeds": 1},
     "defaults": {"duration_s": 200.0},
-    "scenario": [{"family": "paper", "grade": "paper",
-                  "methods": ["raw-ins", "convnet-shallow", "convnet-medium"]}],
-    "methods": {"convnet-shallow": {"window": 16, "max_epochs": 1},
-                "convnet-medium": {"window": 16, "max_epochs": 1}},
-}  # fmt: skip
+    "scenario": [
+        {
+            "family": "paper",
+            "grade": "paper",
+            "methods": ["raw-ins", "convnet-shallow", "convnet-medium"],
+        }
+    ],
+    "methods": {
+        "convnet-shallow": {"window": 16, "max_epochs": 1},
+        "convnet-medium": {"window": 16, "max_epochs": 1},
+    },
+}
 
 
 @pytest.fixture
@@ -45,10 +52,17 @@ def test_auto_is_bfloat16_only_natively_and_for_eligible_methods(cpu):
     cpu(True)
     assert precision.resolve_precision("auto", bf16_eligible=True) == "bfloat16"
     assert precision.resolve_precision("auto", bf16_eligible=False) == "float32"
-    expected = {"convnet-shallow": "float32", "convnet-medium": "bfloat16",
-                "convnet-deep": "bfloat16", "convnet-shallow-ekf": "float32",
-                "convnet-deep-ekf": "bfloat16", "convnet-deep-coast": "float32",
-                "ridge-ekf": None, "ridge": None, "ekf": None}  # fmt: skip
+    expected = {
+        "convnet-shallow": "float32",
+        "convnet-medium": "bfloat16",
+        "convnet-deep": "bfloat16",
+        "convnet-shallow-ekf": "float32",
+        "convnet-deep-ekf": "bfloat16",
+        "convnet-deep-coast": "float32",
+        "ridge-ekf": None,
+        "ridge": None,
+        "ekf": None,
+    }
     assert {m: ib.make_method(m).training_precision for m in expected} == expected
     # An explicit setting is what it says, on any CPU.
     assert ib.make_method("convnet-deep", precision="float32").training_precision == "float32"
@@ -95,8 +109,10 @@ def test_the_effective_precision_keys_results_and_models_not_the_folder(cpu):
     assert result_key(a, "convnet-shallow") == result_key(b, "convnet-shallow")
     assert result_key(a, "raw-ins") == result_key(b, "raw-ins")
     store, scenario = ModelStore("unused"), a.scenario
-    paths = {p: store.path(ib.make_method("convnet-deep-ekf", precision=p), scenario, None)
-             for p in precision.TRAINED}  # fmt: skip
+    paths = {
+        p: store.path(ib.make_method("convnet-deep-ekf", precision=p), scenario, None)
+        for p in precision.TRAINED
+    }
     assert paths["float32"] != paths["bfloat16"]
     cpu(True)  # "auto" resolved here keys the model as the precision it trains in
     assert store.path(ib.make_method("convnet-deep-ekf"), scenario, None) == paths["bfloat16"]
@@ -120,7 +136,9 @@ def test_a_resume_on_a_cpu_that_resolves_auto_otherwise_recomputes_and_says_so(t
     assert pd.isna(board.loc["raw-ins", "precision"])  # no training precision
     manifest = json.loads((again.out_dir / "manifest.json").read_text())
     assert manifest["training_precision"]["methods"] == {
-        "convnet-shallow": "float32", "convnet-medium": "bfloat16"}  # fmt: skip
+        "convnet-shallow": "float32",
+        "convnet-medium": "bfloat16",
+    }
     assert "bfloat16 for `convnet-medium`" in (again.out_dir / "report.md").read_text()
 
 

@@ -84,15 +84,17 @@ def test_cars_differ_and_their_survey_errs_by_its_sigmas():
     arm_error = np.array([t.lever_arm_m for t in told]) - arms
     angle_error = np.array([t.euler_vb for t in told]) - [c.mounting.euler_vb for c in cars]
     np.testing.assert_allclose(np.std(arm_error, axis=0), LEVER_ARM_ERROR_M, rtol=0.2)
-    np.testing.assert_allclose(np.std(angle_error, axis=0), np.deg2rad(MOUNTING_ERROR_DEG),
-                               rtol=0.2)  # fmt: skip
+    np.testing.assert_allclose(
+        np.std(angle_error, axis=0), np.deg2rad(MOUNTING_ERROR_DEG), rtol=0.2
+    )
     assert Car() == IDEAL_CAR and Mounting().mat_vb == pytest.approx(np.eye(3))
 
 
 def test_gnss_errors_are_correlated_with_outliers_and_a_miscalibrated_sigma():
     t = np.arange(1.0, 20001.0)
-    errors = GnssErrors(0.5, 1.0, 1.4, 2.8, corr_tau_s=100.0, outlier_rate=0.002,
-                        outlier_m=20.0, miscalibrated=True)  # fmt: skip
+    errors = GnssErrors(
+        0.5, 1.0, 1.4, 2.8, corr_tau_s=100.0, outlier_rate=0.002, outlier_m=20.0, miscalibrated=True
+    )
     fixes, stats = make_fixes(t, np.zeros((len(t), 3)), 3, errors)
     assert 10 < stats["n_outliers"] < 80  # 40 expected
     # Correlation time: where 0.89 exp(-lag / 100 s) falls to 1/e, ~89 s.
@@ -147,8 +149,14 @@ def test_the_outage_protocol_is_realistic_by_default_and_ideal_restores_the_exac
 def test_the_start_is_levelled_with_a_heading_error_and_its_sigma_holds():
     """Over 40 runs the start's attitude and position errors are within their stated sigma
     (NEES of each block in its chi-square band)."""
-    sc = ib.Scenario(protocol="outage", family="land", grade="industrial", duration_s=420.0,
-                     outage_s=(10.0,), outage_jitter_s=0.0)  # fmt: skip
+    sc = ib.Scenario(
+        protocol="outage",
+        family="land",
+        grade="industrial",
+        duration_s=420.0,
+        outage_s=(10.0,),
+        outage_jitter_s=0.0,
+    )
     nees = {"pos": [], "att": []}
     for seed in range(40):
         run = ib.build_run(sc, seed)
@@ -170,8 +178,15 @@ def test_the_ekf_nees_over_the_convergence_span_is_in_its_band_with_the_realisti
     """The start's covariance is the filter's P0: from it, position NEES over the
     convergence span stays in its band. (With the realistic GNSS the filter, which takes the
     fixes' errors for white, is overconfident: docs/history.md measures by how much.)"""
-    sc = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=420.0,
-                     outage_s=(10.0,), outage_jitter_s=0.0, ideal=["gnss"])  # fmt: skip
+    sc = ib.Scenario(
+        protocol="outage",
+        family="land",
+        grade="tactical",
+        duration_s=420.0,
+        outage_s=(10.0,),
+        outage_jitter_s=0.0,
+        ideal=["gnss"],
+    )
     from insbench.baselines.ekf import Ekf
 
     values = []
@@ -203,8 +218,11 @@ def test_outage_orders_differ_between_seeds_and_each_length_is_used_equally():
 
 
 def test_bad_realism_settings_name_key_value_and_allowed():
-    with pytest.raises(ib.InputError, match=r"ideal = 'road': allowed values are 'vehicle', "
-                       r"'gnss', 'start'"):  # fmt: skip
+    with pytest.raises(
+        ib.InputError,
+        match=r"ideal = 'road': allowed values are 'vehicle', "
+        r"'gnss', 'start'",
+    ):
         ib.Scenario(protocol="outage", ideal=["road"])
     with pytest.raises(ib.InputError, match=r"ideal = 'vehicle': must be true, false or a list"):
         ib.Scenario(ideal="vehicle")
@@ -221,8 +239,12 @@ def test_bad_realism_settings_name_key_value_and_allowed():
     with pytest.raises(ib.InputError, match=r"turbulence = 'light': family 'land' is a ground"):
         ib.make_trajectory("land", 10.0, turbulence="light")
     # A suite spells ideal as true, false, a list, or an axis of them.
-    table = {"family": "land", "protocol": "outage", "methods": ["raw-ins"],
-             "ideal": [True, False, ["gnss"]]}  # fmt: skip
+    table = {
+        "family": "land",
+        "protocol": "outage",
+        "methods": ["raw-ins"],
+        "ideal": [True, False, ["gnss"]],
+    }
     suite = parse_suite({"suite": {"name": "i"}, "scenario": [table]})
     assert [sc.ideal for sc, _ in suite.scenarios] == [REALISM, (), ("gnss",)]
     with pytest.raises(ConfigError, match=r"ideal"):
@@ -251,8 +273,14 @@ def test_what_the_simulation_drew_stays_with_the_harness(tmp_path):
     """The fixes' actual error statistics and the vehicles' builds are in the run record,
     never in an episode: a method sees the fixes and their reported sigma, the mounting as
     surveyed, and (training) the reference's position, velocity and attitude."""
-    sc = ib.Scenario(protocol="outage", family="land", grade="tactical", duration_s=900.0,
-                     outage_s=(30.0,), n_train_runs=1)  # fmt: skip
+    sc = ib.Scenario(
+        protocol="outage",
+        family="land",
+        grade="tactical",
+        duration_s=900.0,
+        outage_s=(30.0,),
+        n_train_runs=1,
+    )
     run = ib.build_run(sc, 0)
     train, test = run.episodes()
     assert set(vars(test.fixes)) == {"t", "enu", "sigma_enu", "available"}
@@ -267,7 +295,10 @@ def test_what_the_simulation_drew_stays_with_the_harness(tmp_path):
     write_log(log, tmp_path / "log")
     with pytest.raises(ib.InputError, match=r"ideal = \[\]: on a log's route vehicle cannot"):
         ib.Scenario(protocol="outage", family=f"log:{tmp_path / 'log'}", ideal=[])
-    with pytest.raises(ib.InputError, match=r"ideal = \['gnss'\]: on recorded logs vehicle, "
-                       r"gnss, start cannot be simulated"):  # fmt: skip
+    with pytest.raises(
+        ib.InputError,
+        match=r"ideal = \['gnss'\]: on recorded logs vehicle, "
+        r"gnss, start cannot be simulated",
+    ):
         ib.Scenario(data=[str(tmp_path / "log")], ideal=["gnss"])
     assert ib.Scenario(data=[str(tmp_path / "log")]).ideal == REALISM

@@ -52,13 +52,20 @@ def suite_out(tmp_path_factory):
     """A small suite (both splits x 2 seeds) of raw-ins, oracle, last-fix and a failing method."""
     with pytest.MonkeyPatch.context() as mp:
         _register(mp, **{"last-fix": LastFix, "broken": Broken})
-        suite = parse_suite({
-            "suite": {"name": "rec", "seeds": SEEDS},
-            "defaults": {"duration_s": DURATION_S},
-            "scenario": [{"family": "paper", "grade": "paper",
-                          "split": ["temporal", "interleaved"],
-                          "methods": ["raw-ins", "oracle", "last-fix", "broken"]}],
-        })  # fmt: skip
+        suite = parse_suite(
+            {
+                "suite": {"name": "rec", "seeds": SEEDS},
+                "defaults": {"duration_s": DURATION_S},
+                "scenario": [
+                    {
+                        "family": "paper",
+                        "grade": "paper",
+                        "split": ["temporal", "interleaved"],
+                        "methods": ["raw-ins", "oracle", "last-fix", "broken"],
+                    }
+                ],
+            }
+        )
         outcome = run_suite(suite, tmp_path_factory.mktemp("results"), jobs=1, progress=False)
     return suite, outcome.out_dir
 
@@ -148,18 +155,25 @@ def test_rerun_cli_verifies_every_recording(suite_out):
     paths = [str(recording_path(out, s)) for s in suite.expand()]
     cli = Path(sys.executable).parent / "rerun"
     # CI set: the rerun CLI's own analytics stay off (it ignores RERUN_ANALYTICS).
-    done = subprocess.run([str(cli), "rrd", "verify", *paths], capture_output=True, text=True,
-                          env={**os.environ, "CI": "1"}, timeout=120)  # fmt: skip
+    done = subprocess.run(
+        [str(cli), "rrd", "verify", *paths],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CI": "1"},
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     assert f"{len(paths)} files verified without error" in done.stdout + done.stderr
 
 
 def _spec_and_run(duration_s):
-    suite = parse_suite({
-        "suite": {"name": "size", "seeds": 1},
-        "defaults": {"duration_s": duration_s},
-        "scenario": [{"family": "paper", "grade": "paper", "methods": ["raw-ins", "oracle"]}],
-    })  # fmt: skip
+    suite = parse_suite(
+        {
+            "suite": {"name": "size", "seeds": 1},
+            "defaults": {"duration_s": duration_s},
+            "scenario": [{"family": "paper", "grade": "paper", "methods": ["raw-ins", "oracle"]}],
+        }
+    )
     spec = suite.expand()[0]
     return spec, ib.build_run(spec.scenario, spec.seed)
 

@@ -53,13 +53,20 @@ def out_dir(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         for name, factory in {**stand_ins, "broken": Broken}.items():
             mp.setitem(ib.protocol.registry._registered, name, factory)
-        suite = parse_suite({
-            "suite": {"name": "rep", "seeds": 5},
-            "defaults": {"duration_s": 60.0},
-            "scenario": [{"family": "paper", "grade": "paper",
-                          "split": ["temporal", "interleaved"],
-                          "methods": ["raw-ins", "oracle", *DEPTH_PARAMS, "broken"]}],
-        })  # fmt: skip
+        suite = parse_suite(
+            {
+                "suite": {"name": "rep", "seeds": 5},
+                "defaults": {"duration_s": 60.0},
+                "scenario": [
+                    {
+                        "family": "paper",
+                        "grade": "paper",
+                        "split": ["temporal", "interleaved"],
+                        "methods": ["raw-ins", "oracle", *DEPTH_PARAMS, "broken"],
+                    }
+                ],
+            }
+        )
         return run_suite(suite, tmp_path_factory.mktemp("results"), jobs=1, progress=False).out_dir
 
 
@@ -78,8 +85,15 @@ def test_report_links_every_figure_and_each_exists(out_dir):
     links = _links(md)
     sections = _sections(md)
     assert len(sections) == 2
-    kinds = ("fig08_east", "fig09_north", "fig10_up", "fig11_trajectory", "error_growth",
-             "rmse_distribution", "table5_depth")  # fmt: skip
+    kinds = (
+        "fig08_east",
+        "fig09_north",
+        "fig10_up",
+        "fig11_trajectory",
+        "error_growth",
+        "rmse_distribution",
+        "table5_depth",
+    )
     assert len(links) == len(kinds) * len(sections)
     for sid in sections:
         for kind in kinds:

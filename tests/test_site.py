@@ -25,13 +25,26 @@ from insbench.outputs import site
 SUITE = {
     "suite": {"name": "site", "seeds": 2, "description": "two protocols <for the site's test>"},
     "scenario": [
-        {"family": "paper", "grade": "paper", "duration_s": 60.0,
-         "methods": ["raw-ins", "oracle", "ridge"]},
-        {"protocol": "outage", "family": "land", "grade": "tactical", "duration_s": 500.0,
-         "convergence_s": 100.0, "outage_s": [10, 30], "aided_gap_s": 60.0, "n_train_runs": 2,
-         "unmodelled": ["temperature"], "methods": ["ekf", "const-vel", "oracle", "ridge-ekf"]},
+        {
+            "family": "paper",
+            "grade": "paper",
+            "duration_s": 60.0,
+            "methods": ["raw-ins", "oracle", "ridge"],
+        },
+        {
+            "protocol": "outage",
+            "family": "land",
+            "grade": "tactical",
+            "duration_s": 500.0,
+            "convergence_s": 100.0,
+            "outage_s": [10, 30],
+            "aided_gap_s": 60.0,
+            "n_train_runs": 2,
+            "unmodelled": ["temperature"],
+            "methods": ["ekf", "const-vel", "oracle", "ridge-ekf"],
+        },
     ],
-}  # fmt: skip
+}
 # The statistics columns of the outage protocol: shown when leaderboard.csv has them.
 OPTIONAL = ("effect_vs_bar_pct", "p_holm", "p_bh", "primary", "n_draws", "training_share")
 BROWSERS = ("chromium", "chromium-browser", "google-chrome")
@@ -52,8 +65,9 @@ NETWORK = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:[a-z][a-z0-9+.-]*:)?//"""
 @pytest.fixture(scope="module")
 def out_dir(tmp_path_factory):
     """A finished suite's folder (report and figures written by the suite), with its site."""
-    out = run_suite(parse_suite(SUITE), tmp_path_factory.mktemp("results"), jobs=1,
-                    progress=False).out_dir  # fmt: skip
+    out = run_suite(
+        parse_suite(SUITE), tmp_path_factory.mktemp("results"), jobs=1, progress=False
+    ).out_dir
     assert site.write_site(out) == out / "site" / "index.html"
     return out
 
@@ -147,8 +161,19 @@ def test_every_link_is_relative_and_resolves_offline(out_dir):
 def test_leaderboards_are_sortable_and_filterable_by_the_csv_columns(out_dir, board):
     page = _Page((out_dir / "site" / "index.html").read_text())
     assert _keys(page.rows) == _board_keys(board)
-    for col in ("rank", "family", "grade", "unmodelled", "outage_s", "method", "role",
-                "rmse_3d_median", "end_h_median", "drift_pct_median", "bar"):  # fmt: skip
+    for col in (
+        "rank",
+        "family",
+        "grade",
+        "unmodelled",
+        "outage_s",
+        "method",
+        "role",
+        "rmse_3d_median",
+        "end_h_median",
+        "drift_pct_median",
+        "bar",
+    ):
         assert col in page.headers, col
     # The rest as leaderboard.csv has them: a column it lacks or leaves empty is left out.
     for col in ("p_value_vs_bar", *OPTIONAL):
@@ -164,10 +189,15 @@ def test_the_statistics_columns_render_when_present(out_dir, board, tmp_path):
     """Effect with its interval, the adjusted p-values, primary comparisons, training draws:
     shown when leaderboard.csv has them; a column it lacks is left out."""
     extra = board.drop(columns=["bar"]).assign(
-        effect_vs_bar_pct=-12.34, effect_ci95_lo_pct=-20.0, effect_ci95_hi_pct=-4.5,
-        p_holm=0.0123, p_bh=0.00456, primary=board.method == "ekf", n_draws=5,
+        effect_vs_bar_pct=-12.34,
+        effect_ci95_lo_pct=-20.0,
+        effect_ci95_hi_pct=-4.5,
+        p_holm=0.0123,
+        p_bh=0.00456,
+        primary=board.method == "ekf",
+        n_draws=5,
         training_share=0.25,
-    )  # fmt: skip
+    )
     extra.to_csv(tmp_path / "leaderboard.csv", index=False)
     text = site.write_site(tmp_path).read_text()
     page = _Page(text)
@@ -201,8 +231,15 @@ def _browser():
 
 
 def _chromium(browser, profile, *args):
-    command = [browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-               f"--user-data-dir={profile}", *args]  # fmt: skip
+    command = [
+        browser,
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        *args,
+    ]
     return subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
 
 
@@ -215,17 +252,20 @@ def _png_size(path):
 
 @pytest.mark.parametrize(
     "hash_, keep",
-    [("", lambda b: b.method.notna()),
-     ("#family=land", lambda b: b.family == "land"),
-     ("#outage=10&role=classical", lambda b: (b.outage_s == 10) & (b.role == "classical"))],
-)  # fmt: skip
+    [
+        ("", lambda b: b.method.notna()),
+        ("#family=land", lambda b: b.family == "land"),
+        ("#outage=10&role=classical", lambda b: (b.outage_s == 10) & (b.role == "classical")),
+    ],
+)
 def test_headless_chromium_shows_the_leaderboard_rows(out_dir, board, tmp_path, hash_, keep):
     browser = _browser()
     url = (out_dir / "site" / "index.html").as_uri() + hash_
     if not hash_:
         shot = tmp_path / "index.png"
-        _chromium(browser, tmp_path / "profile", f"--screenshot={shot}",
-                  "--window-size=1400,2000", url)  # fmt: skip
+        _chromium(
+            browser, tmp_path / "profile", f"--screenshot={shot}", "--window-size=1400,2000", url
+        )
         assert _png_size(shot) == (1400, 2000) and shot.stat().st_size > 30_000
     dom = _chromium(browser, tmp_path / "profile", "--dump-dom", url).stdout
     rows = _Page(dom).rows

@@ -24,8 +24,14 @@ familly = "land"
 methods = ["ekf"]
 """
 
-ANSWERS = [["--help"], ["check", "--help"], ["run", "--help"], ["suite", "--help"], ["list"],
-           ["suite", "smoke", "--dry-run"]]  # fmt: skip
+ANSWERS = [
+    ["--help"],
+    ["check", "--help"],
+    ["run", "--help"],
+    ["suite", "--help"],
+    ["list"],
+    ["suite", "smoke", "--dry-run"],
+]
 REFUSALS = [
     (["suite", "nosuchsuite", "--dry-run"], "suite = 'nosuchsuite': not found"),
     (["suite", "bad.toml", "--dry-run"], "scenario[0].familly = 'land': unknown key"),
@@ -42,8 +48,12 @@ REFUSALS = [
 
 def _run_cli(args, cwd):
     (cwd / "bad.toml").write_text(BAD_SUITE)
-    return subprocess.run([sys.executable, "-c", CHILD.format(heavy=HEAVY), *args], cwd=cwd,
-                          capture_output=True, text=True)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", CHILD.format(heavy=HEAVY), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+    )
 
 
 @pytest.fixture(scope="module")

@@ -47,8 +47,13 @@ def _series(values):
 def test_paired_effect_of_a_constant_ratio_is_exact():
     seeds = range(8)
     bar = _series({(s, 0): [10.0 + s, 20.0 + 2 * s] for s in seeds})
-    mine = _series({(s, d): [np.exp(-0.2) * (10.0 + s), np.exp(-0.2) * (20.0 + 2 * s)]
-                    for s in seeds for d in range(3)})  # fmt: skip
+    mine = _series(
+        {
+            (s, d): [np.exp(-0.2) * (10.0 + s), np.exp(-0.2) * (20.0 + 2 * s)]
+            for s in seeds
+            for d in range(3)
+        }
+    )
     e = paired_effect(mine, bar, np.random.default_rng(0))
     assert e["effect_pct"] == pytest.approx(100 * (1 - np.exp(-0.2)))
     assert e["ci95_lo_pct"] == pytest.approx(e["effect_pct"])
@@ -99,11 +104,13 @@ def test_a_claim_must_hold_in_every_training_draw():
 
 
 def test_holm_counts_a_stated_comparison_without_a_p_value():
-    runs, outages = _outage_table({
-        "ekf": {(s, 0): [10.0, 20.0] for s in range(6)},
-        "good": {(s, 0): [5.0, 10.0] for s in range(6)},
-        "gone": {},
-    })  # fmt: skip
+    runs, outages = _outage_table(
+        {
+            "ekf": {(s, 0): [10.0, 20.0] for s in range(6)},
+            "good": {(s, 0): [5.0, 10.0] for s in range(6)},
+            "gone": {},
+        }
+    )
     runs = pd.concat([runs, runs[runs.method == "good"].assign(method="gone", status="failed")])
     board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "gone"))
     good = board.set_index("method").loc["good"]
@@ -125,22 +132,58 @@ ROLES_OF = {"oracle": "reference", "ekf": "classical", "ekf-nhc": "classical"}
 
 def _outage_table(values):
     """(runs, outages) of one scenario group from {method: {(seed, draw): [end_h, ...]}}."""
-    group = dict(scenario_id="o", protocol="outage", family="land", grade="tactical",
-                 unmodelled="none", ideal="none", split="cross", leaky=False, duration_s=3600.0,
-                 truth="simulated", truth_sigma_m=0.0)  # fmt: skip
+    group = dict(
+        scenario_id="o",
+        protocol="outage",
+        family="land",
+        grade="tactical",
+        unmodelled="none",
+        ideal="none",
+        split="cross",
+        leaky=False,
+        duration_s=3600.0,
+        truth="simulated",
+        truth_sigma_m=0.0,
+    )
     rows, runs = [], []
     for method, cells in values.items():
         for (seed, draw), ends in cells.items():
-            runs.append({**group, "seed": seed, "method": method, "draw": draw, "status": "ok",
-                         "role": ROLES_OF.get(method, "learned"),
-                         "reference": method == "oracle", "n_params": 0, "causal_change_m": 0.0,
-                         "error": "", "predict_s": 1.0, "precision": ""})  # fmt: skip
+            runs.append(
+                {
+                    **group,
+                    "seed": seed,
+                    "method": method,
+                    "draw": draw,
+                    "status": "ok",
+                    "role": ROLES_OF.get(method, "learned"),
+                    "reference": method == "oracle",
+                    "n_params": 0,
+                    "causal_change_m": 0.0,
+                    "error": "",
+                    "predict_s": 1.0,
+                    "precision": "",
+                }
+            )
             for k, e in enumerate(ends):
-                rows.append({**group, "seed": seed, "method": method, "draw": draw,
-                             "reference": method == "oracle", "outage": k, "start_s": 100.0 * k,
-                             "outage_s": 60.0, "end_h": e, "end_3d": e, "max_h": e,
-                             "rms_h": e / 2, "rms_3d": e / 2, "drift_pct": e / 5.0,
-                             "nees_mean": np.nan})  # fmt: skip
+                rows.append(
+                    {
+                        **group,
+                        "seed": seed,
+                        "method": method,
+                        "draw": draw,
+                        "reference": method == "oracle",
+                        "outage": k,
+                        "start_s": 100.0 * k,
+                        "outage_s": 60.0,
+                        "end_h": e,
+                        "end_3d": e,
+                        "max_h": e,
+                        "rms_h": e / 2,
+                        "rms_3d": e / 2,
+                        "drift_pct": e / 5.0,
+                        "nees_mean": np.nan,
+                    }
+                )
     return pd.DataFrame(runs), pd.DataFrame(rows)
 
 
@@ -148,15 +191,23 @@ def test_leaderboard_effects_over_draws_and_holm_on_the_primary_rows():
     seeds = range(12)
     gen = np.random.default_rng(5)
     base = {s: [10.0 + s, 20.0 + s] for s in seeds}
-    runs, outages = _outage_table({
-        "oracle": {(s, 0): [1.0, 1.0] for s in seeds},
-        "ekf": {(s, 0): base[s] for s in seeds},
-        "ekf-nhc": {(s, 0): [2 * e for e in base[s]] for s in seeds},
-        "good": {(s, d): [0.5 * e * np.exp(0.05 * gen.standard_normal()) for e in base[s]]
-                 for s in seeds for d in range(3)},
-        "noise": {(s, d): [e * np.exp(0.3 * gen.standard_normal()) for e in base[s]]
-                  for s in seeds for d in range(3)},
-    })  # fmt: skip
+    runs, outages = _outage_table(
+        {
+            "oracle": {(s, 0): [1.0, 1.0] for s in seeds},
+            "ekf": {(s, 0): base[s] for s in seeds},
+            "ekf-nhc": {(s, 0): [2 * e for e in base[s]] for s in seeds},
+            "good": {
+                (s, d): [0.5 * e * np.exp(0.05 * gen.standard_normal()) for e in base[s]]
+                for s in seeds
+                for d in range(3)
+            },
+            "noise": {
+                (s, d): [e * np.exp(0.3 * gen.standard_normal()) for e in base[s]]
+                for s in seeds
+                for d in range(3)
+            },
+        }
+    )
     board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "noise"))
     board = board.set_index("method")
     good, noise = board.loc["good"], board.loc["noise"]
@@ -191,12 +242,21 @@ def test_training_draws_are_independent_sets_and_keep_draw_zero():
 
 SUITE = {
     "suite": {"name": "draws", "seeds": 2, "training_draws": 2},
-    "scenario": [{"protocol": "outage", "family": "land", "grade": "tactical",
-                  "duration_s": 700.0, "convergence_s": 100.0, "outage_s": [10, 30],
-                  "aided_gap_s": 60.0, "n_train_runs": 2,
-                  "methods": ["ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc"]}],
+    "scenario": [
+        {
+            "protocol": "outage",
+            "family": "land",
+            "grade": "tactical",
+            "duration_s": 700.0,
+            "convergence_s": 100.0,
+            "outage_s": [10, 30],
+            "aided_gap_s": 60.0,
+            "n_train_runs": 2,
+            "methods": ["ekf", "ekf-nhc", "oracle", "ridge-ekf", "ridge-nhc"],
+        }
+    ],
     "comparisons": {"primary": ["ridge-ekf"]},
-}  # fmt: skip
+}
 
 
 def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
@@ -212,12 +272,14 @@ def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
     every = parse_suite({**SUITE, "comparisons": {"primary": ["ridge-ekf"], "draws": "all"}})
     assert "ridge-nhc@1" in every.expand()[0].methods
     assert "ekf-nhc@1" not in every.expand()[0].methods  # a tuned bar trains once
-    for bad, key in (({"primary": ["ekf"]}, "comparisons.primary"),
-                     ({"primary": ["convnet-deep-ekf"]}, "comparisons.primary"),
-                     ({"bars": ["ridge-ekf"]}, "comparisons.bars"),
-                     ({"draws": "some"}, "comparisons.draws"),
-                     ({"draws": "primary"}, "comparisons.draws"),
-                     ({"against": "x"}, "comparisons.against")):  # fmt: skip
+    for bad, key in (
+        ({"primary": ["ekf"]}, "comparisons.primary"),
+        ({"primary": ["convnet-deep-ekf"]}, "comparisons.primary"),
+        ({"bars": ["ridge-ekf"]}, "comparisons.bars"),
+        ({"draws": "some"}, "comparisons.draws"),
+        ({"draws": "primary"}, "comparisons.draws"),
+        ({"against": "x"}, "comparisons.against"),
+    ):
         with pytest.raises(ConfigError, match=key):
             parse_suite({**SUITE, "comparisons": bad})
     with pytest.raises(ConfigError, match="suite.training_draws"):

@@ -155,10 +155,15 @@ def _without_timings(board):
 SMALL = {
     "suite": {"name": "small", "seeds": 2},
     "defaults": {"duration_s": 120.0},
-    "scenario": [{"family": "paper", "grade": "paper",
-                  "methods": ["raw-ins", "oracle", "ekf", "ridge", "convnet-shallow"]}],
+    "scenario": [
+        {
+            "family": "paper",
+            "grade": "paper",
+            "methods": ["raw-ins", "oracle", "ekf", "ridge", "convnet-shallow"],
+        }
+    ],
     "methods": {"convnet-shallow": {"window": 16, "max_epochs": 2}, "ridge": {"window": 16}},
-}  # fmt: skip
+}
 
 
 def test_dask_local_cluster_matches_process_pool(tmp_path):
@@ -206,32 +211,56 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
-         "suite.colour = 'red': unknown key; allowed keys are description, method_timeout_s, "
-         "name, salt, seeds"),
-        ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
-         "scenario[0].methods = 'magic': not registered; registered methods are"),
-        ('[suite]\nname="x"\n[[scenario]]\nduration_s="long"\nmethods=["raw-ins"]\n',
-         "scenario[0].duration_s = 'long': must be a number"),
-        ('[suite]\nname="x"\nseeds=0\n[[scenario]]\nmethods=["raw-ins"]\n',
-         "suite.seeds = 0: must be a whole number in [1, 100000]"),
-        ('[suite]\nname="x"\n[[scenario]]\nsplit="random"\nmethods=["raw-ins"]\n',
-         "scenario[0]: split = 'random': allowed values are 'temporal', 'interleaved'"),
-        ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nwindows=3\n',
-         "methods.ridge.windows = 3: unknown parameter"),
+        (
+            '[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
+            "suite.colour = 'red': unknown key; allowed keys are description, method_timeout_s, "
+            "name, salt, seeds",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
+            "scenario[0].methods = 'magic': not registered; registered methods are",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nduration_s="long"\nmethods=["raw-ins"]\n',
+            "scenario[0].duration_s = 'long': must be a number",
+        ),
+        (
+            '[suite]\nname="x"\nseeds=0\n[[scenario]]\nmethods=["raw-ins"]\n',
+            "suite.seeds = 0: must be a whole number in [1, 100000]",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nsplit="random"\nmethods=["raw-ins"]\n',
+            "scenario[0]: split = 'random': allowed values are 'temporal', 'interleaved'",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nwindows=3\n',
+            "methods.ridge.windows = 3: unknown parameter",
+        ),
         ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins"\n', "not valid TOML"),
-        ('[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nalpha=-1\n',
-         "methods.ridge: "),
-        ('[suite]\nname="x"\n[[scenario]]\nmethods=["convnet-deep"]\n[methods.convnet-deep]\n'
-         'window=8\n', "window = 8"),
-        ('[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "raw-ins"]\n',
-         "scenario[0].methods = ['raw-ins', 'raw-ins']: lists a method twice"),
-        ('[suite]\nname="x"\n[[scenario]]\ngrade="paper"\nterms=["bias", "misalignment"]\n'
-         'methods=["raw-ins"]\n', "terms = 'misalignment': grade 'paper' defines no"),
-        ('[suite]\nname="x"\n[[scenario]]\nseeds=0\nmethods=["raw-ins"]\n',
-         "scenario[0].seeds = 0: must be a whole number in [1, 100000]: the first N"),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nmethods=["ridge"]\n[methods.ridge]\nalpha=-1\n',
+            "methods.ridge: ",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nmethods=["convnet-deep"]\n[methods.convnet-deep]\n'
+            "window=8\n",
+            "window = 8",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "raw-ins"]\n',
+            "scenario[0].methods = ['raw-ins', 'raw-ins']: lists a method twice",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\ngrade="paper"\nterms=["bias", "misalignment"]\n'
+            'methods=["raw-ins"]\n',
+            "terms = 'misalignment': grade 'paper' defines no",
+        ),
+        (
+            '[suite]\nname="x"\n[[scenario]]\nseeds=0\nmethods=["raw-ins"]\n',
+            "scenario[0].seeds = 0: must be a whole number in [1, 100000]: the first N",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_suite_file_exits_2_and_writes_nothing(tmp_path, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -276,10 +305,14 @@ def test_list_shows_methods_with_parameter_counts():
 
 
 def test_a_scenario_runs_the_first_n_of_the_suites_seeds():
-    data = {"suite": {"name": "x", "seeds": 4},
-            "scenario": [{"family": "land", "methods": ["raw-ins"], "seeds": 2},
-                         {"family": "air", "methods": ["raw-ins"]},
-                         {"family": "paper", "methods": ["raw-ins"], "seeds": 9}]}  # fmt: skip
+    data = {
+        "suite": {"name": "x", "seeds": 4},
+        "scenario": [
+            {"family": "land", "methods": ["raw-ins"], "seeds": 2},
+            {"family": "air", "methods": ["raw-ins"]},
+            {"family": "paper", "methods": ["raw-ins"], "seeds": 9},
+        ],
+    }
     suite = parse_suite(data)
     seeds = {}
     for spec in suite.expand():

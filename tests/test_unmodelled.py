@@ -24,10 +24,18 @@ from insbench.store.layout import scenario_id
 BASE_TERMS = ("scale_factor", "bias", "misalignment")  # deterministic: no noise, drift, LSB
 # The ImuErrors fields of the unmodelled terms, all None when they are off.
 UNMODELLED_FIELDS = (
-    "reference_temperature_c", "gyro_bias_tempco", "accel_bias_tempco", "gyro_sf_tempco",
-    "accel_sf_tempco", "gyro_g_sensitivity", "gyro_sf_nonlinearity", "accel_sf_nonlinearity",
-    "vibration_t", "gyro_vibration", "accel_vibration",
-)  # fmt: skip
+    "reference_temperature_c",
+    "gyro_bias_tempco",
+    "accel_bias_tempco",
+    "gyro_sf_tempco",
+    "accel_sf_tempco",
+    "gyro_g_sensitivity",
+    "gyro_sf_nonlinearity",
+    "accel_sf_nonlinearity",
+    "vibration_t",
+    "gyro_vibration",
+    "accel_vibration",
+)
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +64,16 @@ def test_temperature_channel_is_reported_and_reaches_the_episodes(land):
     with pytest.raises(ib.InputError, match=r"ImuData.temperature: shape \(5,\) given"):
         ib.ImuData(imu.t, imu.gyro, imu.accel, 100.0, temperature=temp[:5])
 
-    sc = ib.Scenario(protocol="outage", family="land", grade="industrial", duration_s=900.0,
-                     convergence_s=300.0, outage_s=(30.0,), n_train_runs=1,
-                     unmodelled=("temperature",))  # fmt: skip
+    sc = ib.Scenario(
+        protocol="outage",
+        family="land",
+        grade="industrial",
+        duration_s=900.0,
+        convergence_s=300.0,
+        outage_s=(30.0,),
+        n_train_runs=1,
+        unmodelled=("temperature",),
+    )
     run = ib.build_run(sc, 0)
     train, test = run.episodes(reference=True)
     np.testing.assert_array_equal(test.imu.temperature, run.meas.temperature)
@@ -67,8 +82,10 @@ def test_temperature_channel_is_reported_and_reaches_the_episodes(land):
     view = run.causal_view(test, 0)
     np.testing.assert_array_equal(view.imu.temperature, run.meas.temperature[: len(view.imu)])
 
-    paper = ib.build_run(ib.Scenario(family="land", grade="consumer", duration_s=200.0,
-                                     unmodelled=("temperature",)), 0)  # fmt: skip
+    paper = ib.build_run(
+        ib.Scenario(family="land", grade="consumer", duration_s=200.0, unmodelled=("temperature",)),
+        0,
+    )
     train, test = paper.episodes()
     assert len(train.imu) == 10000 and len(test.imu) == 20000
     np.testing.assert_array_equal(train.imu.temperature, paper.meas.temperature[:10000])
@@ -97,18 +114,21 @@ def test_draws_are_seeded_and_leave_every_existing_draw_unchanged(land):
     for f in dataclasses.fields(ib.ImuErrors)[2:8]:
         np.testing.assert_array_equal(getattr(a.errors, f.name), getattr(plain.errors, f.name))
     for drift in ("gyro_drift", "accel_drift"):
-        np.testing.assert_array_equal(getattr(a.errors, drift).gauss_markov,
-                                      getattr(plain.errors, drift).gauss_markov)  # fmt: skip
-        np.testing.assert_array_equal(getattr(a.errors, drift).random_walk,
-                                      getattr(plain.errors, drift).random_walk)  # fmt: skip
+        np.testing.assert_array_equal(
+            getattr(a.errors, drift).gauss_markov, getattr(plain.errors, drift).gauss_markov
+        )
+        np.testing.assert_array_equal(
+            getattr(a.errors, drift).random_walk, getattr(plain.errors, drift).random_walk
+        )
     # Each unmodelled term's draws are the same whichever others are on.
     alone = ib.corrupt(imu, "consumer", 5, unmodelled=("vibration",), speed_mps=speed)
     np.testing.assert_array_equal(alone.errors.accel_vibration, a.errors.accel_vibration)
     alone = ib.corrupt(imu, "consumer", 5, unmodelled=("temperature", "sf_nonlinearity"))
     np.testing.assert_array_equal(alone.temperature, a.temperature)
     np.testing.assert_array_equal(alone.errors.gyro_sf_tempco, a.errors.gyro_sf_tempco)
-    np.testing.assert_array_equal(alone.errors.accel_sf_nonlinearity,
-                                  a.errors.accel_sf_nonlinearity)  # fmt: skip
+    np.testing.assert_array_equal(
+        alone.errors.accel_sf_nonlinearity, a.errors.accel_sf_nonlinearity
+    )
 
     # A scenario without unmodelled terms simulates and keys its results as before the field.
     sc = ib.Scenario(family="land", duration_s=20.0)
@@ -125,8 +145,9 @@ def test_error_free_round_trip_with_every_unmodelled_term(land):
     back = ib.compensate(meas, e, remove_vibration=True)
     for name in ("gyro", "accel"):
         scale = np.max(np.abs(getattr(imu, name)))
-        np.testing.assert_allclose(getattr(back, name), getattr(imu, name), rtol=0,
-                                   atol=1e-12 * scale)  # fmt: skip
+        np.testing.assert_allclose(
+            getattr(back, name), getattr(imu, name), rtol=0, atol=1e-12 * scale
+        )
     nav = ib.mechanize(back, traj.initial_state(), traj.origin_lla)
     assert np.max(np.linalg.norm(nav.enu - traj.enu, axis=1)) < 1e-6
     # Without remove_vibration what is left is the realised vibration, exactly.
@@ -169,25 +190,39 @@ def test_oracle_removes_the_deterministic_terms_exactly():
 
 
 def test_bad_input_names_key_value_and_allowed(still):
-    with pytest.raises(ib.InputError, match=r"unmodelled = 'bogus': allowed values are "
-                       r"'temperature', 'g_sensitivity'"):  # fmt: skip
+    with pytest.raises(
+        ib.InputError,
+        match=r"unmodelled = 'bogus': allowed values are "
+        r"'temperature', 'g_sensitivity'",
+    ):
         ib.Scenario(unmodelled=("bogus",))
     with pytest.raises(ib.InputError, match=r"unmodelled = 'some': must be a list of terms or"):
         ib.Scenario(unmodelled="some")
     with pytest.raises(ib.InputError, match=r"lists a term twice"):
         ib.Scenario(unmodelled=("temperature", "temperature"))
-    with pytest.raises(ib.InputError, match=r"unmodelled = 'vibration': family 'air' is not a "
-                       "ground vehicle"):  # fmt: skip
+    with pytest.raises(
+        ib.InputError,
+        match=r"unmodelled = 'vibration': family 'air' is not a "
+        "ground vehicle",
+    ):
         ib.Scenario(family="air", unmodelled=("vibration",))
-    with pytest.raises(ib.InputError, match=r"unmodelled = 'side_slip': a car's tyre slip is "
-                       r"part of the realistic vehicle now"):  # fmt: skip
+    with pytest.raises(
+        ib.InputError,
+        match=r"unmodelled = 'side_slip': a car's tyre slip is "
+        r"part of the realistic vehicle now",
+    ):
         ib.Scenario(unmodelled=("side_slip",))
     with pytest.raises(ib.InputError, match=r"unmodelled = 'vibration'"):
         ib.Scenario(family="air", unmodelled="all")
     assert ib.Scenario(family="air", unmodelled=UNMODELLED_TERMS[:3]).unmodelled == (
-        "temperature", "g_sensitivity", "sf_nonlinearity")  # fmt: skip
+        "temperature",
+        "g_sensitivity",
+        "sf_nonlinearity",
+    )
     assert ib.Scenario(unmodelled=["vibration", "temperature"]).unmodelled == (
-        "temperature", "vibration")  # canonical order  # fmt: skip
+        "temperature",
+        "vibration",
+    )  # canonical order
     with pytest.raises(ib.InputError, match=r"unmodelled = 'vibration': needs speed_mps"):
         ib.corrupt(still, "consumer", 0, unmodelled=("vibration",))
     custom = dataclasses.replace(ib.GRADES["consumer"], name="mine")
@@ -207,8 +242,7 @@ def test_suite_files_expand_unmodelled_as_an_axis():
     plain = {"family": "land", "methods": ["raw-ins"]}
     plain = parse_suite({"suite": {"name": "u"}, "scenario": [plain]})
     assert scenario_id(suite.scenarios[0][0]) == scenario_id(plain.scenarios[0][0])
-    one = parse_suite({"suite": {"name": "u"},
-                       "scenario": [{**table, "unmodelled": "all"}]})  # fmt: skip
+    one = parse_suite({"suite": {"name": "u"}, "scenario": [{**table, "unmodelled": "all"}]})
     assert [sc.unmodelled for sc, _ in one.scenarios] == [UNMODELLED_TERMS]
     with pytest.raises(ConfigError, match=r"scenario\[0\]: unmodelled = 'bogus'"):
         parse_suite({"suite": {"name": "u"}, "scenario": [{**table, "unmodelled": ["bogus"]}]})
@@ -223,13 +257,17 @@ def test_g_sensitivity_temperature_and_nonlinearity_follow_their_equations(still
     meas = ib.corrupt(still, "consumer", 8, terms=(), unmodelled=("g_sensitivity",))
     g_sens = meas.errors.gyro_g_sensitivity
     # Resting level, the gyros feel +g up: a bias of G_g (0, 0, +g).
-    np.testing.assert_allclose(meas.gyro - still.gyro, np.tile(g_sens @ up, (len(still), 1)),
-                               rtol=0, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        meas.gyro - still.gyro, np.tile(g_sens @ up, (len(still), 1)), rtol=0, atol=1e-12
+    )
     np.testing.assert_array_equal(meas.accel, still.accel)
     sigma = UNMODELLED["consumer"].gyro_g_sensitivity
-    draws = [ib.corrupt(still.span(0.0, 1.0), "consumer", s, terms=(),
-                        unmodelled=("g_sensitivity",)).errors.gyro_g_sensitivity
-             for s in range(30)]  # fmt: skip
+    draws = [
+        ib.corrupt(
+            still.span(0.0, 1.0), "consumer", s, terms=(), unmodelled=("g_sensitivity",)
+        ).errors.gyro_g_sensitivity
+        for s in range(30)
+    ]
     assert np.std(draws) == pytest.approx(sigma, rel=0.15)
 
     meas = ib.corrupt(still, "consumer", 8, terms=(), unmodelled=("temperature",))
@@ -262,8 +300,10 @@ def test_vibration_is_zero_mean_in_band_and_grows_with_speed(still):
     vib = vib / roughness[:, None]
     idle, fast = vib[still.t < 300.0], vib[still.t > 300.0]
     # The RMS is the vibration's; the samples, interval means, show 85 - 100 % of it.
-    for part, rms in ((idle, spec.accel_vibration_idle),
-                      (fast, spec.accel_vibration_idle + spec.accel_vibration_speed)):  # fmt: skip
+    for part, rms in (
+        (idle, spec.accel_vibration_idle),
+        (fast, spec.accel_vibration_idle + spec.accel_vibration_speed),
+    ):
         ratio = np.sqrt(np.mean(part**2, axis=0)) / rms
         assert np.all((0.85 < ratio) & (ratio < 1.0))
         assert np.all(np.abs(part.mean(axis=0)) < 0.01 * rms)

@@ -19,10 +19,18 @@ MAGIC = b"ULog\x01\x12\x35"
 VERSION = 1
 # ULog's basic types as little-endian numpy dtypes (bool is one byte).
 DTYPES = {
-    "int8_t": "<i1", "uint8_t": "<u1", "int16_t": "<i2", "uint16_t": "<u2",
-    "int32_t": "<i4", "uint32_t": "<u4", "int64_t": "<i8", "uint64_t": "<u8",
-    "float": "<f4", "double": "<f8", "bool": "<u1",
-}  # fmt: skip
+    "int8_t": "<i1",
+    "uint8_t": "<u1",
+    "int16_t": "<i2",
+    "uint16_t": "<u2",
+    "int32_t": "<i4",
+    "uint32_t": "<u4",
+    "int64_t": "<i8",
+    "uint64_t": "<u8",
+    "float": "<f4",
+    "double": "<f8",
+    "bool": "<u1",
+}
 
 
 def message(kind, payload):

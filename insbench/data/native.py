@@ -138,8 +138,12 @@ class LogInfo:
         require_choice("run.toml vehicle", self.vehicle, VEHICLES)
         require_choice("run.toml sample_convention", self.sample_convention, CONVENTIONS)
         get_grade(self.grade)
-        for key, n in (("origin_lla_deg", 3), ("imu_to_body", 4), ("gnss_lever_arm_m", 3),
-                       ("reference_lever_arm_m", 3)):  # fmt: skip
+        for key, n in (
+            ("origin_lla_deg", 3),
+            ("imu_to_body", 4),
+            ("gnss_lever_arm_m", 3),
+            ("reference_lever_arm_m", 3),
+        ):
             value = getattr(self, key)
             if len(value) != n or not all(_is_number(v) for v in value):
                 raise LogError(f"run.toml {key} = {list(value)!r}: must be a list of {n} numbers")
@@ -175,8 +179,10 @@ class LogInfo:
                 isinstance(entry.get(k), str) for k in ("file", "sha256")
             )
             if table not in TABLES or not named:
-                raise LogError(f"run.toml [files.{table}] = {entry!r}: a table of "
-                               f"{', '.join(TABLES)} with 'file' and 'sha256' strings")  # fmt: skip
+                raise LogError(
+                    f"run.toml [files.{table}] = {entry!r}: a table of "
+                    f"{', '.join(TABLES)} with 'file' and 'sha256' strings"
+                )
 
     @property
     def origin_lla(self):
@@ -187,9 +193,18 @@ class LogInfo:
     def provenance(self):
         """What a result on this log records of it: source, licence, flags, accuracy, the
         import's warnings, the content digest."""
-        keys = ("source", "licence", "vehicle", "grade", "reference_independent",
-                "gnss_in_reference", "gnss_synthetic", "reference_lever_arm_known",
-                "reference_sigma_m", "warnings")  # fmt: skip
+        keys = (
+            "source",
+            "licence",
+            "vehicle",
+            "grade",
+            "reference_independent",
+            "gnss_in_reference",
+            "gnss_synthetic",
+            "reference_lever_arm_known",
+            "reference_sigma_m",
+            "warnings",
+        )
         return {k: getattr(self, k) for k in keys} | {"sha256": self.digest}
 
     @property
@@ -241,15 +256,27 @@ def _is_number(v):
 
 
 # What each run.toml value must be, by the LogInfo field's declared type.
-_KINDS = {str: (str,), bool: (bool,), float: (int, float), int: (int,), tuple: (list, tuple),
-          dict: (dict,)}  # fmt: skip
+_KINDS = {
+    str: (str,),
+    bool: (bool,),
+    float: (int, float),
+    int: (int,),
+    tuple: (list, tuple),
+    dict: (dict,),
+}
 
 
 def _check_type(key, value, declared):
     kinds = _KINDS[declared]
     if not isinstance(value, kinds) or (bool not in kinds and isinstance(value, bool)):
-        what = {str: "a string", bool: "true or false", float: "a number", int: "a whole number",
-                tuple: "a list", dict: "a table"}[declared]  # fmt: skip
+        what = {
+            str: "a string",
+            bool: "true or false",
+            float: "a number",
+            int: "a whole number",
+            tuple: "a list",
+            dict: "a table",
+        }[declared]
         raise LogError(f"run.toml {key} = {value!r}: must be {what}")
 
 
@@ -468,9 +495,11 @@ def _check_axes(log):
             if gravity[2] < 0
             else "the IMU's axes and the reference's attitude disagree: set imu_to_body"
         )
-        raise LogError(f"{_name(log, 'imu')}: its specific force turned by the reference's "
-                       f"attitude averages ({gravity[0]:.3g}, {gravity[1]:.3g}, "
-                       f"{gravity[2]:.3g}) m/s^2 ENU, not +g up; {hint}")  # fmt: skip
+        raise LogError(
+            f"{_name(log, 'imu')}: its specific force turned by the reference's "
+            f"attitude averages ({gravity[0]:.3g}, {gravity[1]:.3g}, "
+            f"{gravity[2]:.3g}) m/s^2 ENU, not +g up; {hint}"
+        )
     # Rates with their means (the gyro's bias) removed: a deg/s gyro reads 57 times the
     # reference's turning; checked where the vehicle turns (over 1 deg/s RMS).
     turning = (before.inv() * attitude).as_rotvec() / dt
@@ -478,8 +507,10 @@ def _check_axes(log):
     turned = np.sqrt(np.mean(np.sum((turning - turning.mean(axis=0)) ** 2, axis=1)))
     if turned > np.deg2rad(1.0) and not 0.05 < felt / turned < 20.0:
         fix = "in deg/s? convert to rad/s" if felt > turned else "check units and axes"
-        raise LogError(f"{_name(log, 'imu')}: the gyro's rates vary {felt:.4g} rad/s RMS, the "
-                       f"reference's attitude turns at {turned:.4g} rad/s RMS; {fix}")  # fmt: skip
+        raise LogError(
+            f"{_name(log, 'imu')}: the gyro's rates vary {felt:.4g} rad/s RMS, the "
+            f"reference's attitude turns at {turned:.4g} rad/s RMS; {fix}"
+        )
 
 
 def check_log(log):
@@ -513,8 +544,9 @@ def check_log(log):
             "cover; all tables must be on the same time base"
         )
     rate = float(1.0 / np.median(np.diff(log.imu["t"])))
-    return replace(log.info, warnings=tuple(warnings), duration_s=float(log.duration_s),
-                   imu_rate_hz=rate)  # fmt: skip
+    return replace(
+        log.info, warnings=tuple(warnings), duration_s=float(log.duration_s), imu_rate_hz=rate
+    )
 
 
 # -- files ---------------------------------------------------------------------------------
@@ -676,6 +708,8 @@ def read_log(folder, verify=True):
     )
     checked = check_log(log)
     if abs(checked.duration_s - info.duration_s) > 1e-6:
-        raise LogError(f"{folder / 'run.toml'}: duration_s = {info.duration_s!r}, the tables "
-                       f"cover {checked.duration_s!r} s; import the log again")  # fmt: skip
+        raise LogError(
+            f"{folder / 'run.toml'}: duration_s = {info.duration_s!r}, the tables "
+            f"cover {checked.duration_s!r} s; import the log again"
+        )
     return replace(log, info=checked)

@@ -198,8 +198,7 @@ def route(folder, rate_hz, duration_s=None):
     local = mat_local_tangent(enu_to_lla(enu, origin), origin)
     vel_enu = np.einsum("nij,nj->ni", local, vel_tangent)
     positions = integrate_position(enu_to_lla(enu[:1], origin)[0], vel_enu, 1.0 / rate_hz)
-    traj = Trajectory(t, positions, vel_enu, quat, origin, family="route",
-                      rate_hz=float(rate_hz))  # fmt: skip
+    traj = Trajectory(t, positions, vel_enu, quat, origin, family="route", rate_hz=float(rate_hz))
     back = mechanize(ideal_imu(traj), traj.initial_state(), origin)
     if (error := float(np.abs(back.enu - traj.enu).max())) > ROUTE_ROUND_TRIP_M:
         raise LogError(

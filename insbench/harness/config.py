@@ -63,8 +63,14 @@ class ConfigError(InputError):
 
 # How a suite file spells each Scenario field: "strings" and "numbers" are lists that a list of
 # lists expands.
-_LISTS = {"terms": "strings", "outage_s": "numbers", "unmodelled": "strings", "data": "strings",
-          "train_data": "strings", "ideal": "strings"}  # fmt: skip
+_LISTS = {
+    "terms": "strings",
+    "outage_s": "numbers",
+    "unmodelled": "strings",
+    "data": "strings",
+    "train_data": "strings",
+    "ideal": "strings",
+}
 # Fields naming log folders: a relative path is read from the suite file's folder.
 _PATHS = ("data", "train_data")
 # A value a list field takes in place of a list (the Scenario expands it): "all" the terms,
@@ -163,8 +169,13 @@ class Suite:
         """The learned and ablation rows of a scenario that train training_draws times (a
         tuned classical filter, a bar, trains once)."""
         drawn = self.comparisons.drawn
-        return [m for m in methods if drawn(m) and keeps_model(cls := method_class(m), scenario)
-                and cls.role in LEARNED_ROLES]  # fmt: skip
+        return [
+            m
+            for m in methods
+            if drawn(m)
+            and keeps_model(cls := method_class(m), scenario)
+            and cls.role in LEARNED_ROLES
+        ]
 
     def run_methods(self, scenario, methods):
         """The names a scenario's runs evaluate: its methods, then each drawn cross-trained
@@ -181,15 +192,23 @@ class Suite:
         drawn = sorted({m for sc, ms in self.scenarios for m in self._drawn(sc, ms)})
         if self.training_draws == 1 or not drawn:
             return "training draws: 1 per cross-trained row (no training variance measured)"
-        which = ("every cross-trained learned row" if self.comparisons.draws == "all"
-                 else "the primary rows")  # fmt: skip
+        which = (
+            "every cross-trained learned row"
+            if self.comparisons.draws == "all"
+            else "the primary rows"
+        )
         rest = "" if self.comparisons.draws == "all" else "; 1 of the other cross-trained rows"
         logs = any(sc.data for sc, _ in self.scenarios)
-        sets = ("independent training sets and initialisations (on recorded logs: the same "
-                "training logs, other initialisations)" if logs
-                else "independent training sets and initialisations")  # fmt: skip
-        return (f"training draws: {self.training_draws} trainings per scenario of {which} "
-                f"({', '.join(drawn)}){rest}, on {sets}")  # fmt: skip
+        sets = (
+            "independent training sets and initialisations (on recorded logs: the same "
+            "training logs, other initialisations)"
+            if logs
+            else "independent training sets and initialisations"
+        )
+        return (
+            f"training draws: {self.training_draws} trainings per scenario of {which} "
+            f"({', '.join(drawn)}){rest}, on {sets}"
+        )
 
     def expand(self):
         """RunSpecs, one per scenario x seed."""
@@ -209,8 +228,9 @@ class Suite:
         the training precision: a machine that resolves it differently recomputes the results
         it keys, in the same folder."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
-        params = {m: {k: v for k, v in p.items() if k != "precision"}
-                  for m, p in self.params.items()}  # fmt: skip
+        params = {
+            m: {k: v for k, v in p.items() if k != "precision"} for m, p in self.params.items()
+        }
         return digest([grid, params, salt_fingerprint(self.salt), __version__], 10)
 
     def to_dict(self):
@@ -273,8 +293,11 @@ def _check_keys(where, table, allowed):
         _fail(where, table, "must be a table")
     for key in table:
         if key not in allowed:
-            _fail(f"{where}.{key}" if where else key, table[key],
-                  f"unknown key; allowed keys are {', '.join(sorted(allowed))}")  # fmt: skip
+            _fail(
+                f"{where}.{key}" if where else key,
+                table[key],
+                f"unknown key; allowed keys are {', '.join(sorted(allowed))}",
+            )
 
 
 def _located(where, key, value, base):
@@ -295,10 +318,14 @@ def _scenario_grid(where, table, base=Path(".")):
     seed count (None: the suite's); relative log paths are read from ``base``."""
     _check_keys(where, table, set(_SCENARIO_TYPES) | {"methods", "seeds"})
     n_seeds = table.pop("seeds", None)
-    if n_seeds is not None and (isinstance(n_seeds, bool) or not isinstance(n_seeds, int)
-                                or not 1 <= n_seeds <= MAX_SEEDS):  # fmt: skip
-        _fail(f"{where}.seeds", n_seeds, f"must be a whole number in [1, {MAX_SEEDS}]: the "
-              "first N of the suite's seeds")  # fmt: skip
+    if n_seeds is not None and (
+        isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or not 1 <= n_seeds <= MAX_SEEDS
+    ):
+        _fail(
+            f"{where}.seeds",
+            n_seeds,
+            f"must be a whole number in [1, {MAX_SEEDS}]: the first N of the suite's seeds",
+        )
     if "methods" not in table:
         _fail(f"{where}.methods", None, "required: a list of method names")
     methods = table["methods"]
@@ -328,9 +355,12 @@ def _scenario_grid(where, table, base=Path(".")):
         values = value if expands else [value]
         if not values:
             _fail(f"{where}.{key}", value, "an empty list expands to no scenario")
-        axes[key] = [v if _short(v, shorthands)
-                     else _located(where, key, _check_type(f"{where}.{key}", v, kind), base)
-                     for v in values]  # fmt: skip
+        axes[key] = [
+            v
+            if _short(v, shorthands)
+            else _located(where, key, _check_type(f"{where}.{key}", v, kind), base)
+            for v in values
+        ]
     out = []
     for combo in itertools.product(*axes.values()):
         kwargs = dict(zip(axes, combo, strict=True))
@@ -341,14 +371,22 @@ def _scenario_grid(where, table, base=Path(".")):
         for m in methods:
             offered = getattr(method_class(m), "protocols", PROTOCOLS)
             if scenario.protocol not in offered:
-                _fail(f"{where}.methods", m, f"has no reading in protocol "
-                      f"{scenario.protocol!r}; it runs in {', '.join(offered)}")  # fmt: skip
+                _fail(
+                    f"{where}.methods",
+                    m,
+                    f"has no reading in protocol "
+                    f"{scenario.protocol!r}; it runs in {', '.join(offered)}",
+                )
             cross = scenario.protocol == "outage" and scenario.train == "cross"
             on_logs = scenario.data or scenario.family.startswith("log:")
             if cross and on_logs and not scenario.train_data and method_class(m).learns:
-                _fail(f"{where}.methods", m, "learns, and the scenario is on recorded logs "
-                      "with no train_data: name the logs it may train on (never the scored "
-                      "ones), or use train = 'within' (leaky, flagged)")  # fmt: skip
+                _fail(
+                    f"{where}.methods",
+                    m,
+                    "learns, and the scenario is on recorded logs "
+                    "with no train_data: name the logs it may train on (never the scored "
+                    "ones), or use train = 'within' (leaky, flagged)",
+                )
         out.append((scenario, tuple(methods), n_seeds))
     return out
 
@@ -372,8 +410,10 @@ def parse_suite(data, source="<dict>", precision=None):
         if not 0 < timeout < float("inf"):
             _fail("suite.method_timeout_s", timeout, "must be a finite number of seconds > 0")
     seeds = head.get("seeds", 1)
-    allowed = (f"must be a whole number in [1, {MAX_SEEDS}] or a list of at most {MAX_SEEDS} "
-               f"distinct seeds in [0, {MAX_SEED}]")  # fmt: skip
+    allowed = (
+        f"must be a whole number in [1, {MAX_SEEDS}] or a list of at most {MAX_SEEDS} "
+        f"distinct seeds in [0, {MAX_SEED}]"
+    )
     if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
         _fail("suite.seeds", seeds, allowed)
     if isinstance(seeds, int):
@@ -384,9 +424,10 @@ def parse_suite(data, source="<dict>", precision=None):
         not seeds
         or len(seeds) > MAX_SEEDS
         or len(set(seeds)) != len(seeds)
-        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
-                   for s in seeds)
-    ):  # fmt: skip
+        or not all(
+            isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED for s in seeds
+        )
+    ):
         _fail("suite.seeds", seeds, allowed)
     draws = head.get("training_draws", 1)
     if (
@@ -394,8 +435,12 @@ def parse_suite(data, source="<dict>", precision=None):
         or not isinstance(draws, int)
         or not 1 <= draws <= MAX_TRAINING_DRAWS
     ):
-        _fail("suite.training_draws", draws, f"must be a whole number in [1, "
-              f"{MAX_TRAINING_DRAWS}]: how many times each cross-trained row trains")  # fmt: skip
+        _fail(
+            "suite.training_draws",
+            draws,
+            f"must be a whole number in [1, "
+            f"{MAX_TRAINING_DRAWS}]: how many times each cross-trained row trains",
+        )
     description = _check_type("suite.description", head.get("description", ""), str)
     salt = head.get("salt")
     if salt is not None and not (isinstance(salt, str) and salt):
@@ -430,8 +475,11 @@ def parse_suite(data, source="<dict>", precision=None):
         accepted = set(inspect.signature(method_class(m)).parameters) - RUNNER_PARAMS
         for key in p:
             if key not in accepted:
-                _fail(f"methods.{m}.{key}", p[key],
-                      f"unknown parameter; {m} takes {', '.join(sorted(accepted))}")  # fmt: skip
+                _fail(
+                    f"methods.{m}.{key}",
+                    p[key],
+                    f"unknown parameter; {m} takes {', '.join(sorted(accepted))}",
+                )
     if precision is not None:
         check_precision(precision)
     configs, precisions = {}, {}
@@ -444,12 +492,28 @@ def parse_suite(data, source="<dict>", precision=None):
         if instance.training_precision is not None:
             precisions[m] = instance.training_precision
     comparisons = _comparisons(data.get("comparisons", {}), scenarios)
-    suite = Suite(name, description, tuple(seeds), tuple(scenarios), configs, source, salt,
-                  seed_counts, precisions, timeout, draws, comparisons)  # fmt: skip
+    suite = Suite(
+        name,
+        description,
+        tuple(seeds),
+        tuple(scenarios),
+        configs,
+        source,
+        salt,
+        seed_counts,
+        precisions,
+        timeout,
+        draws,
+        comparisons,
+    )
     if draws > 1 and not any(suite._drawn(sc, ms) for sc, ms in scenarios):
-        _fail("suite.training_draws", draws, "draws nothing: no drawn row (the primary rows, "
-              "or every one with [comparisons].draws = 'all') is a learned row cross-trained "
-              "in an outage scenario; set it to 1 or name such rows")  # fmt: skip
+        _fail(
+            "suite.training_draws",
+            draws,
+            "draws nothing: no drawn row (the primary rows, "
+            "or every one with [comparisons].draws = 'all') is a learned row cross-trained "
+            "in an outage scenario; set it to 1 or name such rows",
+        )
     return suite
 
 
@@ -463,16 +527,25 @@ def _comparisons(table, scenarios):
         if key not in table:
             continue
         names = table[key]
-        if not (isinstance(names, list) and all(isinstance(m, str) for m in names)
-                and len(set(names)) == len(names)):  # fmt: skip
+        if not (
+            isinstance(names, list)
+            and all(isinstance(m, str) for m in names)
+            and len(set(names)) == len(names)
+        ):
             _fail(f"comparisons.{key}", names, "must be a list of distinct method names")
         for m in names:
             if m not in listed:
-                _fail(f"comparisons.{key}", m, "not among the suite's methods; it runs "
-                      f"{', '.join(sorted(listed))}")  # fmt: skip
+                _fail(
+                    f"comparisons.{key}",
+                    m,
+                    f"not among the suite's methods; it runs {', '.join(sorted(listed))}",
+                )
             if method_class(m).role not in roles:
-                _fail(f"comparisons.{key}", m, f"is a {method_class(m).role} row; "
-                      f"{key} must be {' or '.join(roles)} rows")  # fmt: skip
+                _fail(
+                    f"comparisons.{key}",
+                    m,
+                    f"is a {method_class(m).role} row; {key} must be {' or '.join(roles)} rows",
+                )
         out[key] = tuple(names)
     if "bars" in out and not out["bars"]:
         _fail("comparisons.bars", [], "must name at least one classical filter")
@@ -480,8 +553,11 @@ def _comparisons(table, scenarios):
     if draws not in DRAWN:
         _fail("comparisons.draws", draws, f"allowed values are {', '.join(DRAWN)}")
     if draws == "primary" and not out.get("primary"):
-        _fail("comparisons.draws", draws, "draws the primary rows, and none is named: add "
-              "comparisons.primary or use 'all'")  # fmt: skip
+        _fail(
+            "comparisons.draws",
+            draws,
+            "draws the primary rows, and none is named: add comparisons.primary or use 'all'",
+        )
     return Comparisons(**out, draws=draws)
 
 
@@ -497,8 +573,11 @@ def _instance(method, overrides):
 def available_suites():
     """Names of the suites in ./suites and shipped with the package."""
     names = {p.stem for p in Path("suites").glob("*.toml")}
-    names |= {p.name[:-5] for p in resources.files("insbench.suites").iterdir()
-              if p.name.endswith(".toml")}  # fmt: skip
+    names |= {
+        p.name[:-5]
+        for p in resources.files("insbench.suites").iterdir()
+        if p.name.endswith(".toml")
+    }
     return sorted(names)
 
 

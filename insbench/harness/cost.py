@@ -240,6 +240,8 @@ def speed_line(speed, precisions):
         steps.append(f"{p} training step x{speed.ratio(p, there_in):.2f} of {there_in}'s")
     steps.append(f"{FILTER_PROBE} step x{speed.ratio(FILTER_PROBE):.2f}")
     times = ", ".join(steps)
-    return (f"rates measured on {there.get('cpu_model', 'an unrecorded CPU')} "
-            f"({there.get('cpu_capability', '?')}); here, on {cpu_model()}, the same work "
-            f"takes: {times}")  # fmt: skip
+    return (
+        f"rates measured on {there.get('cpu_model', 'an unrecorded CPU')} "
+        f"({there.get('cpu_capability', '?')}); here, on {cpu_model()}, the same work "
+        f"takes: {times}"
+    )

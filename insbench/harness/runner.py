@@ -186,9 +186,16 @@ def _stored_results(out_dir, spec, names):
             res = read_result(out_dir, spec, m)
             if res and res["status"] == "ok" and f"enu__{m}" in tracks.files:
                 out[m] = MethodResult(
-                    m, "ok", res["metrics"], res.get("outage_metrics", []), res["timing"],
-                    res["n_params"], res["reference"], res["info"], tracks[f"enu__{m}"],
-                )  # fmt: skip
+                    m,
+                    "ok",
+                    res["metrics"],
+                    res.get("outage_metrics", []),
+                    res["timing"],
+                    res["n_params"],
+                    res["reference"],
+                    res["info"],
+                    tracks[f"enu__{m}"],
+                )
             elif res and res["status"] == "skipped":
                 out[m] = MethodResult(m, "skipped", error=res["error"])
     return out
@@ -255,8 +262,15 @@ def execute(job):
         facts.update(run.facts())
         t1 = time.perf_counter()
         models = ModelStore(out_dir, trained_after=job.since if job.fresh else None)
-        results = evaluate(run, job.methods, n_threads=job.n_threads, params=spec.params,
-                           models=models, timeouts=job.timeouts, done=keep)  # fmt: skip
+        results = evaluate(
+            run,
+            job.methods,
+            n_threads=job.n_threads,
+            params=spec.params,
+            models=models,
+            timeouts=job.timeouts,
+            done=keep,
+        )
         t2 = time.perf_counter()
         kept = _stored_results(out_dir, spec, [m for m in spec.methods if m not in results])
         whole = {m: r for m in spec.methods if (r := results.get(m) or kept.get(m))}
@@ -309,8 +323,9 @@ def _lost(job, cause):
     for m, record in _written(job).items():
         summary["methods"][m] = {"status": record["status"], **record["timing"]}
     try:
-        _record_failed(job, summary, f"{cause} while running {job.spec.scenario_id} seed "
-                                     f"{job.spec.seed}")  # fmt: skip
+        _record_failed(
+            job, summary, f"{cause} while running {job.spec.scenario_id} seed {job.spec.seed}"
+        )
     except OSError as exc:
         summary["stop"] = storage_problem(exc) or str(exc)
     return summary
@@ -335,8 +350,12 @@ def _local_pool(jobs, n_workers):
         return
     queue, suspects, tries = list(jobs), [], Counter()
     while queue or suspects:
-        pool = ProcessPoolExecutor(n_workers, mp_context=get_context("spawn"),
-                                   initializer=_worker_init, initargs=(os.getpid(),))  # fmt: skip
+        pool = ProcessPoolExecutor(
+            n_workers,
+            mp_context=get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(os.getpid(),),
+        )
         running, lost = {}, []
         try:
             while (queue or suspects or running) and not lost:
@@ -436,8 +455,9 @@ def _dask_pool(jobs, n_workers, scheduler):
         try:
             cluster, client = None, Client(scheduler, timeout=_CONNECT_TIMEOUT_S)
         except OSError as exc:
-            raise InputError(f"--scheduler = {scheduler!r}: no Dask scheduler answers there "
-                             f"({exc})") from None  # fmt: skip
+            raise InputError(
+                f"--scheduler = {scheduler!r}: no Dask scheduler answers there ({exc})"
+            ) from None
     try:
         futures = client.map(execute, jobs, pure=False)
         job_of = dict(zip(futures, jobs, strict=True))
@@ -502,24 +522,30 @@ def plan_suite(suite, out_root="results", jobs=None, fresh=False, record=True):
     out_dir = results_dir(suite, out_root)
     n_workers = jobs or os.cpu_count() or 1
     specs = suite.expand()
-    todo = [(s, m) for s in specs if (m := pending(out_dir, s, fresh))
-            or (record and not intact(recording_path(out_dir, s))
-                and _recordable(out_dir, s))]  # fmt: skip
+    todo = [
+        (s, m)
+        for s in specs
+        if (m := pending(out_dir, s, fresh))
+        or (record and not intact(recording_path(out_dir, s)) and _recordable(out_dir, s))
+    ]
     # Seed-major; a recorded scenario's seeds are its logs' indices, maybe not suite seeds.
     order = {seed: k for k, seed in enumerate(suite.seeds)}
     todo.sort(key=lambda job: order.get(job[0].seed, job[0].seed))
     speed = machine_speed(suite.precisions.values())
     after = time.time() if fresh else None
-    costs = job_costs([(s, list(m)) for s, m in todo],
-                      lambda s: models_missing(out_dir, s, after), speed)  # fmt: skip
+    costs = job_costs(
+        [(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s, after), speed
+    )
     return Plan(out_dir, specs, todo, costs, n_workers, speed)
 
 
 def _recordable(out_dir, spec):
     """Whether the run was computed: a run every method skipped (a recorded log too short
     for the protocol) was never built and has no recording to rebuild."""
-    return any((r := read_result(out_dir, spec, m)) is None or r["status"] != "skipped"
-               for m in spec.methods)  # fmt: skip
+    return any(
+        (r := read_result(out_dir, spec, m)) is None or r["status"] != "skipped"
+        for m in spec.methods
+    )
 
 
 def models_missing(out_dir, spec, trained_after=None):
@@ -559,8 +585,10 @@ class Interrupted(Exception):  # noqa: N818 -- a user's stop, not an error
     """The suite was stopped by Ctrl-C: what finished is kept."""
 
     def __init__(self, n_done, n_jobs):
-        super().__init__(f"interrupted: {n_done} of {n_jobs} runs finished and kept; rerun the "
-                         "same command to resume")  # fmt: skip
+        super().__init__(
+            f"interrupted: {n_done} of {n_jobs} runs finished and kept; rerun the "
+            "same command to resume"
+        )
 
 
 class Stopped(Exception):  # noqa: N818 -- the storage's verdict, reported as one line
@@ -568,9 +596,16 @@ class Stopped(Exception):  # noqa: N818 -- the storage's verdict, reported as on
 
 
 def run_suite(
-    suite, out_root="results", jobs=None, scheduler=None, fresh=False, record=True,
-    progress=True, method_timeout_s=None, wait_lock=False,
-):  # fmt: skip
+    suite,
+    out_root="results",
+    jobs=None,
+    scheduler=None,
+    fresh=False,
+    record=True,
+    progress=True,
+    method_timeout_s=None,
+    wait_lock=False,
+):
     """Run every pending (scenario, seed, method) of a suite, then aggregate and report.
 
     Parameters
@@ -617,8 +652,10 @@ def run_suite(
         plan = plan_suite(suite, out_root, jobs, fresh, record)
         n_workers, specs = plan.n_workers, plan.specs
         biggest = max(sc.n_samples for sc, _ in suite.scenarios)
-        require_memory(f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU "
-                       "samples)", n_workers * run_memory_bytes(biggest))  # fmt: skip
+        require_memory(
+            f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU samples)",
+            n_workers * run_memory_bytes(biggest),
+        )
         _set_aside_damaged(out_dir, plan.jobs)
         n_threads = threads_per_job(n_workers)
         timeouts = method_timeouts(plan, method_timeout_s or suite.method_timeout_s)
@@ -626,11 +663,26 @@ def run_suite(
         warm = {}
         for sc, methods in suite.scenarios:
             warm.setdefault(sc.protocol, set()).update(methods)
-        job_list = [Job(s, str(out_dir.resolve()), list(m), n_threads, record, suite.name,
-                        code_hash(), limits, fresh, t_epoch, warm)
-                    for (s, m), limits in zip(plan.jobs, timeouts, strict=True)]  # fmt: skip
-        cost_of = {(s.scenario_id, s.seed): c.total_s
-                   for (s, _), c in zip(plan.jobs, plan.costs, strict=True)}  # fmt: skip
+        job_list = [
+            Job(
+                s,
+                str(out_dir.resolve()),
+                list(m),
+                n_threads,
+                record,
+                suite.name,
+                code_hash(),
+                limits,
+                fresh,
+                t_epoch,
+                warm,
+            )
+            for (s, m), limits in zip(plan.jobs, timeouts, strict=True)
+        ]
+        cost_of = {
+            (s.scenario_id, s.seed): c.total_s
+            for (s, _), c in zip(plan.jobs, plan.costs, strict=True)
+        }
         recomputed = Counter(r for _, m in plan.jobs for r in m.values() if r != "new")
         summaries, failed, record_errors = [], [], []
         pool = (
@@ -642,9 +694,11 @@ def run_suite(
         try:
             for summary in pool:
                 if "stop" in summary:
-                    raise Stopped(f"cannot write {summary['stop']}: the suite stopped; "
-                                  f"{len(summaries)} of {len(job_list)} runs finished and "
-                                  "kept")  # fmt: skip
+                    raise Stopped(
+                        f"cannot write {summary['stop']}: the suite stopped; "
+                        f"{len(summaries)} of {len(job_list)} runs finished and "
+                        "kept"
+                    )
                 _check_visible(out_dir, summary)
                 summaries.append(summary)
                 failed += [
@@ -653,11 +707,13 @@ def run_suite(
                     if r["status"] not in FINISHED
                 ]
                 if "record_error" in summary:
-                    record_errors.append([summary["scenario_id"], summary["seed"],
-                                          summary["record_error"]])  # fmt: skip
+                    record_errors.append(
+                        [summary["scenario_id"], summary["seed"], summary["record_error"]]
+                    )
                 bar.update(cost_of[summary["scenario_id"], summary["seed"]])
-                bar.set_postfix_str(f"{len(summaries)}/{len(job_list)} runs, {len(failed)} failed",
-                                    refresh=False)  # fmt: skip
+                bar.set_postfix_str(
+                    f"{len(summaries)}/{len(job_list)} runs, {len(failed)} failed", refresh=False
+                )
         except KeyboardInterrupt:
             raise Interrupted(len(summaries), len(job_list)) from None
         finally:
@@ -666,20 +722,31 @@ def run_suite(
         t_runs = time.perf_counter()
         try:
             write_tables(out_dir, specs, suite.comparisons)
-            models = Counter(r["model"] for s in summaries for r in s["methods"].values()
-                             if "model" in r)  # fmt: skip
-            outcome = Outcome(out_dir, len(job_list), len(specs) - len(job_list), failed,
-                              time.perf_counter() - t_start, record_errors, dict(recomputed),
-                              {k: models[k] for k in ("trained", "reused")})  # fmt: skip
-            write_json(out_dir / "manifest.json",
-                       _manifest(suite, plan, outcome, summaries, n_threads, scheduler,
-                                 t_runs - t_start))  # fmt: skip
+            models = Counter(
+                r["model"] for s in summaries for r in s["methods"].values() if "model" in r
+            )
+            outcome = Outcome(
+                out_dir,
+                len(job_list),
+                len(specs) - len(job_list),
+                failed,
+                time.perf_counter() - t_start,
+                record_errors,
+                dict(recomputed),
+                {k: models[k] for k in ("trained", "reused")},
+            )
+            write_json(
+                out_dir / "manifest.json",
+                _manifest(suite, plan, outcome, summaries, n_threads, scheduler, t_runs - t_start),
+            )
             write_report(out_dir)
         except OSError as exc:
             if (problem := storage_problem(exc)) is None:
                 raise
-            raise Stopped(f"cannot write {problem}: every run finished and is kept; the tables "
-                          "and report were not written") from None  # fmt: skip
+            raise Stopped(
+                f"cannot write {problem}: every run finished and is kept; the tables "
+                "and report were not written"
+            ) from None
     return outcome
 
 
@@ -749,8 +816,16 @@ def _manifest(suite, plan, outcome, summaries, n_threads, scheduler, runs_wall_s
     }
 
 
-INVOCATION_KEYS = ("finished_utc", "git_commit", "code_hash", "machine", "machine_rates",
-                   "estimate", "execution", "timings")  # fmt: skip
+INVOCATION_KEYS = (
+    "finished_utc",
+    "git_commit",
+    "code_hash",
+    "machine",
+    "machine_rates",
+    "estimate",
+    "execution",
+    "timings",
+)
 
 
 def earlier_invocations(path):
@@ -760,5 +835,4 @@ def earlier_invocations(path):
         old = json.loads(Path(path).read_text())
     except (OSError, ValueError):
         return []
-    return [*old.get("earlier_invocations", []),
-            {k: old[k] for k in INVOCATION_KEYS if k in old}]  # fmt: skip
+    return [*old.get("earlier_invocations", []), {k: old[k] for k in INVOCATION_KEYS if k in old}]

@@ -63,7 +63,10 @@ def architecture(depth, window):
     arch = ARCHITECTURES[require_choice("depth", depth, tuple(ARCHITECTURES))]
     n_pools = len(arch.conv_blocks)
     window = require_count(
-        "window", window, arch.min_window, f"convnet-{depth} halves it in {n_pools} max-pools",
+        "window",
+        window,
+        arch.min_window,
+        f"convnet-{depth} halves it in {n_pools} max-pools",
         maximum=MAX_WINDOW,
-    )  # fmt: skip
+    )
     return arch, window

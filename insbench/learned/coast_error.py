@@ -73,8 +73,10 @@ def coast_windows(episode, enu, vel, rows, first, window):
     imu = episode.imu
     n = np.searchsorted(imu.t, rows + 1e-9)  # samples up to each row's time
     temperature = np.zeros(len(imu)) if imu.temperature is None else imu.temperature
-    sums = [np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
-            for x in (imu.gyro, imu.accel, temperature[:, None])]  # fmt: skip
+    sums = [
+        np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+        for x in (imu.gyro, imu.accel, temperature[:, None])
+    ]
     out = []
     for j in range(len(first) - 1):
         a, b = first[j], first[j + 1]
@@ -123,20 +125,34 @@ class CoastError(OutageLearner):
     # 120 paired cells (docs/results.md), so the speed-up is not kept for them.
     bf16_models = ()
 
-    def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
-                 convergence_s=300.0, max_epochs=30, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
-                 n_threads=1):  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        horizon_s=300.0,
+        sample_s=5.0,
+        placements=2,
+        convergence_s=300.0,
+        max_epochs=30,
+        patience=3,
+        batch_size=64,
+        learning_rate=1e-3,
+        val_fraction=0.2,
+        precision="auto",
+        random_state=0,
+        n_threads=1,
+    ):
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
         self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
-        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
-                             precision)  # fmt: skip
+        self._check_training(
+            max_epochs, patience, batch_size, learning_rate, val_fraction, None, precision
+        )
 
     def _set_sampling(self, window, horizon_s, sample_s, placements, convergence_s):
-        self.window = require_count("window", window, ARCHITECTURES["deep"].min_window,
-                                    "the deep net's four pools")  # fmt: skip
+        self.window = require_count(
+            "window", window, ARCHITECTURES["deep"].min_window, "the deep net's four pools"
+        )
         self.horizon_s = require_positive("horizon_s", horizon_s)
         self.sample_s = require_positive("sample_s", sample_s)
         self.placements = require_count("placements", placements)
@@ -157,8 +173,14 @@ class CoastError(OutageLearner):
         error (M, 3) m there, against the run's reference trajectory. The four -coast methods
         of a run build the same set (the filter runs through every training outage): it is
         kept for the next one."""
-        key = (self.window, self.horizon_s, self.sample_s, self.placements,
-               self.convergence_s, self.random_state)  # fmt: skip
+        key = (
+            self.window,
+            self.horizon_s,
+            self.sample_s,
+            self.placements,
+            self.convergence_s,
+            self.random_state,
+        )
         if _last_set.get("key") != key or _last_set.get("train") is not train:
             _last_set.clear()
             _last_set.update(key=key, train=train, data=self._training_set(train))
@@ -218,8 +240,9 @@ class CoastError(OutageLearner):
         """The typical coasting error (M, 3) m at ages (M,) s into an outage: the age table
         interpolated, and linear in the age below its first entry (a velocity error's)."""
         age = np.asarray(age, dtype=float)
-        out = np.column_stack([np.interp(age, self.age_s_, self.age_scale_[:, j])
-                               for j in range(3)])  # fmt: skip
+        out = np.column_stack(
+            [np.interp(age, self.age_s_, self.age_scale_[:, j]) for j in range(3)]
+        )
         early = age < self.age_s_[0]
         out[early] = self.age_scale_[0] * (age[early] / self.age_s_[0])[:, None]
         return np.maximum(out, MIN_AGE_SCALE_M)
@@ -227,10 +250,14 @@ class CoastError(OutageLearner):
     def model_state(self):
         import torch
 
-        return {**super().model_state(),
-                "coast": {"age_s": torch.from_numpy(self.age_s_),
-                          "age_scale": torch.from_numpy(self.age_scale_),
-                          "shrink": torch.from_numpy(self.shrink_)}}  # fmt: skip
+        return {
+            **super().model_state(),
+            "coast": {
+                "age_s": torch.from_numpy(self.age_s_),
+                "age_scale": torch.from_numpy(self.age_scale_),
+                "shrink": torch.from_numpy(self.shrink_),
+            },
+        }
 
     def load_model_state(self, state):
         self.age_s_, self.age_scale_, self.shrink_ = (
@@ -279,9 +306,18 @@ class RidgeCoast(CoastError):
     name = "ridge-coast"
     model = "ridge"
 
-    def __init__(self, window=32, horizon_s=300.0, sample_s=5.0, placements=2,
-                 convergence_s=300.0, alpha=None, val_fraction=0.2, random_state=0,
-                 n_threads=1):  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        horizon_s=300.0,
+        sample_s=5.0,
+        placements=2,
+        convergence_s=300.0,
+        alpha=None,
+        val_fraction=0.2,
+        random_state=0,
+        n_threads=1,
+    ):
         self._set_sampling(window, horizon_s, sample_s, placements, convergence_s)
         self.alpha, self.val_fraction = alpha, val_fraction
         self.random_state, self.n_threads = random_state, n_threads

@@ -53,8 +53,7 @@ class GaussianRegressor:
         10^(+-3) of the targets' unit (AI-IMU's constraint noise; ridge fits log10 y^2).
     """
 
-    def __init__(self, model, window, n_in, n_out, training, seed=0, n_threads=1,
-                 head="gaussian"):  # fmt: skip
+    def __init__(self, model, window, n_in, n_out, training, seed=0, n_threads=1, head="gaussian"):
         self.model, self.window, self.n_in, self.n_out = model, window, n_in, n_out
         self.training, self.seed, self.n_threads, self.head = training, seed, n_threads, head
 
@@ -184,9 +183,15 @@ class OutageLearner(Method):
     bf16_models = BF16_DEPTHS  # the regressors "auto" trains in bfloat16 where it is native
 
     def _check_training(
-        self, max_epochs, patience, batch_size, learning_rate, val_fraction, alpha,
+        self,
+        max_epochs,
+        patience,
+        batch_size,
+        learning_rate,
+        val_fraction,
+        alpha,
         precision="auto",
-    ):  # fmt: skip
+    ):
         """Validate and keep the training parameters (the ConvNets' or ridge's)."""
         require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
         if self.model == "ridge":
@@ -194,8 +199,11 @@ class OutageLearner(Method):
                 require_positive("alpha", alpha)
             self.training_params = {"alpha": alpha, "val_fraction": val_fraction}
             return
-        for key, value in (("max_epochs", max_epochs), ("patience", patience),
-                           ("batch_size", batch_size)):  # fmt: skip
+        for key, value in (
+            ("max_epochs", max_epochs),
+            ("patience", patience),
+            ("batch_size", batch_size),
+        ):
             require_count(key, value)
         self.training_params = {
             "max_epochs": max_epochs,
@@ -219,9 +227,15 @@ class OutageLearner(Method):
         if self.model != "ridge":
             training = {**training, "precision": self.training_precision}
         return GaussianRegressor(
-            self.model, self.window, self.n_in, self.n_out, training, self.random_state,
-            self.n_threads, self.head,
-        )  # fmt: skip
+            self.model,
+            self.window,
+            self.n_in,
+            self.n_out,
+            training,
+            self.random_state,
+            self.n_threads,
+            self.head,
+        )
 
     @property
     def n_params(self):
@@ -263,10 +277,15 @@ class OutageLearner(Method):
         import torch
 
         check_fitted(self, "normaliser_")
-        norm = {k: torch.from_numpy(np.asarray(v, dtype=np.float64))
-                for k, v in vars(self.normaliser_).items()}  # fmt: skip
-        return {"normaliser": norm, "regressor": self.regressor_.state(),
-                "training": self.train_info_}  # fmt: skip
+        norm = {
+            k: torch.from_numpy(np.asarray(v, dtype=np.float64))
+            for k, v in vars(self.normaliser_).items()
+        }
+        return {
+            "normaliser": norm,
+            "regressor": self.regressor_.state(),
+            "training": self.train_info_,
+        }
 
     def load_model_state(self, state):
         """Take a stored model instead of fitting; returns self."""

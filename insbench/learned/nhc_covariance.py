@@ -79,19 +79,35 @@ class ConstraintCovariance(NhcLearner):
     n_in, n_out = N_CHANNELS, 2
     head = "variance"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, cov_step_s=0.5,
-                 nhc_rate_hz=2.0, zupt_window_s=0.5, min_sigma_mps=0.05, max_epochs=10,
-                 patience=3, batch_size=64, learning_rate=1e-3, val_fraction=0.2,
-                 precision="auto", random_state=0, n_threads=1):  # fmt: skip
-        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
-                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        block_s=0.05,
+        stride_s=3.0,
+        cov_step_s=0.5,
+        nhc_rate_hz=2.0,
+        zupt_window_s=0.5,
+        min_sigma_mps=0.05,
+        max_epochs=10,
+        patience=3,
+        batch_size=64,
+        learning_rate=1e-3,
+        val_fraction=0.2,
+        precision="auto",
+        random_state=0,
+        n_threads=1,
+    ):
+        EkfNhc.__init__(
+            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
+        )
         set_windows(self, window, block_s, stride_s)
         self.cov_step_s = require_positive("cov_step_s", cov_step_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
         self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
-        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
-                             precision)  # fmt: skip
+        self._check_training(
+            max_epochs, patience, batch_size, learning_rate, val_fraction, None, precision
+        )
 
     def _windows(self, imu, ends):
         # The IMU as it is (no attitude, no gravity removed): the covariance is the IMU's.
@@ -140,11 +156,23 @@ class RidgeNhc(ConstraintCovariance):
     name = "ridge-nhc"
     model = "ridge"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, cov_step_s=0.5,
-                 nhc_rate_hz=2.0, zupt_window_s=0.5, min_sigma_mps=0.05, alpha=None,
-                 val_fraction=0.2, random_state=0, n_threads=1):  # fmt: skip
-        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
-                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        block_s=0.05,
+        stride_s=3.0,
+        cov_step_s=0.5,
+        nhc_rate_hz=2.0,
+        zupt_window_s=0.5,
+        min_sigma_mps=0.05,
+        alpha=None,
+        val_fraction=0.2,
+        random_state=0,
+        n_threads=1,
+    ):
+        EkfNhc.__init__(
+            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
+        )
         set_windows(self, window, block_s, stride_s)
         self.cov_step_s = require_positive("cov_step_s", cov_step_s)
         self.alpha, self.val_fraction = alpha, val_fraction
@@ -185,15 +213,45 @@ class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
     model = "shallow"
     measured_rows = (0,)
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
-                 min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
-                 n_threads=1, nhc_rate_hz=2.0, zupt_window_s=0.5):  # fmt: skip
-        VelocityEkf.__init__(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps,
-                             max_epochs, patience, batch_size, learning_rate, val_fraction,
-                             precision, random_state, n_threads)  # fmt: skip
-        EkfNhc.__init__(self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s,
-                        min_sigma_mps=min_sigma_mps)  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        block_s=0.05,
+        stride_s=3.0,
+        aid_rate_hz=1.0,
+        aid=None,
+        min_sigma_mps=0.05,
+        max_epochs=10,
+        patience=3,
+        batch_size=64,
+        learning_rate=1e-3,
+        val_fraction=0.2,
+        precision="auto",
+        random_state=0,
+        n_threads=1,
+        nhc_rate_hz=2.0,
+        zupt_window_s=0.5,
+    ):
+        VelocityEkf.__init__(
+            self,
+            window,
+            block_s,
+            stride_s,
+            aid_rate_hz,
+            aid,
+            min_sigma_mps,
+            max_epochs,
+            patience,
+            batch_size,
+            learning_rate,
+            val_fraction,
+            precision,
+            random_state,
+            n_threads,
+        )
+        EkfNhc.__init__(
+            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
+        )
 
     def _aids(self, episode, last):
         return (*EkfNhc._aids(self, episode, last), self.velocity_aid(episode, last))

@@ -74,8 +74,9 @@ def block_features(imu, ends, quat_nb, window, block, gravity):
     accel = imu.accel[idx].reshape(*shape, 3)
     gyro_mean, accel_mean = gyro.mean(axis=2), accel.mean(axis=2)
     # f^b = C_bn (a^n - g^n), g^n = (0, 0, -g): the motion's part is f^b + C_bn g^n.
-    up_b = rotate_array(np.asarray(quat_nb, dtype=float), np.tile([0.0, 0.0, 1.0], (len(ends), 1)),
-                        inverse=True)  # fmt: skip
+    up_b = rotate_array(
+        np.asarray(quat_nb, dtype=float), np.tile([0.0, 0.0, 1.0], (len(ends), 1)), inverse=True
+    )
     kinematic = accel_mean - gravity * up_b[:, None, :]
 
     def rms(x, mean):
@@ -85,9 +86,15 @@ def block_features(imu, ends, quat_nb, window, block, gravity):
     if imu.temperature is not None:
         temperature = imu.temperature[idx].reshape(shape).mean(axis=2)
     return np.concatenate(
-        [gyro_mean, kinematic, rms(accel, accel_mean)[..., None], rms(gyro, gyro_mean)[..., None],
-         temperature[..., None]], axis=2,
-    )  # fmt: skip
+        [
+            gyro_mean,
+            kinematic,
+            rms(accel, accel_mean)[..., None],
+            rms(gyro, gyro_mean)[..., None],
+            temperature[..., None],
+        ],
+        axis=2,
+    )
 
 
 def set_windows(method, window, block_s, stride_s):
@@ -140,17 +147,31 @@ class VelocityEkf(OutageLearner, Ekf):
     measured_rows = (0, 1, 2)  # the body velocity's axes the filter takes: x forward, y, z
     default_aid = "outage"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
-                 min_sigma_mps=0.05, max_epochs=10, patience=3, batch_size=64,
-                 learning_rate=1e-3, val_fraction=0.2, precision="auto", random_state=0,
-                 n_threads=1):  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        block_s=0.05,
+        stride_s=3.0,
+        aid_rate_hz=1.0,
+        aid=None,
+        min_sigma_mps=0.05,
+        max_epochs=10,
+        patience=3,
+        batch_size=64,
+        learning_rate=1e-3,
+        val_fraction=0.2,
+        precision="auto",
+        random_state=0,
+        n_threads=1,
+    ):
         Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
         self.precision, self.random_state, self.n_threads = precision, random_state, n_threads
-        self._check_training(max_epochs, patience, batch_size, learning_rate, val_fraction, None,
-                             precision)  # fmt: skip
+        self._check_training(
+            max_epochs, patience, batch_size, learning_rate, val_fraction, None, precision
+        )
 
     def _set_window(self, window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps):
         set_windows(self, window, block_s, stride_s)
@@ -219,9 +240,19 @@ class RidgeEkf(VelocityEkf):
     name = "ridge-ekf"
     model = "ridge"
 
-    def __init__(self, window=32, block_s=0.05, stride_s=3.0, aid_rate_hz=1.0, aid=None,
-                 min_sigma_mps=0.05, alpha=None, val_fraction=0.2, random_state=0,
-                 n_threads=1):  # fmt: skip
+    def __init__(
+        self,
+        window=32,
+        block_s=0.05,
+        stride_s=3.0,
+        aid_rate_hz=1.0,
+        aid=None,
+        min_sigma_mps=0.05,
+        alpha=None,
+        val_fraction=0.2,
+        random_state=0,
+        n_threads=1,
+    ):
         Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
         self.alpha, self.val_fraction = alpha, val_fraction

@@ -10,12 +10,34 @@ most importers of the package need only its dataclasses (``insbench.nav.solution
 """
 
 # The public names by the module that defines them; each module loads on first use (PEP 562).
-_EARTH = ("OMEGA_IE", "earth_rate_enu", "ecef_to_lla", "enu_to_lla", "lla_to_ecef", "lla_to_enu",
-          "local_enu_offset", "mat_enu_ecef", "metres_per_radian", "normal_gravity", "radii",
-          "transport_rate_enu")  # fmt: skip
-_ROTATION = ("euler_from_quat", "euler_from_quat_array", "quat_conj", "quat_from_euler",
-             "quat_from_euler_array", "quat_from_rotvec", "quat_mul", "quat_normalize",
-             "quat_rotate", "quat_slerp_array", "rotate_array", "rotvec_from_quat")  # fmt: skip
+_EARTH = (
+    "OMEGA_IE",
+    "earth_rate_enu",
+    "ecef_to_lla",
+    "enu_to_lla",
+    "lla_to_ecef",
+    "lla_to_enu",
+    "local_enu_offset",
+    "mat_enu_ecef",
+    "metres_per_radian",
+    "normal_gravity",
+    "radii",
+    "transport_rate_enu",
+)
+_ROTATION = (
+    "euler_from_quat",
+    "euler_from_quat_array",
+    "quat_conj",
+    "quat_from_euler",
+    "quat_from_euler_array",
+    "quat_from_rotvec",
+    "quat_mul",
+    "quat_normalize",
+    "quat_rotate",
+    "quat_slerp_array",
+    "rotate_array",
+    "rotvec_from_quat",
+)
 
 __all__ = [
     "OMEGA_IE",

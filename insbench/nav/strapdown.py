@@ -173,9 +173,13 @@ def mechanize_arrays(lla0, vel0, quat0, gyro, accel, dt):
         The start state, then one row per sample.
     """
     return _mechanize_kernel(
-        np.asarray(lla0, dtype=float), np.asarray(vel0, dtype=float),
-        np.asarray(quat0, dtype=float), gyro, accel, dt,
-    )  # fmt: skip
+        np.asarray(lla0, dtype=float),
+        np.asarray(vel0, dtype=float),
+        np.asarray(quat0, dtype=float),
+        gyro,
+        accel,
+        dt,
+    )
 
 
 def mechanize(meas, initial_state, origin_lla=None):
@@ -196,9 +200,13 @@ def mechanize(meas, initial_state, origin_lla=None):
         M + 1 epochs: the initial state, then one per IMU sample.
     """
     lla, vel, quat = mechanize_arrays(
-        initial_state.lla, initial_state.vel_enu, initial_state.quat_nb, meas.gyro, meas.accel,
+        initial_state.lla,
+        initial_state.vel_enu,
+        initial_state.quat_nb,
+        meas.gyro,
+        meas.accel,
         1.0 / meas.rate_hz,
-    )  # fmt: skip
+    )
     origin = initial_state.lla if origin_lla is None else origin_lla
     t = np.concatenate([[initial_state.t], meas.t])
     return NavSolution(t, lla, vel, quat, np.asarray(origin, dtype=float))

@@ -94,8 +94,9 @@ def tum_text(t_s, pos_enu_m, header=()):
         The file's text; the orientation of every pose is the identity quaternion.
     """
     lines = [f"# {h}\n" for h in header]
-    for t, (e, n, u) in zip(np.asarray(t_s, float).tolist(),
-                            np.asarray(pos_enu_m, float).tolist(), strict=True):  # fmt: skip
+    for t, (e, n, u) in zip(
+        np.asarray(t_s, float).tolist(), np.asarray(pos_enu_m, float).tolist(), strict=True
+    ):
         lines.append(f"{t!r} {e!r} {n!r} {u!r} {_TUM_IDENTITY_QUAT}\n")
     return "".join(lines)
 
@@ -112,8 +113,10 @@ def kitti_text(pos_enu_m):
     -------
     str
     """
-    return "".join(f"1 0 0 {e!r} 0 1 0 {n!r} 0 0 1 {u!r}\n"
-                   for e, n, u in np.asarray(pos_enu_m, float).tolist())  # fmt: skip
+    return "".join(
+        f"1 0 0 {e!r} 0 1 0 {n!r} 0 0 1 {u!r}\n"
+        for e, n, u in np.asarray(pos_enu_m, float).tolist()
+    )
 
 
 def times_text(t_s):
@@ -139,8 +142,10 @@ def parse_formats(formats):
     bad = [x for x in names if x not in FORMATS]
     if bad or not names:
         shown = formats if isinstance(formats, str) else ",".join(map(str, formats))
-        raise InputError(f"--format = {shown!r}: allowed are {', '.join(map(repr, FORMATS))}, "
-                         "one or both, comma-separated")  # fmt: skip
+        raise InputError(
+            f"--format = {shown!r}: allowed are {', '.join(map(repr, FORMATS))}, "
+            "one or both, comma-separated"
+        )
     return tuple(f for f in FORMATS if f in names)
 
 
@@ -167,13 +172,17 @@ def find_tracks(results_dir):
     root = Path(results_dir)
     if not root.is_dir():
         what = "not a folder" if root.exists() else "no such folder"
-        raise InputError(f"RESULTS_DIR = {str(results_dir)!r}: {what}; give the folder a suite "
-                         "printed (results/<suite>/<id>)")  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(results_dir)!r}: {what}; give the folder a suite "
+            "printed (results/<suite>/<id>)"
+        )
     paths = [p for p in (root / "tracks").glob("*/*.npz") if p.stem.isdigit()]
     if not paths:
-        raise InputError(f"RESULTS_DIR = {str(results_dir)!r}: not a suite results folder (no "
-                         "tracks/<scenario id>/<seed>.npz there); give the folder a suite "
-                         "printed (results/<suite>/<id>)")  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(results_dir)!r}: not a suite results folder (no "
+            "tracks/<scenario id>/<seed>.npz there); give the folder a suite "
+            "printed (results/<suite>/<id>)"
+        )
     out = []
     for path in sorted(paths, key=lambda p: (p.parent.name, int(p.stem))):
         try:
@@ -183,15 +192,19 @@ def find_tracks(results_dir):
             raise InputError(f"tracks file = {str(path)!r}: not readable ({exc})") from None
         missing = [k for k in TRACK_KEYS if k not in keys]
         if missing:
-            raise InputError(f"tracks file = {str(path)!r}: lacks {', '.join(missing)}; an "
-                             f"export needs {', '.join(TRACK_KEYS)} (rerun the suite with this "
-                             "insbench)")  # fmt: skip
+            raise InputError(
+                f"tracks file = {str(path)!r}: lacks {', '.join(missing)}; an "
+                f"export needs {', '.join(TRACK_KEYS)} (rerun the suite with this "
+                "insbench)"
+            )
         methods = sorted(k[len(ESTIMATE_PREFIX) :] for k in keys if k.startswith(ESTIMATE_PREFIX))
         for m in methods:
             if not _SAFE_NAME.fullmatch(m) or m in _RESERVED:
-                raise InputError(f"method = {m!r} (in {path}): cannot be a file name here; "
-                                 "allowed are letters, digits and . _ + -, not "
-                                 f"{', '.join(map(repr, _RESERVED))}")  # fmt: skip
+                raise InputError(
+                    f"method = {m!r} (in {path}): cannot be a file name here; "
+                    "allowed are letters, digits and . _ + -, not "
+                    f"{', '.join(map(repr, _RESERVED))}"
+                )
         try:
             _check_shapes(path, methods)
         except InputError:
@@ -210,18 +223,21 @@ def _check_shapes(path, methods):
         keys = ["truth_enu", *(f"{ESTIMATE_PREFIX}{m}" for m in methods)]
         shapes = {k: z[k].shape for k in keys}
     if test_idx.ndim != 1 or test_idx.dtype.kind not in "iu" or not len(test_idx):
-        raise InputError(f"tracks file = {str(path)!r}: test_idx must be a non-empty list of "
-                         "epoch indices")  # fmt: skip
+        raise InputError(
+            f"tracks file = {str(path)!r}: test_idx must be a non-empty list of epoch indices"
+        )
     if test_idx.min() < 0 or test_idx.max() >= n_epochs or np.any(np.diff(test_idx) <= 0):
-        raise InputError(f"tracks file = {str(path)!r}: test_idx must increase within the "
-                         f"{n_epochs} epochs of t")  # fmt: skip
+        raise InputError(
+            f"tracks file = {str(path)!r}: test_idx must increase within the {n_epochs} epochs of t"
+        )
     want = {"truth_enu": (n_epochs, 3)} | {
         f"{ESTIMATE_PREFIX}{m}": (len(test_idx), 3) for m in methods
     }
     for key, shape in shapes.items():
         if shape != want[key]:
-            raise InputError(f"tracks file = {str(path)!r}: {key} has shape {shape}, "
-                             f"{want[key]} required")  # fmt: skip
+            raise InputError(
+                f"tracks file = {str(path)!r}: {key} has shape {shape}, {want[key]} required"
+            )
 
 
 def _header(name, sid, seed, n_written, n_scored):
@@ -263,8 +279,11 @@ def export_run(track_path, run_dir, sid, seed, formats=FORMATS):
         test_idx = np.asarray(z["test_idx"], dtype=int)
         t_s = np.asarray(z["t"], dtype=float)[test_idx]
         truth_enu_m = np.asarray(z["truth_enu"], dtype=float)[test_idx]
-        estimates_enu_m = {k[len(ESTIMATE_PREFIX) :]: np.asarray(z[k], dtype=float)
-                           for k in z.files if k.startswith(ESTIMATE_PREFIX)}  # fmt: skip
+        estimates_enu_m = {
+            k[len(ESTIMATE_PREFIX) :]: np.asarray(z[k], dtype=float)
+            for k in z.files
+            if k.startswith(ESTIMATE_PREFIX)
+        }
     n_scored = len(test_idx)
     files, dropped = [], []
 

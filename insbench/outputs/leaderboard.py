@@ -51,18 +51,42 @@ from .stats import (
     signed_rank_p,
 )
 
-GROUP = ["scenario_id", "protocol", "family", "grade", "unmodelled", "ideal", "split", "leaky",
-         "duration_s", "truth", "truth_sigma_m"]  # fmt: skip
+GROUP = [
+    "scenario_id",
+    "protocol",
+    "family",
+    "grade",
+    "unmodelled",
+    "ideal",
+    "split",
+    "leaky",
+    "duration_s",
+    "truth",
+    "truth_sigma_m",
+]
 TIMINGS = ("fit_s", "fit_cpu_s", "predict_s", "predict_cpu_s")
 # Trainer records of learned methods (Estimate.info): the paper's Table 5 "CPU utilization",
 # measured.
-INFO = ("train_wall_s", "train_cpu_s", "epochs_run", "best_epoch", "best_val_loss",
-        "infer_ms_per_window")  # fmt: skip
+INFO = (
+    "train_wall_s",
+    "train_cpu_s",
+    "epochs_run",
+    "best_epoch",
+    "best_val_loss",
+    "infer_ms_per_window",
+)
 # Metrics whose median over seeds is a leaderboard column under the metric's own name (the
 # paper's per-axis RMSEs), and those that get a "_median" suffix.
 MEDIANS_AS_IS = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "improvement_vs_raw_pct")
-MEDIANS_SUFFIXED = ("final_error", "max_error", "drift_pct", "r95", "r95_3d", "nees_mean",
-                    "nees_in_band95")  # fmt: skip
+MEDIANS_SUFFIXED = (
+    "final_error",
+    "max_error",
+    "drift_pct",
+    "r95",
+    "r95_3d",
+    "nees_mean",
+    "nees_in_band95",
+)
 FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
 FLOOR_METHOD = "oracle"
 BASELINE_METHOD = "ekf"
@@ -141,11 +165,19 @@ def collect_runs(out_dir, specs):
             row["error"] = ((res.get("error") or "").strip().splitlines() or [""])[-1]
             rows.append(row)
             for k, o in enumerate(res.get("outage_metrics", [])):
-                outage_rows.append({
-                    **_group_columns(spec), "seed": spec.seed, "method": method, "draw": draw,
-                    "reference": row["reference"], "outage": k, "start_s": o["start_s"],
-                    "outage_s": o["length_s"], **{m: o.get(m, np.nan) for m in OUTAGE_METRICS},
-                })  # fmt: skip
+                outage_rows.append(
+                    {
+                        **_group_columns(spec),
+                        "seed": spec.seed,
+                        "method": method,
+                        "draw": draw,
+                        "reference": row["reference"],
+                        "outage": k,
+                        "start_s": o["start_s"],
+                        "outage_s": o["length_s"],
+                        **{m: o.get(m, np.nan) for m in OUTAGE_METRICS},
+                    }
+                )
     runs = pd.DataFrame(rows)
     floor = runs[(runs.method == FLOOR_METHOD) & (runs.status == "ok")].set_index(
         ["scenario_id", "seed"]
@@ -155,8 +187,17 @@ def collect_runs(out_dir, specs):
     runs["below_floor"] = (
         (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
     )
-    columns = [*GROUP, "seed", "method", "draw", "reference", "outage", "start_s", "outage_s",
-               *OUTAGE_METRICS]  # fmt: skip
+    columns = [
+        *GROUP,
+        "seed",
+        "method",
+        "draw",
+        "reference",
+        "outage",
+        "start_s",
+        "outage_s",
+        *OUTAGE_METRICS,
+    ]
     return runs, pd.DataFrame(outage_rows, columns=columns)
 
 
@@ -340,15 +381,18 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                 mine = series(method)
                 row = dict(zip(GROUP, group_key, strict=True))
                 row.update(
-                    outage_s=length, method=method, n_runs=len(all_rows),
+                    outage_s=length,
+                    method=method,
+                    n_runs=len(all_rows),
                     n_draws=int(all_rows.get("draw", pd.Series([0])).nunique()),
                     n_failed=int(all_rows.status.isin(FAILED).sum()),
                     n_skipped=int((all_rows.status == "skipped").sum()),
                     n_noncausal=int((all_rows.causal_change_m > CAUSAL_TOLERANCE_M).sum()),
-                    reference=bool(all_rows.reference.any()), role=all_rows.role.iloc[0],
+                    reference=bool(all_rows.reference.any()),
+                    role=all_rows.role.iloc[0],
                     n_outages=len(mine),
                     skip_reason=next(iter(all_rows.error[all_rows.status == "skipped"]), ""),
-                )  # fmt: skip
+                )
                 row.update({f"{m}_median": series(method, m).median() for m in OUTAGE_METRICS})
                 lo = hi = win = p = p_nhc = p_floor = np.nan
                 n_below = n_floor = 0
@@ -378,15 +422,20 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                     below_floor=n_below,
                     floor_pairs=n_floor,
                     below_floor_p=p_floor,
-                    **_versus_bar(mine, bar, series, all_rows.role.iloc[0],
-                                  _generator(sid, length, method, "bar")),
+                    **_versus_bar(
+                        mine,
+                        bar,
+                        series,
+                        all_rows.role.iloc[0],
+                        _generator(sid, length, method, "bar"),
+                    ),
                     primary=method in primary,
                     causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
                     train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
                     params=int(all_rows.n_params.max()),
                     precision=precisions(all_rows),
-                )  # fmt: skip
+                )
                 rows.append(row)
     board = pd.DataFrame(rows)
     if board.empty:
@@ -435,9 +484,18 @@ def _strongest_bar(group, series, bars=CLASSICAL_BARS):
     return min(medians, key=medians.get) if medians else None
 
 
-VERSUS_BAR = ("bar", "effect_vs_bar_pct", "effect_ci95_lo_pct", "effect_ci95_hi_pct",
-              "p_value_vs_bar", "win_rate_vs_bar", "n_seeds_vs_bar", "sd_training_log",
-              "sd_seed_log", "training_share")  # fmt: skip
+VERSUS_BAR = (
+    "bar",
+    "effect_vs_bar_pct",
+    "effect_ci95_lo_pct",
+    "effect_ci95_hi_pct",
+    "p_value_vs_bar",
+    "win_rate_vs_bar",
+    "n_seeds_vs_bar",
+    "sd_training_log",
+    "sd_seed_log",
+    "training_share",
+)
 
 
 def _versus_bar(mine, bar, series, role, gen):
@@ -450,9 +508,24 @@ def _versus_bar(mine, bar, series, role, gen):
     e = paired_effect(mine, series(bar), gen)
     total = e["sd_training"] ** 2 + e["sd_seed"] ** 2
     share = e["sd_training"] ** 2 / total if total > 0 else np.nan
-    return dict(zip(VERSUS_BAR, (bar, e["effect_pct"], e["ci95_lo_pct"], e["ci95_hi_pct"],
-                                 e["p"], e["win_rate"], e["n_seeds"], e["sd_training"],
-                                 e["sd_seed"], share), strict=True))  # fmt: skip
+    return dict(
+        zip(
+            VERSUS_BAR,
+            (
+                bar,
+                e["effect_pct"],
+                e["ci95_lo_pct"],
+                e["ci95_hi_pct"],
+                e["p"],
+                e["win_rate"],
+                e["n_seeds"],
+                e["sd_training"],
+                e["sd_seed"],
+                share,
+            ),
+            strict=True,
+        )
+    )
 
 
 def _write_csv(df, path):
@@ -472,8 +545,10 @@ def write_tables(out_dir, specs, comparisons=None):
     if comparisons is not None:
         stated = {"primary": comparisons.primary, "bars": comparisons.bars or CLASSICAL_BARS}
     # The paper protocol has neither training draws nor pre-stated comparisons.
-    boards = [leaderboard(paper).assign(primary=False, n_draws=1) if len(paper) else None,
-              outage_leaderboard(runs, outages, lengths, **stated)]  # fmt: skip
+    boards = [
+        leaderboard(paper).assign(primary=False, n_draws=1) if len(paper) else None,
+        outage_leaderboard(runs, outages, lengths, **stated),
+    ]
     boards = [b for b in boards if b is not None and len(b)]
     board = pd.concat(boards, ignore_index=True) if boards else pd.DataFrame(columns=GROUP)
     _write_csv(runs, out_dir / "runs.csv")
@@ -494,15 +569,19 @@ def format_board(board):
         for length, block in blocks:
             what = f"{length:g} s outages in " if outage else ""
             where = f"{first.family}/{first.grade}{scenario_tag(first)}/{first.split}"
-            lines.append(f"\n{what}{where}, "
-                         f"{first.duration_s:g} s{tag}")  # fmt: skip
+            lines.append(f"\n{what}{where}, {first.duration_s:g} s{tag}")
             metric = "end_h" if outage else "rmse_3d"
             bar = "vs ekf %" if outage else "vs raw %"
-            lines.append(f"  {'rank':>4}  {'method':<27}{metric + ' median [95% CI] (m)':>38}"
-                         f"{bar:>10}{'win vs ekf':>11}  flags")  # fmt: skip
+            lines.append(
+                f"  {'rank':>4}  {'method':<27}{metric + ' median [95% CI] (m)':>38}"
+                f"{bar:>10}{'win vs ekf':>11}  flags"
+            )
             for _, r in block.iterrows():
-                lines.append(_board_line(r, metric, "improvement_vs_ekf_pct" if outage
-                                         else "improvement_vs_raw_pct"))  # fmt: skip
+                lines.append(
+                    _board_line(
+                        r, metric, "improvement_vs_ekf_pct" if outage else "improvement_vs_raw_pct"
+                    )
+                )
     return "\n".join(lines)
 
 
@@ -524,8 +603,9 @@ def _board_line(r, metric, improvement):
     med, lo, hi = (r[f"{metric}_median"], r[f"{metric}_ci95_lo"], r[f"{metric}_ci95_hi"])
     ci = f"{med:.4g} [{lo:.4g}, {hi:.4g}]"
     win = "" if pd.isna(r.win_rate_vs_ekf) else f"{r.win_rate_vs_ekf:.2f}"
-    return (f"  {rank:>4}  {r.method:<27}{ci:>38}{r[improvement]:>10.1f}{win:>11}  "
-            f"{', '.join(flags)}")  # fmt: skip
+    return (
+        f"  {rank:>4}  {r.method:<27}{ci:>38}{r[improvement]:>10.1f}{win:>11}  {', '.join(flags)}"
+    )
 
 
 def scenario_tag(row):

@@ -145,8 +145,7 @@ def _send_positions(cols, run, results):
     t_err = t[run.test_idx]
     if outage:
         # A NaN at the first aided epoch after each outage: no line across the aided gap.
-        after = np.setdiff1d(run.test_idx[np.r_[np.diff(run.test_idx) > 1, True]] + 1,
-                             [len(t)])  # fmt: skip
+        after = np.setdiff1d(run.test_idx[np.r_[np.diff(run.test_idx) > 1, True]] + 1, [len(t)])
         t_err = np.r_[t_err, t[after]]
         err = np.concatenate([err, np.full((len(after), *err.shape[1:]), np.nan)])
         order = np.argsort(t_err, kind="stable")
@@ -172,14 +171,17 @@ def _send_split(cols, run):
         first = run.test_idx[np.r_[True, np.diff(run.test_idx) > 1]]
         starts = first - 1
         labels = [f"outage {k}: {e - s:g} s" for k, (s, e) in enumerate(run.outages)]
-        texts = [f"outage {k}: no GNSS for {e - s:g} s, t = {s:g} .. {e:g} s"
-                 for k, (s, e) in enumerate(run.outages)]  # fmt: skip
+        texts = [
+            f"outage {k}: no GNSS for {e - s:g} s, t = {s:g} .. {e:g} s"
+            for k, (s, e) in enumerate(run.outages)
+        ]
     else:
         starts = run.test_idx[:1]
         labels = ["scored span starts"]
         texts = [f"scored span starts at t = {t[starts[0]]:g} s ({run.scenario.split} split)"]
-    cols.points("world/boundary", t[starts], run.epoch_truth_enu[starts], _rgba("black"), 6.0,
-                labels=labels)  # fmt: skip
+    cols.points(
+        "world/boundary", t[starts], run.epoch_truth_enu[starts], _rgba("black"), 6.0, labels=labels
+    )
     cols.timed("events", t[starts], rr.TextLog.columns(text=texts))
 
 

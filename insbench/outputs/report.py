@@ -58,8 +58,13 @@ class _Track:
             self.test_idx = z["test_idx"]
             self.outages = z["outages"] if "outages" in z.files else np.zeros((0, 2))
             methods = {k[len("enu__") :]: z[k] for k in z.files if k.startswith("enu__")}
-            self.estimates = drawn_estimates(len(self.t), self.test_idx, z["ins_enu"], methods,
-                                             raw_is_free_ins=not len(self.outages))  # fmt: skip
+            self.estimates = drawn_estimates(
+                len(self.t),
+                self.test_idx,
+                z["ins_enu"],
+                methods,
+                raw_is_free_ins=not len(self.outages),
+            )
 
     @property
     def temporal(self):
@@ -196,13 +201,28 @@ def trajectory_figure(track):
     for k, m in enumerate(names):
         label = f"{m} ({_fmt_m(track.rmse_3d(m))} m)"
         width = max(2.4 - 0.18 * k, 0.9)
-        curves.append((label, _framed(track.estimates[m][1], lo, hi), *method_style(m), width,
-                       _MARKERS[k % len(_MARKERS)]))  # fmt: skip
+        curves.append(
+            (
+                label,
+                _framed(track.estimates[m][1], lo, hi),
+                *method_style(m),
+                width,
+                _MARKERS[k % len(_MARKERS)],
+            )
+        )
     for ax, dims in ((ax2, 2), (ax3, 3)):
         for label, enu, color, style, width, marker in curves:
             every = max(1, len(enu) // _MARKS_PER_LINE)
-            ax.plot(*enu[:, :dims].T, color=color, linestyle=style, linewidth=width,
-                    marker=marker, markevery=every, markersize=5, label=label)  # fmt: skip
+            ax.plot(
+                *enu[:, :dims].T,
+                color=color,
+                linestyle=style,
+                linewidth=width,
+                marker=marker,
+                markevery=every,
+                markersize=5,
+                label=label,
+            )
         for k, name in enumerate(AXES[:dims]):
             getattr(ax, f"set_{'xyz'[k]}lim")(lo[k], hi[k])
             getattr(ax, f"set_{'xyz'[k]}label")(f"{name} (m)")
@@ -212,8 +232,15 @@ def trajectory_figure(track):
     ax3.set_box_aspect((1.0, extent[1] / extent[0], 0.45), zoom=0.95)
     ax3.set_title("(b) 3-D trajectory (up exaggerated)")
     handles, labels = ax2.get_legend_handles_labels()
-    legend_ax.legend(handles, labels, loc="center left", fontsize="small", frameon=False,
-                     title="scored RMSE 3-D", title_fontsize="small")  # fmt: skip
+    legend_ax.legend(
+        handles,
+        labels,
+        loc="center left",
+        fontsize="small",
+        frameon=False,
+        title="scored RMSE 3-D",
+        title_fontsize="small",
+    )
     return fig
 
 
@@ -261,8 +288,12 @@ def outage_error_figure(tracks, lengths):
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("horizontal position error (m)")
     handles, labels = axes[-1].get_legend_handles_labels()
-    fig.legend(handles, [lab.split(" (")[0] for lab in labels], loc="outside right center",
-               fontsize="small")  # fmt: skip
+    fig.legend(
+        handles,
+        [lab.split(" (")[0] for lab in labels],
+        loc="outside right center",
+        fontsize="small",
+    )
     fig.suptitle("error growth inside GNSS outages (median, band: 10-90 % of outages)")
     return fig
 
@@ -327,8 +358,11 @@ def depth_figure(board):
     return fig
 
 
-LEARNED_FAMILIES = {"-ekf": "learned velocity in the EKF", "-coast": "learned coasting error",
-                    "-nhc": "learned constraint covariance (AI-IMU)"}  # fmt: skip
+LEARNED_FAMILIES = {
+    "-ekf": "learned velocity in the EKF",
+    "-coast": "learned coasting error",
+    "-nhc": "learned constraint covariance (AI-IMU)",
+}
 FAMILY_COLORS = ("#1f77b4", "#9467bd", "#8c564b")
 DEPTH_COLORS = ("#2ca02c", "#ff7f0e", "#d62728")  # shallow, medium, deep
 DEPTH_AXIS = ("ridge", *ARCHITECTURES)  # the linear control, then the Table 2 depths
@@ -342,8 +376,11 @@ def outage_depth_figure(group):
     rows."""
     rows = group.set_index(["method", "outage_s"])
     names = set(group.method)
-    families = {suffix: label for suffix, label in LEARNED_FAMILIES.items()
-                if any(_learned_name(d, suffix) in names for d in DEPTH_AXIS)}  # fmt: skip
+    families = {
+        suffix: label
+        for suffix, label in LEARNED_FAMILIES.items()
+        if any(_learned_name(d, suffix) in names for d in DEPTH_AXIS)
+    }
     if not families:
         return None
     lengths = sorted(group.outage_s.unique())
@@ -352,20 +389,31 @@ def outage_depth_figure(group):
     x = np.arange(len(DEPTH_AXIS))
     for ax, length in zip(axes, lengths, strict=True):
         for k, (suffix, label) in enumerate(families.items()):
-            cells = [rows.loc[(_learned_name(d, suffix), length)]
-                     if (_learned_name(d, suffix), length) in rows.index else None
-                     for d in DEPTH_AXIS]  # fmt: skip
+            cells = [
+                rows.loc[(_learned_name(d, suffix), length)]
+                if (_learned_name(d, suffix), length) in rows.index
+                else None
+                for d in DEPTH_AXIS
+            ]
             med = np.array([np.nan if c is None else c.end_h_median for c in cells])
             lo = np.array([np.nan if c is None else c.end_h_ci95_lo for c in cells])
             hi = np.array([np.nan if c is None else c.end_h_ci95_hi for c in cells])
             shift = 0.08 * (k - 0.5 * (len(families) - 1))
-            ax.errorbar(x + shift, med, yerr=[med - lo, hi - med], marker="o", capsize=3,
-                        label=label, color=FAMILY_COLORS[k % len(FAMILY_COLORS)])  # fmt: skip
+            ax.errorbar(
+                x + shift,
+                med,
+                yerr=[med - lo, hi - med],
+                marker="o",
+                capsize=3,
+                label=label,
+                color=FAMILY_COLORS[k % len(FAMILY_COLORS)],
+            )
         for m in BARS:
             if (m, length) in rows.index and np.isfinite(rows.loc[(m, length)].end_h_median):
                 color, style = method_style(m)
-                ax.axhline(rows.loc[(m, length)].end_h_median, color=color, linestyle=style,
-                           label=m)  # fmt: skip
+                ax.axhline(
+                    rows.loc[(m, length)].end_h_median, color=color, linestyle=style, label=m
+                )
         ax.set_xticks(x, DEPTH_AXIS)
         ax.set_yscale("log")
         ax.set_title(f"{length:g} s outages")
@@ -394,14 +442,23 @@ def effect_figure(group):
         x = np.arange(len(lengths)) + 0.07 * (k - 0.5 * (len(names) - 1))
         # A reduction of r % is an error ratio of 1 - r / 100; the interval's ends swap.
         ratio = 1.0 - rows.effect_vs_bar_pct.to_numpy() / 100.0
-        lo, hi = (1.0 - rows[c].to_numpy() / 100.0
-                  for c in ("effect_ci95_hi_pct", "effect_ci95_lo_pct"))  # fmt: skip
+        lo, hi = (
+            1.0 - rows[c].to_numpy() / 100.0 for c in ("effect_ci95_hi_pct", "effect_ci95_lo_pct")
+        )
         # Colour by depth, line and marker by family (the learned velocity or constraint).
         depth = next((d for d in ARCHITECTURES if f"-{d}" in m), None)
         color = DEPTH_COLORS[list(ARCHITECTURES).index(depth) % 3] if depth else "0.4"
         hybrid = m.endswith("-ekf")
-        ax.errorbar(x, ratio, yerr=[ratio - lo, hi - ratio], marker="o" if hybrid else "s",
-                    capsize=3, color=color, linestyle="--" if hybrid else "-", label=m)  # fmt: skip
+        ax.errorbar(
+            x,
+            ratio,
+            yerr=[ratio - lo, hi - ratio],
+            marker="o" if hybrid else "s",
+            capsize=3,
+            color=color,
+            linestyle="--" if hybrid else "-",
+            label=m,
+        )
         held = (rows.p_holm < 0.05).to_numpy()
         ax.plot(x[held], ratio[held], "*", color=color, markersize=13, markeredgecolor="k")
     ax.axhline(1.0, color="k", linewidth=0.8)
@@ -455,16 +512,21 @@ def _flags(r):
     if getattr(r, "role", "") == "diagnostic":
         flags.append("diagnostic (not ranked)")
     if below_floor_flag(r):
-        where = (f"at {int(r.below_floor)} of {int(r.floor_pairs)} outage ends" if outage
-                 else f"in {int(r.below_floor)} of {int(r.n_runs)} runs")  # fmt: skip
+        where = (
+            f"at {int(r.below_floor)} of {int(r.floor_pairs)} outage ends"
+            if outage
+            else f"in {int(r.below_floor)} of {int(r.n_runs)} runs"
+        )
         flags.append(
             f"**under the inertial floor** {where} (p = {r.below_floor_p:.2g}): the method uses "
             "a motion prior or information beyond the IMU"
         )
     if outage and r.n_noncausal:
-        flags.append(f"**not causal** in {int(r.n_noncausal)} of {int(r.n_runs)} runs (its "
-                     f"estimates moved by up to {r.causal_change_m_max:.3g} m when later data "
-                     "were withheld): not ranked")  # fmt: skip
+        flags.append(
+            f"**not causal** in {int(r.n_noncausal)} of {int(r.n_runs)} runs (its "
+            f"estimates moved by up to {r.causal_change_m_max:.3g} m when later data "
+            "were withheld): not ranked"
+        )
     if r.n_failed:
         flags.append(f"{int(r.n_failed)} of {int(r.n_runs)} runs failed (not ranked)")
     return ", ".join(flags)
@@ -614,8 +676,10 @@ def group_title(first):
     """The heading of a scenario group, from its first leaderboard row."""
     grade = f"{first.grade}{scenario_tag(first)}"
     if first.protocol == "outage":
-        title = (f"outages: {first.family} / {grade} / {first.split} training, "
-                 f"{first.duration_s:g} s runs")  # fmt: skip
+        title = (
+            f"outages: {first.family} / {grade} / {first.split} training, "
+            f"{first.duration_s:g} s runs"
+        )
         return title + (" - LEAKY training reading, not ranked" if first.leaky else "")
     title = f"{first.family} / {grade} / {first.split}, {first.duration_s:g} s"
     return title + (" - LEAKY split, not ranked" if first.leaky else "")
@@ -651,11 +715,31 @@ def outage_table(group):
     """The markdown leaderboard of one outage length (rows as in leaderboard.csv), grouped
     by role (classical, learned, ablation, diagnostic, reference), ranked inside each; a
     learned or ablation row beside the strongest classical filter of its cell."""
-    header = ["role", "rank", "method", "end horizontal median [95 % CI] (m)",
-              "max horiz. (m)", "RMS horiz. (m)", "end 3-D (m)", "drift % of distance",
-              "vs ekf %", "vs ekf-nhc %", "vs pure INS %", "bar", "effect vs bar % [95 % CI]",
-              "p vs bar", "p Holm", "win vs ekf", "p vs ekf", "p vs ekf-nhc", "NEES",
-              "outages", "draws", "training (s)", "flags"]  # fmt: skip
+    header = [
+        "role",
+        "rank",
+        "method",
+        "end horizontal median [95 % CI] (m)",
+        "max horiz. (m)",
+        "RMS horiz. (m)",
+        "end 3-D (m)",
+        "drift % of distance",
+        "vs ekf %",
+        "vs ekf-nhc %",
+        "vs pure INS %",
+        "bar",
+        "effect vs bar % [95 % CI]",
+        "p vs bar",
+        "p Holm",
+        "win vs ekf",
+        "p vs ekf",
+        "p vs ekf-nhc",
+        "NEES",
+        "outages",
+        "draws",
+        "training (s)",
+        "flags",
+    ]
     order = {role: k for k, role in enumerate(ROLES)}
     group = group.assign(_order=group.role.map(order).fillna(len(order)))
     group = group.sort_values(["_order", "rank", "end_h_median"], na_position="last")
@@ -664,31 +748,33 @@ def outage_table(group):
         if r.n_skipped == r.n_runs:
             rows.append([r.role, "", f"`{r.method}`", *["-"] * 19, f"skipped: {r.skip_reason}"])
             continue
-        rows.append([
-            r.role,
-            _fmt(r.rank, ".0f"),
-            f"`{r.method}`",
-            f"{_fmt_m(r.end_h_median)} [{_fmt_m(r.end_h_ci95_lo)}, {_fmt_m(r.end_h_ci95_hi)}]",
-            _fmt_m(r.max_h_median),
-            _fmt_m(r.rms_h_median),
-            _fmt_m(r.end_3d_median),
-            _fmt(r.drift_pct_median, ".2g"),
-            _fmt(r.improvement_vs_ekf_pct, ".0f"),
-            _fmt(r.improvement_vs_ekf_nhc_pct, ".0f"),
-            _fmt(r.improvement_vs_raw_pct, ".0f"),
-            f"`{r.bar}`" if isinstance(r.bar, str) and r.bar else "-",
-            effect_cell(r),
-            _fmt(r.p_value_vs_bar, ".2g"),
-            _fmt(r.p_holm, ".2g"),
-            _fmt(r.win_rate_vs_ekf, ".2f"),
-            _fmt(r.p_value_vs_ekf, ".2g"),
-            _fmt(r.p_value_vs_ekf_nhc, ".2g"),
-            _fmt(r.nees_mean_median, ".3g"),
-            f"{int(r.n_outages)}",
-            f"{int(r.n_draws)}",
-            _fmt(r.train_s_median, ".0f"),
-            _flags(r),
-        ])  # fmt: skip
+        rows.append(
+            [
+                r.role,
+                _fmt(r.rank, ".0f"),
+                f"`{r.method}`",
+                f"{_fmt_m(r.end_h_median)} [{_fmt_m(r.end_h_ci95_lo)}, {_fmt_m(r.end_h_ci95_hi)}]",
+                _fmt_m(r.max_h_median),
+                _fmt_m(r.rms_h_median),
+                _fmt_m(r.end_3d_median),
+                _fmt(r.drift_pct_median, ".2g"),
+                _fmt(r.improvement_vs_ekf_pct, ".0f"),
+                _fmt(r.improvement_vs_ekf_nhc_pct, ".0f"),
+                _fmt(r.improvement_vs_raw_pct, ".0f"),
+                f"`{r.bar}`" if isinstance(r.bar, str) and r.bar else "-",
+                effect_cell(r),
+                _fmt(r.p_value_vs_bar, ".2g"),
+                _fmt(r.p_holm, ".2g"),
+                _fmt(r.win_rate_vs_ekf, ".2f"),
+                _fmt(r.p_value_vs_ekf, ".2g"),
+                _fmt(r.p_value_vs_ekf_nhc, ".2g"),
+                _fmt(r.nees_mean_median, ".3g"),
+                f"{int(r.n_outages)}",
+                f"{int(r.n_draws)}",
+                _fmt(r.train_s_median, ".0f"),
+                _flags(r),
+            ]
+        )
     return _md_table(header, rows)
 
 
@@ -696,8 +782,10 @@ def effect_cell(r):
     """'effect [lo, hi]' of a row against its bar, %: positive where its error is smaller."""
     if pd.isna(r.effect_vs_bar_pct):
         return "-"
-    return (f"{r.effect_vs_bar_pct:+.0f} [{_fmt(r.effect_ci95_lo_pct, '+.0f')}, "
-            f"{_fmt(r.effect_ci95_hi_pct, '+.0f')}]")  # fmt: skip
+    return (
+        f"{r.effect_vs_bar_pct:+.0f} [{_fmt(r.effect_ci95_lo_pct, '+.0f')}, "
+        f"{_fmt(r.effect_ci95_hi_pct, '+.0f')}]"
+    )
 
 
 def primary_table(group):
@@ -722,8 +810,11 @@ def primary_table(group):
         spread = cells.loc[m].training_share.median()
         row.append(_fmt(spread, ".2f"))
         rows.append(row)
-    header = ["method", *(f"{x:g} s: effect % [95 % CI]" for x in lengths),
-              "training share of the spread"]  # fmt: skip
+    header = [
+        "method",
+        *(f"{x:g} s: effect % [95 % CI]" for x in lengths),
+        "training share of the spread",
+    ]
     return _md_table(header, rows)
 
 
@@ -738,8 +829,11 @@ def literature_table(group):
         row = [f"`{m}`"]
         for length in lengths:
             r = cells.loc[(m, length)]
-            row.append("-" if pd.isna(r.max_h_median)
-                       else f"{_fmt_m(r.max_h_median)} / {_fmt_m(r.end_h_median)}")  # fmt: skip
+            row.append(
+                "-"
+                if pd.isna(r.max_h_median)
+                else f"{_fmt_m(r.max_h_median)} / {_fmt_m(r.end_h_median)}"
+            )
         rows.append(row)
     return _md_table(["method", *(f"{x:g} s: max / end (m)" for x in lengths)], rows)
 
@@ -750,8 +844,11 @@ def truth_note(row):
     if pd.isna(truth) or truth == "simulated":
         return ""
     kind, _, fixes = truth.partition(", ")
-    caveat = (" (computed from this same IMU: a method can share its errors)"
-              if kind.startswith("non-independent") else "")  # fmt: skip
+    caveat = (
+        " (computed from this same IMU: a method can share its errors)"
+        if kind.startswith("non-independent")
+        else ""
+    )
     made = " The fixes were made from the reference with the stated noise." if fixes else ""
     return (
         f" Recorded logs: scored against the log's {kind}{caveat}; its own accuracy is "
@@ -765,18 +862,20 @@ def _outage_section(out_dir, sid, group, runs):
     parts = [f"## {group_title(first)}", f"Scenario `{sid}`.{truth_note(first)}"]
     if group.primary.astype(bool).any():
         n = int(group.primary.astype(bool).sum())
-        parts += ["### The pre-stated comparisons",
-                  f"Each primary row against the strongest classical filter of its cell: the "
-                  "reduction of the end-of-outage error (median over seeds and training draws "
-                  "of a seed's mean log-ratio; positive: smaller), its 95 % interval "
-                  "(bootstrap of seeds and training draws, crossed: each draw's model is "
-                  "scored on every seed), and the p-value that the row differs from the bar "
-                  "in every training draw (the largest of the draws' one-sided signed-rank "
-                  f"p-values over seeds, doubled), Holm-corrected over this group's {n} "
-                  "comparisons (bold: under 0.05). The training share is how much of the "
-                  "seed-by-draw variance of the log-ratios is training's (a draw's model) "
-                  "rather than the seeds'.",
-                  primary_table(group)]  # fmt: skip
+        parts += [
+            "### The pre-stated comparisons",
+            f"Each primary row against the strongest classical filter of its cell: the "
+            "reduction of the end-of-outage error (median over seeds and training draws "
+            "of a seed's mean log-ratio; positive: smaller), its 95 % interval "
+            "(bootstrap of seeds and training draws, crossed: each draw's model is "
+            "scored on every seed), and the p-value that the row differs from the bar "
+            "in every training draw (the largest of the draws' one-sided signed-rank "
+            f"p-values over seeds, doubled), Holm-corrected over this group's {n} "
+            "comparisons (bold: under 0.05). The training share is how much of the "
+            "seed-by-draw variance of the log-ratios is training's (a draw's model) "
+            "rather than the seeds'.",
+            primary_table(group),
+        ]
         effects = effect_figure(group)
         if effects is not None:
             caption = "The pre-stated comparisons: effect against the bar per outage length"
@@ -787,9 +886,15 @@ def _outage_section(out_dir, sid, group, runs):
     tracks = _load_tracks(out_dir, sid)
     if tracks:
         errors = outage_error_figure(tracks, sorted(group.outage_s.unique()))
-        parts += ["### Figures", _figure_part(out_dir, f"{sid}__outage_error", errors,
-                                              f"Error inside the outages over "
-                                              f"{_seeds(len(tracks))}")]  # fmt: skip
+        parts += [
+            "### Figures",
+            _figure_part(
+                out_dir,
+                f"{sid}__outage_error",
+                errors,
+                f"Error inside the outages over {_seeds(len(tracks))}",
+            ),
+        ]
         depth = outage_depth_figure(group)
         if depth is not None:
             caption = "End-of-outage error against the regressor's depth, beside the bars"
@@ -852,21 +957,27 @@ def _header(out_dir, manifest):
         lines.append("- training precision: " + precision_line(precision))
     stated = suite.get("comparisons") or {}
     if stated.get("primary"):
-        lines.append(f"- pre-stated comparisons: {', '.join(f'`{m}`' for m in stated['primary'])}"
-                     f" against the strongest of "
-                     f"{', '.join(f'`{m}`' for m in stated['bars'] or CLASSICAL_BARS)}, "
-                     "Holm-corrected within each scenario group")  # fmt: skip
+        lines.append(
+            f"- pre-stated comparisons: {', '.join(f'`{m}`' for m in stated['primary'])}"
+            f" against the strongest of "
+            f"{', '.join(f'`{m}`' for m in stated['bars'] or CLASSICAL_BARS)}, "
+            "Holm-corrected within each scenario group"
+        )
     if suite.get("training_draws", 1) > 1:
         which = "primary" if stated.get("draws") == "primary" else "cross-trained"
-        lines.append(f"- training draws: {suite['training_draws']} per {which} row and "
-                     "scenario, independent training sets and initialisations (on recorded "
-                     "logs the same training logs, other initialisations)")  # fmt: skip
+        lines.append(
+            f"- training draws: {suite['training_draws']} per {which} row and "
+            "scenario, independent training sets and initialisations (on recorded "
+            "logs the same training logs, other initialisations)"
+        )
     if suite.get("salted"):
         lines.append(f"- salted: seed tree hidden, salt fingerprint `{suite['salt_fingerprint']}`")
     models = ex.get("models") or {}
     if any(models.values()):
-        lines.append(f"- cross-trained models: {models['trained']} trained, {models['reused']} "
-                     "reused from `models/`")  # fmt: skip
+        lines.append(
+            f"- cross-trained models: {models['trained']} trained, {models['reused']} "
+            "reused from `models/`"
+        )
     return "\n".join(line for line in lines if line)
 
 
@@ -941,9 +1052,16 @@ def _failures(runs):
     )
 
 
-LATER_COLUMNS = {"primary": False, "n_draws": 1, "effect_vs_bar_pct": np.nan,
-                 "effect_ci95_lo_pct": np.nan, "effect_ci95_hi_pct": np.nan, "p_holm": np.nan,
-                 "p_bh": np.nan, "training_share": np.nan}  # fmt: skip
+LATER_COLUMNS = {
+    "primary": False,
+    "n_draws": 1,
+    "effect_vs_bar_pct": np.nan,
+    "effect_ci95_lo_pct": np.nan,
+    "effect_ci95_hi_pct": np.nan,
+    "p_holm": np.nan,
+    "p_bh": np.nan,
+    "training_share": np.nan,
+}
 
 
 def write_report(out_dir):
@@ -982,8 +1100,9 @@ def write_report(out_dir):
     try:
         write_text(report, "\n\n".join(p for p in parts if p) + "\n")
     except OSError as exc:
-        raise InputError(f"RESULTS_DIR = {str(out_dir)!r}: cannot write {report.name} there "
-                         f"({exc.strerror})") from None  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(out_dir)!r}: cannot write {report.name} there ({exc.strerror})"
+        ) from None
     return report
 
 
@@ -998,17 +1117,21 @@ def _read_table(path, columns):
     naming the file."""
     where = f"RESULTS_DIR = {str(path.parent)!r}"
     if not path.is_file():
-        raise InputError(f"{where}: no {path.name} there; give the folder a suite printed "
-                         "(results/<suite>/<id>)")  # fmt: skip
+        raise InputError(
+            f"{where}: no {path.name} there; give the folder a suite printed (results/<suite>/<id>)"
+        )
     try:
         table = pd.read_csv(path)
     except (OSError, UnicodeDecodeError, pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
-        raise InputError(f"{where}: {path.name} is unreadable ({type(exc).__name__}); "
-                         f"{_REBUILD}") from None  # fmt: skip
+        raise InputError(
+            f"{where}: {path.name} is unreadable ({type(exc).__name__}); {_REBUILD}"
+        ) from None
     missing = [c for c in columns if c not in table.columns]
     if missing:
-        raise InputError(f"{where}: {path.name} is not an insbench table (no column "
-                         f"{', '.join(missing)}); {_REBUILD}")  # fmt: skip
+        raise InputError(
+            f"{where}: {path.name} is not an insbench table (no column "
+            f"{', '.join(missing)}); {_REBUILD}"
+        )
     return table
 
 
@@ -1022,9 +1145,13 @@ def _read_manifest(path):
     try:
         manifest = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is unreadable "
-                         f"({type(exc).__name__}); {_REBUILD}") from None  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is unreadable "
+            f"({type(exc).__name__}); {_REBUILD}"
+        ) from None
     if not (isinstance(manifest, dict) and all(k in manifest for k in _MANIFEST_KEYS)):
-        raise InputError(f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is not an insbench "
-                         f"manifest; {_REBUILD}")  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(path.parent)!r}: {path.name} is not an insbench "
+            f"manifest; {_REBUILD}"
+        )
     return manifest

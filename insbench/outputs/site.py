@@ -85,11 +85,17 @@ FILTERS = (
 )
 
 # The runs.csv columns of a method's card: cost, then training record (medians over ok runs).
-COST = (("fit_s", "fit (s)", ".3g"), ("predict_s", "predict (s)", ".3g"),
-        ("train_cpu_s", "train CPU (s)", ".3g"))  # fmt: skip
-TRAINING = (("epochs_run", "epochs run", ".0f"), ("best_epoch", "best epoch", ".0f"),
-            ("best_val_loss", "best validation loss", ".4g"),
-            ("train_wall_s", "training wall (s)", ".3g"))  # fmt: skip
+COST = (
+    ("fit_s", "fit (s)", ".3g"),
+    ("predict_s", "predict (s)", ".3g"),
+    ("train_cpu_s", "train CPU (s)", ".3g"),
+)
+TRAINING = (
+    ("epochs_run", "epochs run", ".0f"),
+    ("best_epoch", "best epoch", ".0f"),
+    ("best_val_loss", "best validation loss", ".4g"),
+    ("train_wall_s", "training wall (s)", ".3g"),
+)
 RUN_FACTS = ("runs ok", "parameters", "training precision")
 STATIC = ("site.js", "site.css")
 _FIGURE_LINK = re.compile(r"!\[([^\]]*)\]\((figures/[^)]+)\)")
@@ -137,8 +143,12 @@ def _cell(col, row, method_href):
         return {"text": text, "sort": "" if _empty(value) else text, "href": href, "numeric": False}
     if col.fmt == "flag":
         on = _flag(value)
-        return {"text": "primary" if on else "", "sort": "1" if on else "", "href": None,
-                "numeric": False}  # fmt: skip
+        return {
+            "text": "primary" if on else "",
+            "sort": "1" if on else "",
+            "href": None,
+            "numeric": False,
+        }
     text = _length(value) if col.fmt == "g" else _number(value, col.fmt)
     if col.bounds and not _empty(value):
         lo, hi = (_number(row[b], col.fmt) for b in col.bounds)
@@ -193,8 +203,10 @@ def _filters(board):
             present = set(values)
             options = [(r, r) for r in (*ROLES, *sorted(present - set(ROLES))) if r in present]
         else:
-            options = [(v, "none (without)" if v == "none" else v)
-                       for v in sorted(map(str, values.unique()))]  # fmt: skip
+            options = [
+                (v, "none (without)" if v == "none" else v)
+                for v in sorted(map(str, values.unique()))
+            ]
         if options:
             out.append({"name": name, "label": label, "options": options})
     return out
@@ -219,12 +231,21 @@ def _groups(out_dir, board):
             stem = path.stem.removeprefix(f"{sid}__").replace("_", " ")
             figures.append({"src": rel, "caption": captions.get(rel, stem)})
         recordings = [
-            {"seed": p.stem, "href": f"../recordings/{sid}/{p.name}",
-             "path": f"recordings/{sid}/{p.name}"}
+            {
+                "seed": p.stem,
+                "href": f"../recordings/{sid}/{p.name}",
+                "path": f"recordings/{sid}/{p.name}",
+            }
             for p in sorted((out_dir / "recordings" / sid).glob("*.rrd"), key=_seed_key)
-        ]  # fmt: skip
-        groups.append({"id": sid, "title": group_title(rows.iloc[0]), "figures": figures,
-                       "recordings": recordings})  # fmt: skip
+        ]
+        groups.append(
+            {
+                "id": sid,
+                "title": group_title(rows.iloc[0]),
+                "figures": figures,
+                "recordings": recordings,
+            }
+        )
     return groups
 
 
@@ -246,9 +267,11 @@ def _medians(rows, fields):
 def _run_facts(rows):
     """RUN_FACTS of a method's runs on one scenario group, as text."""
     n_params = rows.n_params.max() if "n_params" in rows else float("nan")
-    return [f"{int((rows.status == 'ok').sum())} of {len(rows)}",
-            "-" if pd.isna(n_params) else f"{int(n_params):,}",
-            precisions(rows) or "-"]  # fmt: skip
+    return [
+        f"{int((rows.status == 'ok').sum())} of {len(rows)}",
+        "-" if pd.isna(n_params) else f"{int(n_params):,}",
+        precisions(rows) or "-",
+    ]
 
 
 def _fields_table(by_sid, fields, facts=False):
@@ -256,9 +279,11 @@ def _fields_table(by_sid, fields, facts=False):
     fields."""
     return {
         "header": ["scenario", *(RUN_FACTS if facts else ()), *(f[1] for f in fields)],
-        "rows": [[sid, *(_run_facts(rows) if facts else ()), *_medians(rows, fields)]
-                 for sid, rows in by_sid.items()],
-    }  # fmt: skip
+        "rows": [
+            [sid, *(_run_facts(rows) if facts else ()), *_medians(rows, fields)]
+            for sid, rows in by_sid.items()
+        ],
+    }
 
 
 def _params(out_dir, method, sids, manifest):
@@ -267,8 +292,9 @@ def _params(out_dir, method, sids, manifest):
     suite's configured ones when no result is readable."""
     seen = {}
     for sid in sids:
-        seeds = sorted((out_dir / "runs" / sid).glob(f"*/{method}.json"),
-                       key=lambda p: _seed_key(p.parent))  # fmt: skip
+        seeds = sorted(
+            (out_dir / "runs" / sid).glob(f"*/{method}.json"), key=lambda p: _seed_key(p.parent)
+        )
         for path in seeds[:1]:
             try:
                 params = json.loads(path.read_text()).get("params")
@@ -281,11 +307,14 @@ def _params(out_dir, method, sids, manifest):
         if configured is not None:
             seen[json.dumps(configured, sort_keys=True)] = ["configured in the suite"]
     return [
-        {"scenarios": where,
-         "params": [(k, v if isinstance(v, str) else json.dumps(v))
-                    for k, v in json.loads(blob).items()]}
+        {
+            "scenarios": where,
+            "params": [
+                (k, v if isinstance(v, str) else json.dumps(v)) for k, v in json.loads(blob).items()
+            ],
+        }
         for blob, where in seen.items()
-    ]  # fmt: skip
+    ]
 
 
 def _card(out_dir, method, board, runs, manifest):
@@ -323,13 +352,20 @@ def _header(out_dir, manifest):
         ("seeds", ", ".join(map(str, manifest["seeds"]))),
         ("code hash", manifest.get("code_hash") or "unknown"),
         ("git commit", manifest.get("git_commit") or "unknown"),
-        ("machine", f"{machine.get('cpu_model') or machine['platform']}, "
-                    f"{machine['cpu_count']} cores"),
-    ]  # fmt: skip
+        (
+            "machine",
+            f"{machine.get('cpu_model') or machine['platform']}, {machine['cpu_count']} cores",
+        ),
+    ]
     if precision := manifest.get("training_precision"):
         native = "native" if precision["native_bf16"] else "no native"
-        facts.append(("training precision", f"'auto' resolves to {precision['auto']} (CPU "
-                      f"{precision['cpu_capability']}, {native} bfloat16)"))  # fmt: skip
+        facts.append(
+            (
+                "training precision",
+                f"'auto' resolves to {precision['auto']} (CPU "
+                f"{precision['cpu_capability']}, {native} bfloat16)",
+            )
+        )
     if suite.get("salted"):
         facts.append(("salt fingerprint", suite.get("salt_fingerprint") or "unknown"))
     title = f"insbench: suite {suite['name']}"
@@ -384,17 +420,23 @@ def write_site(out_dir):
         for name in STATIC:
             _copy(files("insbench.outputs") / "static" / name, site / "static" / name)
         index = env.get_template("index.html").render(
-            header=header, root="", filters=_filters(board), groups=_groups(out_dir, board),
-            tables=_tables(board, lambda m: f"methods/{m}.html"), methods=methods,
+            header=header,
+            root="",
+            filters=_filters(board),
+            groups=_groups(out_dir, board),
+            tables=_tables(board, lambda m: f"methods/{m}.html"),
+            methods=methods,
             has_runs=runs is not None,
-        )  # fmt: skip
+        )
         write_text(site / "index.html", index)
         card = env.get_template("method.html")
         for method, _ in methods:
-            page = card.render(header=header, root="../",
-                               card=_card(out_dir, method, board, runs, manifest))  # fmt: skip
+            page = card.render(
+                header=header, root="../", card=_card(out_dir, method, board, runs, manifest)
+            )
             write_text(site / "methods" / f"{method}.html", page)
     except OSError as exc:
-        raise InputError(f"RESULTS_DIR = {str(out_dir)!r}: cannot write the site there "
-                         f"({exc.strerror})") from None  # fmt: skip
+        raise InputError(
+            f"RESULTS_DIR = {str(out_dir)!r}: cannot write the site there ({exc.strerror})"
+        ) from None
     return site / "index.html"

@@ -153,19 +153,32 @@ def paired_effect(mine, other, gen):
     """
     ratios, U = _units(mine, other)
     if U is None:
-        return {"effect_pct": np.nan, "ci95_lo_pct": np.nan, "ci95_hi_pct": np.nan,
-                "p": np.nan, "win_rate": np.nan, "n_seeds": 0, "sd_training": np.nan,
-                "sd_seed": np.nan}  # fmt: skip
+        return {
+            "effect_pct": np.nan,
+            "ci95_lo_pct": np.nan,
+            "ci95_hi_pct": np.nan,
+            "p": np.nan,
+            "win_rate": np.nan,
+            "n_seeds": 0,
+            "sd_training": np.nan,
+            "sd_seed": np.nan,
+        }
     effect = float(np.median(U[np.isfinite(U)]))
     lo = hi = np.nan
     if len(U) > 1:
         # The interval of the log-ratio's median, mapped: a larger ratio is a smaller change.
         hi, lo = as_change_pct(np.percentile(crossed_bootstrap(U, gen), [2.5, 97.5]))
     sd_training, sd_seed = variance_components(U)
-    return {"effect_pct": float(as_change_pct(effect)), "ci95_lo_pct": float(lo),
-            "ci95_hi_pct": float(hi), "p": every_draw_p(U, effect),
-            "win_rate": float(np.mean(ratios < 0)), "n_seeds": len(U),
-            "sd_training": sd_training, "sd_seed": sd_seed}  # fmt: skip
+    return {
+        "effect_pct": float(as_change_pct(effect)),
+        "ci95_lo_pct": float(lo),
+        "ci95_hi_pct": float(hi),
+        "p": every_draw_p(U, effect),
+        "win_rate": float(np.mean(ratios < 0)),
+        "n_seeds": len(U),
+        "sd_training": sd_training,
+        "sd_seed": sd_seed,
+    }
 
 
 def holm(p):

@@ -54,8 +54,10 @@ def drawn_estimates(n_epochs, test_idx, ins_enu, method_enu, raw_is_free_ins=Tru
     estimated.
     """
     if not raw_is_free_ins:
-        return {name: (np.asarray(test_idx), np.asarray(enu, dtype=float))
-                for name, enu in method_enu.items()}  # fmt: skip
+        return {
+            name: (np.asarray(test_idx), np.asarray(enu, dtype=float))
+            for name, enu in method_enu.items()
+        }
     out = {RAW_INS: (np.arange(n_epochs), np.asarray(ins_enu, dtype=float))}
     out.update(
         (name, (np.asarray(test_idx), np.asarray(enu, dtype=float)))

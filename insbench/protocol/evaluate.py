@@ -64,8 +64,9 @@ def cross_training(salt, name):
     return training_model_seed(salt, draw), training_fingerprint(salt, draw)
 
 
-def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None,
-             isolate=True):  # fmt: skip
+def evaluate(
+    run, methods, n_threads=1, params=None, models=None, timeouts=None, done=None, isolate=True
+):
     """Fit and score each named method on run, each in a process of its own
     (insbench.protocol.sandbox) that receives the episodes it may see and never the run.
 
@@ -125,8 +126,17 @@ def evaluate(run, methods, n_threads=1, params=None, models=None, timeouts=None,
         if not cross:
             seed = model_seed(run.root)
         try:
-            proc = method_process(name, params.get(name, {}), seed, n_threads, run.scenario,
-                                  training_fp, models, timeouts.get(name), isolate)  # fmt: skip
+            proc = method_process(
+                name,
+                params.get(name, {}),
+                seed,
+                n_threads,
+                run.scenario,
+                training_fp,
+                models,
+                timeouts.get(name),
+                isolate,
+            )
             kind, value = proc.about()
             if kind == "about":
                 reference = value["reference"]
@@ -174,8 +184,9 @@ def _scored(name, out, reference, run, raw_rmse, distance, test):
     metrics = score(enu, truth, raw_rmse, origin_lla=origin, cov=out["cov"])
     per_outage = []
     if run.scenario.protocol == "outage":
-        scores = score_outages(enu, truth, run.outage_of, distance, origin_lla=origin,
-                               cov=out["cov"])  # fmt: skip
+        scores = score_outages(
+            enu, truth, run.outage_of, distance, origin_lla=origin, cov=out["cov"]
+        )
         per_outage = [
             {"start_s": float(t_s), "length_s": float(length), **m}
             for (t_s, _), length, m in zip(run.outages, run.outage_lengths, scores, strict=True)
@@ -186,5 +197,6 @@ def _scored(name, out, reference, run, raw_rmse, distance, test):
             first = test.outage_index == 0
             again = np.asarray(out["again"], dtype=float)
             metrics["causal_change_m"] = float(np.max(np.abs(again - enu[first])))
-    return MethodResult(name, "ok", metrics, per_outage, out["timing"], out["n_params"],
-                        reference, out["info"], enu)  # fmt: skip
+    return MethodResult(
+        name, "ok", metrics, per_outage, out["timing"], out["n_params"], reference, out["info"], enu
+    )

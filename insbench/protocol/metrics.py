@@ -110,15 +110,17 @@ def score_outages(est_enu, truth_enu, outage_of, distance, *, origin_lla=None, c
     for k, d in enumerate(np.asarray(distance, dtype=float)):
         sel = np.flatnonzero(outage_of == k)
         h, e3 = norm_h[sel], norm_3d[sel]
-        out.append({
-            "end_h": float(h[-1]),
-            "end_3d": float(e3[-1]),
-            "max_h": float(h.max()),
-            "rms_h": float(np.sqrt(np.mean(h**2))),
-            "rms_3d": float(np.sqrt(np.mean(e3**2))),
-            "drift_pct": 100.0 * float(h[-1]) / d if d > 0 else float("nan"),
-            "nees_mean": float(np.mean(q[sel])),
-        })  # fmt: skip
+        out.append(
+            {
+                "end_h": float(h[-1]),
+                "end_3d": float(e3[-1]),
+                "max_h": float(h.max()),
+                "rms_h": float(np.sqrt(np.mean(h**2))),
+                "rms_3d": float(np.sqrt(np.mean(e3**2))),
+                "drift_pct": 100.0 * float(h[-1]) / d if d > 0 else float("nan"),
+                "nees_mean": float(np.mean(q[sel])),
+            }
+        )
     return out
 
 

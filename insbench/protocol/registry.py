@@ -27,8 +27,10 @@ def register_method(name, factory):
     installed package."""
     require_name("method", name)
     if name in _installed():
-        raise InputError(f"method = {name!r}: already registered by {_origin(name)}; "
-                         "register yours under another name")  # fmt: skip
+        raise InputError(
+            f"method = {name!r}: already registered by {_origin(name)}; "
+            "register yours under another name"
+        )
     _registered[name] = factory
 
 
@@ -75,9 +77,11 @@ def method_module(name):
 def _load(name):
     eps = _installed()[name]
     if len(eps) > 1:
-        raise InputError(f"method = {name!r}: registered by two packages, {_origin(name)}; "
-                         "one would silently replace the other: uninstall one, or register "
-                         "the plugin's method under another name")  # fmt: skip
+        raise InputError(
+            f"method = {name!r}: registered by two packages, {_origin(name)}; "
+            "one would silently replace the other: uninstall one, or register "
+            "the plugin's method under another name"
+        )
     require_name("method", name)
     return eps[0].load()
 

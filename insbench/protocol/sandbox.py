@@ -107,8 +107,12 @@ class LocalMethod:
         m, models = self._method, self._models
         self._keeps = models is not None and keeps_model(m, self._scenario)
         stored = self._keeps and models.has(m, self._scenario, self._training_fp)
-        return "about", {"reference": bool(m.reference), "learns": bool(m.learns),
-                         "keeps": self._keeps, "stored": stored}  # fmt: skip
+        return "about", {
+            "reference": bool(m.reference),
+            "learns": bool(m.learns),
+            "keeps": self._keeps,
+            "stored": stored,
+        }
 
     def run(self, train, test, causal):
         """Fit (or load the stored model), predict, and predict again from the causal view;
@@ -117,18 +121,29 @@ class LocalMethod:
         t0, c0 = time.perf_counter(), time.process_time()
         timing = {}
         if self._keeps:
-            timing["model"] = self._models.fit_or_load(m, self._scenario, self._training_fp,
-                                                       lambda: m.fit(train))  # fmt: skip
+            timing["model"] = self._models.fit_or_load(
+                m, self._scenario, self._training_fp, lambda: m.fit(train)
+            )
         else:
             m.fit(train)
         t1, c1 = time.perf_counter(), time.process_time()
         est = m.predict(test)
         t2, c2 = time.perf_counter(), time.process_time()
         again = None if causal is None else m.predict(causal).enu
-        timing |= {"fit_s": t1 - t0, "fit_cpu_s": c1 - c0,
-                   "predict_s": t2 - t1, "predict_cpu_s": c2 - c1}  # fmt: skip
-        return "ok", {"enu": est.enu, "cov": est.cov, "info": jsonable(est.info or {}),
-                      "again": again, "timing": timing, "n_params": int(m.n_params)}  # fmt: skip
+        timing |= {
+            "fit_s": t1 - t0,
+            "fit_cpu_s": c1 - c0,
+            "predict_s": t2 - t1,
+            "predict_cpu_s": c2 - c1,
+        }
+        return "ok", {
+            "enu": est.enu,
+            "cov": est.cov,
+            "info": jsonable(est.info or {}),
+            "again": again,
+            "timing": timing,
+            "n_params": int(m.n_params),
+        }
 
     def close(self):
         pass
@@ -150,8 +165,9 @@ def _serve(conn, parent_pid):
         conn.close()
 
 
-def method_process(name, params, seed, n_threads, scenario, training_fp, models, timeout_s,
-                   isolate=True):  # fmt: skip
+def method_process(
+    name, params, seed, n_threads, scenario, training_fp, models, timeout_s, isolate=True
+):
     """The process a method runs in: its own (MethodProcess), or this one (LocalMethod, no
     time limit) for a method registered here only or when not ``isolate``."""
     if is_local(name) or not isolate:
@@ -178,8 +194,9 @@ class MethodProcess:
         ctx = _context()
         self.name = name
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_serve, args=(child, os.getpid()), daemon=False,
-                                 name=f"insbench-method-{name}")  # fmt: skip
+        self._proc = ctx.Process(
+            target=_serve, args=(child, os.getpid()), daemon=False, name=f"insbench-method-{name}"
+        )
         self._proc.start()
         child.close()
         self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -200,8 +217,10 @@ class MethodProcess:
 
     def _answer(self, expected):
         remaining = None if self._deadline is None else self._deadline - time.monotonic()
-        ready = wait([self._conn, self._proc.sentinel],
-                     timeout=None if remaining is None else max(remaining, 0.0))  # fmt: skip
+        ready = wait(
+            [self._conn, self._proc.sentinel],
+            timeout=None if remaining is None else max(remaining, 0.0),
+        )
         if self._conn in ready:
             try:
                 kind, value = self._conn.recv()
@@ -213,11 +232,14 @@ class MethodProcess:
                     return kind, value
         if not ready:
             self.close()
-            raise MethodDied(f"timeout: no answer within {self._timeout_s:.0f} s "
-                             "(method_timeout_s); stopped", "timeout")  # fmt: skip
+            raise MethodDied(
+                f"timeout: no answer within {self._timeout_s:.0f} s (method_timeout_s); stopped",
+                "timeout",
+            )
         self._proc.join(5)
-        raise MethodDied(f"method process {exit_cause(self._proc.exitcode)} while running "
-                         f"{self.name}")  # fmt: skip
+        raise MethodDied(
+            f"method process {exit_cause(self._proc.exitcode)} while running {self.name}"
+        )
 
     def close(self):
         """Release the pipe; stop the process unless it gave its last answer (it is then

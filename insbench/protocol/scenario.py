@@ -67,7 +67,7 @@ REALISM_FIELDS = {
     "vehicle": ("turbulence",),
     "gnss": ("gnss_corr_share", "gnss_corr_tau_s", "gnss_outlier_rate", "gnss_outlier_m"),
     "start": ("initial_heading_sigma_deg",),
-}  # fmt: skip
+}
 DEFAULT_IDEAL = {"paper": REALISM, "outage": ()}
 # The ideal start is the true state: its sigmas (m, m/s, rad) only keep P positive definite.
 IDEAL_START_SIGMA = np.repeat([1e-3, 1e-4, 1e-6], 3)
@@ -80,9 +80,15 @@ PARKED_MPS = 0.05  # a route's reference slower than this at its start: the car 
 # protocol's defaults re-keys none of the other's results.
 PROTOCOL_FIELDS = {
     "paper": ("train_fraction", "split"),
-    "outage": ("convergence_s", "outage_s", "aided_gap_s", "outage_jitter_s", "train",
-               "n_train_runs"),
-}  # fmt: skip
+    "outage": (
+        "convergence_s",
+        "outage_s",
+        "aided_gap_s",
+        "outage_jitter_s",
+        "train",
+        "n_train_runs",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -140,9 +146,11 @@ class Scenario:
         self._check_realism()
         terms = check_terms(grade, self.terms)
         if self.data and terms != check_terms(grade, None):
-            raise InputError(f"terms = {list(self.terms)}: a recorded IMU has every error it "
-                             "has; terms select simulated errors (the datasheet the filters "
-                             "assume is the grade's whole)")  # fmt: skip
+            raise InputError(
+                f"terms = {list(self.terms)}: a recorded IMU has every error it "
+                "has; terms select simulated errors (the datasheet the filters "
+                "assume is the grade's whole)"
+            )
         object.__setattr__(self, "terms", terms)
         object.__setattr__(self, "unmodelled", check_unmodelled(self.unmodelled))
         if self.data and self.unmodelled:
@@ -178,8 +186,10 @@ class Scenario:
         if isinstance(ideal, bool):
             ideal = REALISM if ideal else ()
         elif isinstance(ideal, str) or not all(isinstance(term, str) for term in ideal):
-            raise InputError(f"ideal = {ideal!r}: must be true, false or a list of terms of "
-                             f"{', '.join(map(repr, REALISM))}")  # fmt: skip
+            raise InputError(
+                f"ideal = {ideal!r}: must be true, false or a list of terms of "
+                f"{', '.join(map(repr, REALISM))}"
+            )
         for term in ideal:
             require_choice("ideal", term, REALISM)
         # A recorded log's motion, fixes and start are what they were; a route is the
@@ -187,8 +197,10 @@ class Scenario:
         fixed = REALISM if self.data else ("vehicle",) if self._route is not None else ()
         if self.ideal is not None and not set(fixed) <= set(ideal):
             where = "recorded logs" if self.data else "a log's route"
-            raise InputError(f"ideal = {self.ideal!r}: on {where} {', '.join(fixed)} cannot "
-                             "be simulated; leave ideal unset")  # fmt: skip
+            raise InputError(
+                f"ideal = {self.ideal!r}: on {where} {', '.join(fixed)} cannot "
+                "be simulated; leave ideal unset"
+            )
         ideal = tuple(set(ideal) | set(fixed))
         object.__setattr__(self, "ideal", tuple(term for term in REALISM if term in ideal))
         require_choice("turbulence", self.turbulence, SEVERITIES)
@@ -210,9 +222,16 @@ class Scenario:
         if not self.realistic("gnss"):
             return GnssErrors(sigma_h, sigma_v)
         white, corr = np.sqrt(1.0 - self.gnss_corr_share), np.sqrt(self.gnss_corr_share)
-        return GnssErrors(white * sigma_h, white * sigma_v, corr * sigma_h, corr * sigma_v,
-                          self.gnss_corr_tau_s, self.gnss_outlier_rate, self.gnss_outlier_m,
-                          miscalibrated=True)  # fmt: skip
+        return GnssErrors(
+            white * sigma_h,
+            white * sigma_v,
+            corr * sigma_h,
+            corr * sigma_v,
+            self.gnss_corr_tau_s,
+            self.gnss_outlier_rate,
+            self.gnss_outlier_m,
+            miscalibrated=True,
+        )
 
     def _check_duration(self):
         object.__setattr__(self, "duration_s", require_positive("duration_s", self.duration_s))
@@ -220,8 +239,10 @@ class Scenario:
         infos = self._logs + ((self._route,) if self._route else ())
         for folder, info in zip(self.data + route, infos, strict=True):
             if self.duration_s > info.duration_s + 1e-9:
-                raise InputError(f"duration_s = {self.duration_s:g}: the log {folder} covers "
-                                 f"{info.duration_s:.6g} s")  # fmt: skip
+                raise InputError(
+                    f"duration_s = {self.duration_s:g}: the log {folder} covers "
+                    f"{info.duration_s:.6g} s"
+                )
         require_memory(
             f"duration_s = {self.duration_s} at imu_rate_hz = {self.imu_rate_hz} "
             f"({self.n_samples:.3g} IMU samples)",
@@ -309,17 +330,27 @@ class Scenario:
         object.__setattr__(self, "outage_s", tuple(float(x) for x in lengths))
         require_range("aided_gap_s", self.aided_gap_s, epoch, np.inf)
         require_range("outage_jitter_s", self.outage_jitter_s, 0.0, np.inf)
-        object.__setattr__(self, "n_train_runs", require_count(
-            "n_train_runs", self.n_train_runs, 1, "training runs held in memory",
-            maximum=MAX_TRAIN_RUNS))  # fmt: skip
+        object.__setattr__(
+            self,
+            "n_train_runs",
+            require_count(
+                "n_train_runs",
+                self.n_train_runs,
+                1,
+                "training runs held in memory",
+                maximum=MAX_TRAIN_RUNS,
+            ),
+        )
 
     def _check_outages(self):
         self._check_outage_lengths()
         epoch = 1.0 / self.position_rate_hz
         convergence = require_range("convergence_s", self.convergence_s, 0.0, np.inf)
         if convergence >= self.duration_s:
-            raise InputError(f"convergence_s = {convergence:g}: must be shorter than duration_s "
-                             f"= {self.duration_s:g}")  # fmt: skip
+            raise InputError(
+                f"convergence_s = {convergence:g}: must be shorter than duration_s "
+                f"= {self.duration_s:g}"
+            )
         # The latest the first outage can end: its start may be delayed by the whole jitter,
         # and it may be the longest.
         latest_end = self.convergence_s + self.outage_jitter_s + epoch + max(self.outage_s)
@@ -499,11 +530,15 @@ class Run:
         true = self.traj.initial_state()
         start = self.start.state
         turn = rotvec_from_quat(quat_mul(tuple(start.quat_nb), quat_conj(tuple(true.quat_nb))))
-        out = {"gnss_errors": self.gnss_stats, "motion": self.traj.motion,
-               "start_error": {
-                   "position_m": np.linalg.norm(lla_to_enu(start.lla[None], true.lla)).item(),
-                   "velocity_mps": float(np.linalg.norm(start.vel_enu - true.vel_enu)),
-                   "attitude_enu_deg": np.rad2deg(turn).tolist()}}  # fmt: skip
+        out = {
+            "gnss_errors": self.gnss_stats,
+            "motion": self.traj.motion,
+            "start_error": {
+                "position_m": np.linalg.norm(lla_to_enu(start.lla[None], true.lla)).item(),
+                "velocity_mps": float(np.linalg.norm(start.vel_enu - true.vel_enu)),
+                "attitude_enu_deg": np.rad2deg(turn).tolist(),
+            },
+        }
         if self.start.mounting is not None:
             out["mounting_told"] = self.start.mounting.to_dict()
         return out
@@ -524,15 +559,28 @@ class Run:
             if reference:
                 starts = tuple(self.traj.state_at(self._sample(t_s)) for t_s in self.outages[:, 0])
                 privileged = Privileged(starts[0], self.meas.errors, starts)
-            test = Episode(t[self.test_idx], self.ins, imu, fixes=aided_fixes,
-                           outages=self.outages, privileged=privileged, **common)  # fmt: skip
+            test = Episode(
+                t[self.test_idx],
+                self.ins,
+                imu,
+                fixes=aided_fixes,
+                outages=self.outages,
+                privileged=privileged,
+                **common,
+            )
             if not training:
                 return (), test
             if sc.train == "cross":
                 return training_runs(sc, self.salt, draw), test
             aided = ~in_outage(self.traj.t, self.outages)
-            within = Episode(t[self.train_idx], self.ins, imu, fixes=aided_fixes,
-                             reference_traj=self.traj.select(aided), **common)  # fmt: skip
+            within = Episode(
+                t[self.train_idx],
+                self.ins,
+                imu,
+                fixes=aided_fixes,
+                reference_traj=self.traj.select(aided),
+                **common,
+            )
             return (within,), test
 
         t_train_end = t[self.train_idx[-1]]
@@ -548,8 +596,9 @@ class Run:
             k0 = self.epochs[self.test_idx[0]]
             privileged = Privileged(self.traj.state_at(k0), self.meas.errors)
         # The test span may be aided by every fix of the training span (the paper's EKF is).
-        test = Episode(t[self.test_idx], self.ins, imu, fixes=aided_fixes,
-                       privileged=privileged, **common)  # fmt: skip
+        test = Episode(
+            t[self.test_idx], self.ins, imu, fixes=aided_fixes, privileged=privileged, **common
+        )
         return train, test
 
     def causal_view(self, test, k):
@@ -562,9 +611,15 @@ class Run:
         privileged = test.privileged and replace(
             test.privileged, outage_states=test.privileged.outage_states[: k + 1]
         )
-        return replace(test, t=test.t[test.outage_index == k], ins=ins, fixes=fixes,
-                       imu=test.imu.span(-np.inf, t_e), outages=self.outages[: k + 1],
-                       privileged=privileged)  # fmt: skip
+        return replace(
+            test,
+            t=test.t[test.outage_index == k],
+            ins=ins,
+            fixes=fixes,
+            imu=test.imu.span(-np.inf, t_e),
+            outages=self.outages[: k + 1],
+            privileged=privileged,
+        )
 
     def _sample(self, t):
         return int(np.searchsorted(self.traj.t, t - 1e-9))
@@ -595,8 +650,10 @@ def _resolve_logs(sc):
     route, family = None, sc.family
     if isinstance(family, str) and family.startswith("log:"):
         if not family.removeprefix("log:"):
-            raise InputError("family = 'log:': name the log folder whose route drives the "
-                             "simulator, family = 'log:PATH'")  # fmt: skip
+            raise InputError(
+                "family = 'log:': name the log folder whose route drives the "
+                "simulator, family = 'log:PATH'"
+            )
         if data:
             raise InputError(
                 f"family = {family!r} and data: a scenario runs on a log's "
@@ -613,8 +670,10 @@ def _resolve_logs(sc):
         scored[route.digest] = family.removeprefix("log:")
     for folder, info in zip(train, train_logs, strict=True):
         if info.digest in scored:
-            raise InputError(f"train_data: {folder} is the log {scored[info.digest]} that is "
-                             "scored; a method must be judged on logs it never saw")  # fmt: skip
+            raise InputError(
+                f"train_data: {folder} is the log {scored[info.digest]} that is "
+                "scored; a method must be judged on logs it never saw"
+            )
     if train and not (sc.protocol == "outage" and sc.train == "cross"):
         raise InputError(
             f"train_data = {list(sc.train_data)}: the cross-training logs of the "
@@ -627,9 +686,11 @@ def _resolve_logs(sc):
         )
     for folder, info in zip(data, logs, strict=True):
         if sc.imu_rate_hz > 1.05 * info.imu_rate_hz:
-            raise InputError(f"imu_rate_hz = {sc.imu_rate_hz:g}: the log {folder} was "
-                             f"recorded at {info.imu_rate_hz:.4g} Hz; resampling up would "
-                             "invent samples")  # fmt: skip
+            raise InputError(
+                f"imu_rate_hz = {sc.imu_rate_hz:g}: the log {folder} was "
+                f"recorded at {info.imu_rate_hz:.4g} Hz; resampling up would "
+                "invent samples"
+            )
     kinds = {info.vehicle for info in logs + train_logs + ((route,) if route else ())}
     if len(kinds) > 1:
         raise InputError(
@@ -638,12 +699,20 @@ def _resolve_logs(sc):
         )
     grades = {info.grade for info in logs}
     if sc.grade is None and len(grades) > 1:
-        raise InputError(f"data: the logs state different grades ({', '.join(sorted(grades))}); "
-                         "set grade for the scenario")  # fmt: skip
+        raise InputError(
+            f"data: the logs state different grades ({', '.join(sorted(grades))}); "
+            "set grade for the scenario"
+        )
     grade = sc.grade or (logs[0].grade if logs else "paper")
-    for key, value in (("data", data), ("train_data", train), ("family", family),
-                       ("grade", grade), ("_logs", logs), ("_route", route),
-                       ("_train_logs", train_logs)):  # fmt: skip
+    for key, value in (
+        ("data", data),
+        ("train_data", train),
+        ("family", family),
+        ("grade", grade),
+        ("_logs", logs),
+        ("_route", route),
+        ("_train_logs", train_logs),
+    ):
         object.__setattr__(sc, key, value)
 
 
@@ -693,13 +762,20 @@ def _simulate(scenario, root):
         car = draw_car(root) if realistic and sc.vehicle == "ground" else None
         turbulence = sc.turbulence if realistic and sc.vehicle == "air" else None
         # Table 3's warm-up: the IMU is powered and left still before the vehicle moves.
-        traj = make_trajectory(sc.family, sc.duration_s, sc.imu_rate_hz, root,
-                               stationary_s=grade.warmup_s, car=car,
-                               turbulence=turbulence)  # fmt: skip
+        traj = make_trajectory(
+            sc.family,
+            sc.duration_s,
+            sc.imu_rate_hz,
+            root,
+            stationary_s=grade.warmup_s,
+            car=car,
+            turbulence=turbulence,
+        )
         rest_s = 0.0 if FAMILIES[sc.family].starts_moving else grade.warmup_s
     speed = np.linalg.norm(traj.vel_enu[1:], axis=1)  # at the IMU samples, traj.t[1:]
-    meas = corrupt(ideal_imu(traj), grade, root, terms=sc.terms, unmodelled=sc.unmodelled,
-                   speed_mps=speed)  # fmt: skip
+    meas = corrupt(
+        ideal_imu(traj), grade, root, terms=sc.terms, unmodelled=sc.unmodelled, speed_mps=speed
+    )
     epochs = sc.step * np.arange(1, sc.n_epochs + 1)
     fixes, stats = make_fixes(traj.t[epochs], traj.enu[epochs], root, sc.gnss_errors())
     mounting = None
@@ -746,8 +822,9 @@ def _start(sc, traj, meas, fixes, grade, root, mounting, rest_s):
     spread = 0.0 if at_rest else np.linalg.norm(np.std(meas.accel[:n_spread], axis=0))
     bias = np.hypot(np.hypot(grade.accel.bias, grade.accel.bias_instability), spread)
     tilt = np.hypot(bias / G0, grade.accel.misalignment)
-    sigma = np.concatenate([fixes.sigma_enu[first], np.full(3, vel_sigma),
-                            [tilt, tilt, heading_sigma]])  # fmt: skip
+    sigma = np.concatenate(
+        [fixes.sigma_enu[first], np.full(3, vel_sigma), [tilt, tilt, heading_sigma]]
+    )
     state = NavState(true.t, lla, vel, np.array(quat_from_euler(roll, pitch, yaw)))
     return Start(state, sigma, mounting)
 
@@ -778,8 +855,10 @@ def build_run(scenario, seed, salt=None):
     root = root_seed(seed, salt)
     if sc.data:
         if not 0 <= seed < len(sc.data):
-            raise InputError(f"seed = {seed}: the scenario has {len(sc.data)} logs (seeds 0 to "
-                             f"{len(sc.data) - 1})")  # fmt: skip
+            raise InputError(
+                f"seed = {seed}: the scenario has {len(sc.data)} logs (seeds 0 to "
+                f"{len(sc.data) - 1})"
+            )
         try:
             sc = sc.for_log(seed)
         except InputError as exc:
@@ -796,8 +875,22 @@ def build_run(scenario, seed, salt=None):
     else:
         outages = np.zeros((0, 2))
         train_idx, test_idx = sc.split_indices()
-    return Run(sc, int(seed), traj, inputs.meas, epochs, train_idx, test_idx, fixes, inputs.ins,
-               root, outages, inputs.start, salt, inputs.gnss_stats)  # fmt: skip
+    return Run(
+        sc,
+        int(seed),
+        traj,
+        inputs.meas,
+        epochs,
+        train_idx,
+        test_idx,
+        fixes,
+        inputs.ins,
+        root,
+        outages,
+        inputs.start,
+        salt,
+        inputs.gnss_stats,
+    )
 
 
 @functools.lru_cache(maxsize=1)
@@ -814,24 +907,37 @@ def training_runs(scenario, salt=None, draw=0):
     applicable there (its own logs are scored, never trained on)."""
     sc = scenario
     if (sc.data or sc._route is not None) and not sc.train_data:
-        raise NotApplicable("the scenario runs on recorded logs and names no train_data: a "
-                            "learned method has nothing it may train on")  # fmt: skip
+        raise NotApplicable(
+            "the scenario runs on recorded logs and names no train_data: a "
+            "learned method has nothing it may train on"
+        )
     if sc.data:
-        return tuple(_training_log(replace(sc, data=(folder,), train_data=(), duration_s=None))
-                     for folder in sc.train_data)  # fmt: skip
+        return tuple(
+            _training_log(replace(sc, data=(folder,), train_data=(), duration_s=None))
+            for folder in sc.train_data
+        )
     out = []
     for k in range(sc.n_train_runs):
         train_sc = sc
         if sc.train_data:
             # Trained on whole routes: no outage is placed, so the paper protocol's checks.
             route = sc.train_data[k % len(sc.train_data)]
-            train_sc = replace(sc, protocol="paper", family=f"log:{route}", train_data=(),
-                               duration_s=None)  # fmt: skip
+            train_sc = replace(
+                sc, protocol="paper", family=f"log:{route}", train_data=(), duration_s=None
+            )
         traj, meas, epochs, fixes, ins, start, _ = _simulate(train_sc, training_root(k, salt, draw))
         known = _known(sc, traj, start, leaky=False)
         # The reference is position, velocity and attitude: not the vehicle's build.
-        out.append(Episode(traj.t[epochs], ins, replace(meas, errors=None), fixes=fixes,
-                           reference_traj=traj.select(slice(None)), **known))  # fmt: skip
+        out.append(
+            Episode(
+                traj.t[epochs],
+                ins,
+                replace(meas, errors=None),
+                fixes=fixes,
+                reference_traj=traj.select(slice(None)),
+                **known,
+            )
+        )
     return tuple(out)
 
 
@@ -840,5 +946,11 @@ def _training_log(scenario):
     """The training episode of the one recorded log of ``scenario`` (its whole length): read
     once per process, whichever scored log it trains for."""
     traj, meas, epochs, fixes, ins, start, _ = _recorded(scenario.data[0], scenario)
-    return Episode(traj.t[epochs], ins, meas, fixes=fixes, reference_traj=traj,
-                   **_known(scenario, traj, start, leaky=False))  # fmt: skip
+    return Episode(
+        traj.t[epochs],
+        ins,
+        meas,
+        fixes=fixes,
+        reference_traj=traj,
+        **_known(scenario, traj, start, leaky=False),
+    )

@@ -22,14 +22,24 @@ from .scenario import Scenario, build_run
 
 # The built-in methods whose kernels differ: the free INS, the filters, the learned-velocity
 # filter (ridge: no torch training) and a paper ConvNet (torch's set-up).
-WARM = {"paper": ["raw-ins", "ekf", "ekf-sf", "convnet-shallow"],
-        "outage": ["raw-ins", "ekf-nhc", "ridge-ekf"]}  # fmt: skip
+WARM = {
+    "paper": ["raw-ins", "ekf", "ekf-sf", "convnet-shallow"],
+    "outage": ["raw-ins", "ekf-nhc", "ridge-ekf"],
+}
 _SCENARIOS = {
     "paper": Scenario(duration_s=200.0),
-    "outage": Scenario(protocol="outage", family="land", grade="industrial", duration_s=200.0,
-                       convergence_s=60.0, outage_s=(20.0,), aided_gap_s=40.0,
-                       outage_jitter_s=0.0, n_train_runs=1),
-}  # fmt: skip
+    "outage": Scenario(
+        protocol="outage",
+        family="land",
+        grade="industrial",
+        duration_s=200.0,
+        convergence_s=60.0,
+        outage_s=(20.0,),
+        aided_gap_s=40.0,
+        outage_jitter_s=0.0,
+        n_train_runs=1,
+    ),
+}
 _SHORT = {"max_epochs": 1}  # a learned method trains one epoch
 _SHORT_WINDOW = {"max_epochs": 1, "window": 32}  # the paper ConvNets' windows fit 200 s
 

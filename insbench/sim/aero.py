@@ -55,9 +55,21 @@ _W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
 # Fig. 7, the curves of probability of exceedance 1e-2 (light), 1e-3 (moderate) and 1e-5
 # (severe), as JSBSim transcribes them (src/models/atmosphere/FGWinds.cpp, the POE table).
 _POE_HEIGHT_FT = np.array(
-    [500.0, 1750.0, 3750.0, 7500.0, 15000.0, 25000.0, 35000.0, 45000.0, 55000.0, 65000.0,
-     75000.0, 80000.0]
-)  # fmt: skip
+    [
+        500.0,
+        1750.0,
+        3750.0,
+        7500.0,
+        15000.0,
+        25000.0,
+        35000.0,
+        45000.0,
+        55000.0,
+        65000.0,
+        75000.0,
+        80000.0,
+    ]
+)
 _POE_SIGMA_FTPS = {
     "none": np.zeros(12),
     "light": np.array([6.6, 6.9, 7.4, 6.7, 4.6, 2.7, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -240,8 +252,10 @@ def dryden_gusts(n, rate_hz, airspeed_mps, sigma, length_m, gen):
     sigma = require_array("sigma", sigma, (3,))
     length = require_array("length_m", length_m, (3,))
     if np.any(sigma < 0.0) or np.any(length <= 0.0):
-        raise InputError(f"sigma = {sigma.tolist()!r}, length_m = {length.tolist()!r}: "
-                         "intensities must be >= 0 m/s and scale lengths > 0 m")  # fmt: skip
+        raise InputError(
+            f"sigma = {sigma.tolist()!r}, length_m = {length.tolist()!r}: "
+            "intensities must be >= 0 m/s and scale lengths > 0 m"
+        )
     gusts = np.empty((n, 3))
     states, _ = _lag_cascade(n, dt, length[0] / speed, 1, gen)
     gusts[:, 0] = sigma[0] * np.sqrt(2.0 * length[0] / (np.pi * speed)) * states[:, 0]
@@ -375,8 +389,9 @@ def aircraft_motion(
     t = require_array("t", t, (None,))
     n = t.shape[0]
     if n < 2 or not np.allclose(np.diff(t), t[1] - t[0], rtol=1e-9, atol=0.0) or t[1] <= t[0]:
-        raise InputError(f"t: {n} sample times; at least 2 increasing, uniformly spaced "
-                         "times required")  # fmt: skip
+        raise InputError(
+            f"t: {n} sample times; at least 2 increasing, uniformly spaced times required"
+        )
     dt = t[1] - t[0]
     vel_air = require_array("vel_air_enu", vel_air_enu, (n, 3))
     height = require_array("height_agl_m", height_agl_m, (n,))
@@ -386,9 +401,11 @@ def aircraft_motion(
     horizontal = np.hypot(vel_air[:, 0], vel_air[:, 1])
     slow = int(np.argmin(horizontal))
     if horizontal[slow] < MIN_AIRSPEED_MPS:
-        raise InputError(f"vel_air_enu: horizontal airspeed {horizontal[slow]:.6g} m/s at "
-                         f"t = {t[slow]:.6g} s; aircraft_motion needs >= {MIN_AIRSPEED_MPS} "
-                         "m/s (the trim angle of attack grows as 1 / V^2)")  # fmt: skip
+        raise InputError(
+            f"vel_air_enu: horizontal airspeed {horizontal[slow]:.6g} m/s at "
+            f"t = {t[slow]:.6g} s; aircraft_motion needs >= {MIN_AIRSPEED_MPS} "
+            "m/s (the trim angle of attack grows as 1 / V^2)"
+        )
     rho = air_density(height + ground)
     sigma, length = dryden_parameters(height[0], severity)
 

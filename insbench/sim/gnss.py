@@ -47,8 +47,9 @@ class GnssFixes:
 
     def subset(self, index):
         """The fixes at the given epoch indices or mask."""
-        return GnssFixes(self.t[index], self.enu[index], self.sigma_enu[index],
-                         self.available[index])  # fmt: skip
+        return GnssFixes(
+            self.t[index], self.enu[index], self.sigma_enu[index], self.available[index]
+        )
 
 
 @dataclass(frozen=True)

@@ -378,9 +378,11 @@ def check_unmodelled(unmodelled):
     unmodelled = tuple(unmodelled)
     for term in unmodelled:
         if term == "side_slip":
-            raise InputError("unmodelled = 'side_slip': a car's tyre slip is part of the "
-                             "realistic vehicle now, drawn per vehicle (ideal = ['vehicle'] "
-                             "turns it off)")  # fmt: skip
+            raise InputError(
+                "unmodelled = 'side_slip': a car's tyre slip is part of the "
+                "realistic vehicle now, drawn per vehicle (ideal = ['vehicle'] "
+                "turns it off)"
+            )
         require_choice("unmodelled", term, UNMODELLED_TERMS)
     if len(set(unmodelled)) != len(unmodelled):
         raise InputError(f"unmodelled = {list(unmodelled)!r}: lists a term twice")

@@ -158,8 +158,13 @@ class ImuData:
         dt = 1.0 / self.rate_hz
         keep = (self.t - dt >= t_start - 1e-9 * dt) & (self.t <= t_end + 1e-9 * dt)
         temperature = None if self.temperature is None else self.temperature[keep]
-        return replace(self, t=self.t[keep], gyro=self.gyro[keep], accel=self.accel[keep],
-                       temperature=temperature)  # fmt: skip
+        return replace(
+            self,
+            t=self.t[keep],
+            gyro=self.gyro[keep],
+            accel=self.accel[keep],
+            temperature=temperature,
+        )
 
 
 def ideal_imu(traj):
@@ -233,11 +238,15 @@ def _draw_unmodelled(imu, grade, seed, unmodelled, speed_mps):
     # Every constant, then the temperature wander, is drawn whatever the terms (the vibration,
     # the only other series, last), so turning a term on leaves the others' draws unchanged.
     ambient, rise, tau = (gen.uniform(*r) for r in (AMBIENT_C, WARMUP_RISE_C, WARMUP_TAU_S))
-    tempco = {name: _signed(gen, getattr(spec, name)) for name in (
-        "gyro_bias_tempco", "accel_bias_tempco", "gyro_sf_tempco", "accel_sf_tempco")}  # fmt: skip
+    tempco = {
+        name: _signed(gen, getattr(spec, name))
+        for name in ("gyro_bias_tempco", "accel_bias_tempco", "gyro_sf_tempco", "accel_sf_tempco")
+    }
     g_sensitivity = gen.normal(0.0, spec.gyro_g_sensitivity, size=(3, 3))
-    nonlinearity = {name: _signed(gen, getattr(spec, name))
-                    for name in ("gyro_sf_nonlinearity", "accel_sf_nonlinearity")}  # fmt: skip
+    nonlinearity = {
+        name: _signed(gen, getattr(spec, name))
+        for name in ("gyro_sf_nonlinearity", "accel_sf_nonlinearity")
+    }
     wander = _gauss_markov(gen, (n,), WANDER_C, WANDER_CORR_S, dt)
     temperature, out = None, {"unmodelled": unmodelled}
     if "temperature" in unmodelled:
@@ -249,18 +258,28 @@ def _draw_unmodelled(imu, grade, seed, unmodelled, speed_mps):
         out |= nonlinearity
     if "vibration" in unmodelled:
         if speed_mps is None:
-            raise InputError("unmodelled = 'vibration': needs speed_mps, the vehicle speed at "
-                             "the sample times, m/s")  # fmt: skip
+            raise InputError(
+                "unmodelled = 'vibration': needs speed_mps, the vehicle speed at "
+                "the sample times, m/s"
+            )
         speed = require_array("speed_mps", speed_mps, (n,))
         out["vibration_t"] = read_only(imu.t)
-        unit = {triad: _vibration(gen, speed, *(getattr(spec, f"{triad}_vibration_{k}")
-                                                for k in ("idle", "speed")), imu.rate_hz)
-                for triad in ("gyro", "accel")}  # fmt: skip
+        unit = {
+            triad: _vibration(
+                gen,
+                speed,
+                *(getattr(spec, f"{triad}_vibration_{k}") for k in ("idle", "speed")),
+                imu.rate_hz,
+            )
+            for triad in ("gyro", "accel")
+        }
         # The road's roughness scales both triads' vibration (drawn after them, so adding it
         # left their draws alone): a log-normal gain that wanders along the road. Without it
         # the vibration would be a noiseless speedometer for a learned method.
-        roughness = np.exp(_gauss_markov(gen, (n,), ROUGHNESS_LOG_SD, ROUGHNESS_CORR_S, dt)
-                           - 0.5 * ROUGHNESS_LOG_SD**2)  # fmt: skip
+        roughness = np.exp(
+            _gauss_markov(gen, (n,), ROUGHNESS_LOG_SD, ROUGHNESS_CORR_S, dt)
+            - 0.5 * ROUGHNESS_LOG_SD**2
+        )
         out["vibration_roughness"] = read_only(roughness)
         for triad, v in unit.items():
             out[f"{triad}_vibration"] = read_only(v * roughness[:, None])
@@ -368,13 +387,29 @@ def corrupt(imu, grade="paper", seed=0, terms=None, unmodelled=(), speed_mps=Non
     noise = rng(seed, "imu_noise")
     dt = 1.0 / imu.rate_hz
     gyro, gyro_drift = _triad(
-        imu.t, gyro_x, g.gyro, errors.gyro_scale_factor, errors.gyro_bias,
-        errors.gyro_misalignment, terms, noise, dt, gyro_extra,
-    )  # fmt: skip
+        imu.t,
+        gyro_x,
+        g.gyro,
+        errors.gyro_scale_factor,
+        errors.gyro_bias,
+        errors.gyro_misalignment,
+        terms,
+        noise,
+        dt,
+        gyro_extra,
+    )
     accel, accel_drift = _triad(
-        imu.t, accel_x, g.accel, errors.accel_scale_factor, errors.accel_bias,
-        errors.accel_misalignment, terms, noise, dt, accel_extra,
-    )  # fmt: skip
+        imu.t,
+        accel_x,
+        g.accel,
+        errors.accel_scale_factor,
+        errors.accel_bias,
+        errors.accel_misalignment,
+        terms,
+        noise,
+        dt,
+        accel_extra,
+    )
     errors = replace(errors, gyro_drift=gyro_drift, accel_drift=accel_drift)
     return ImuData(imu.t, gyro, accel, imu.rate_hz, errors, temperature)
 
@@ -409,8 +444,10 @@ def _invert(a, y, sf_shift, k2):
         x = x_next
         if converged:
             return x
-    raise InputError(f"sf_nonlinearity: k2 = {k2.tolist()} does not invert in {_MAX_ITERATIONS} "
-                     "fixed-point steps; |2 k2 x| must stay well below 1")  # fmt: skip
+    raise InputError(
+        f"sf_nonlinearity: k2 = {k2.tolist()} does not invert in {_MAX_ITERATIONS} "
+        "fixed-point steps; |2 k2 x| must stay well below 1"
+    )
 
 
 def compensate(meas, errors, t_known=None, remove_vibration=False):
@@ -429,8 +466,10 @@ def compensate(meas, errors, t_known=None, remove_vibration=False):
     dtemp = None
     if errors.reference_temperature_c is not None:
         if meas.temperature is None:
-            raise InputError("meas.temperature = None: the errors hold temperature "
-                             "coefficients, so the samples' temperature is needed")  # fmt: skip
+            raise InputError(
+                "meas.temperature = None: the errors hold temperature "
+                "coefficients, so the samples' temperature is needed"
+            )
         dtemp = meas.temperature - errors.reference_temperature_c
 
     def undo(x, triad, drift, force=None):

@@ -11,9 +11,23 @@ import hashlib
 import numpy as np
 
 # Appended streams leave the earlier ones unchanged (SeedSequence children are keyed by index).
-STREAMS = ("trajectory", "imu_errors", "imu_noise", "gnss", "model_init", "outages", "unmodelled",
-           "vehicle", "aircraft", "wind", "turbulence", "gnss_errors", "alignment",
-           "outage_order", "survey")  # fmt: skip
+STREAMS = (
+    "trajectory",
+    "imu_errors",
+    "imu_noise",
+    "gnss",
+    "model_init",
+    "outages",
+    "unmodelled",
+    "vehicle",
+    "aircraft",
+    "wind",
+    "turbulence",
+    "gnss_errors",
+    "alignment",
+    "outage_order",
+    "survey",
+)
 MAX_SEED = 2**63 - 1  # seeds are labels a suite file and a command line can both carry
 
 

@@ -271,11 +271,14 @@ def make_trajectory(
     t = _time_grid(duration_s, rate_hz)
     fam = FAMILIES[family]
     if car is not None and fam.vehicle != "ground":
-        raise InputError(f"car: family {family!r} is an aircraft; a car's build applies to "
-                         "ground vehicles only")  # fmt: skip
+        raise InputError(
+            f"car: family {family!r} is an aircraft; a car's build applies to ground vehicles only"
+        )
     if turbulence is not None and fam.vehicle != "air":
-        raise InputError(f"turbulence = {turbulence!r}: family {family!r} is a ground vehicle; "
-                         "wind and turbulence apply to aircraft only")  # fmt: skip
+        raise InputError(
+            f"turbulence = {turbulence!r}: family {family!r} is a ground vehicle; "
+            "wind and turbulence apply to aircraft only"
+        )
     gen = rng(seed, "trajectory")
     yaw0 = gen.uniform(-np.pi, np.pi)
     speed, yaw_rate, gamma = _plan(fam, t, stationary_s, gen)
@@ -294,11 +297,21 @@ def make_trajectory(
     if turbulence is not None:
         from .aero import aircraft_motion
 
-        height = fam.start_height_m + np.concatenate(
-            [[0.0], np.cumsum(0.5 * (vel_plan[1:, 2] + vel_plan[:-1, 2]))]) / rate_hz  # fmt: skip
+        height = (
+            fam.start_height_m
+            + np.concatenate([[0.0], np.cumsum(0.5 * (vel_plan[1:, 2] + vel_plan[:-1, 2]))])
+            / rate_hz
+        )
         vel_enu, euler, info = aircraft_motion(
-            t, vel_plan, height, rng(seed, "aircraft"), rng(seed, "wind"),
-            rng(seed, "turbulence"), turbulence, ground_height_m=origin[2])  # fmt: skip
+            t,
+            vel_plan,
+            height,
+            rng(seed, "aircraft"),
+            rng(seed, "wind"),
+            rng(seed, "turbulence"),
+            turbulence,
+            ground_height_m=origin[2],
+        )
         return _make(t, lla0, vel_enu, euler, origin, motion=_flight_summary(info), **meta)
     # Coordinated turn: bank so that lift balances the centripetal force; a left turn
     # (positive yaw rate) lowers the left wing, which is negative roll about x forward.
@@ -313,10 +326,12 @@ def _flight_summary(info):
     alpha, beta = np.rad2deg(info["alpha_rad"]), np.rad2deg(info["beta_rad"])
     wind = np.linalg.norm(info["wind_enu"][:, :2], axis=1)
     keep = ("wing_loading_pa", "lift_slope_per_rad", "wind_speed_10m_mps", "wind_direction_rad")
-    return {**{k: float(info[k]) for k in keep},
-            "alpha_deg_p5_p50_p95": np.percentile(alpha, [5, 50, 95]).tolist(),
-            "beta_deg_p95_abs": float(np.percentile(np.abs(beta), 95)),
-            "wind_mps_mean": float(np.mean(wind))}  # fmt: skip
+    return {
+        **{k: float(info[k]) for k in keep},
+        "alpha_deg_p5_p50_p95": np.percentile(alpha, [5, 50, 95]).tolist(),
+        "beta_deg_p95_abs": float(np.percentile(np.abs(beta), 95)),
+        "wind_mps_mean": float(np.mean(wind)),
+    }
 
 
 def stationary(

@@ -62,8 +62,10 @@ class Mounting:
 
     def to_dict(self):
         """JSON-able: the lever arm, m, and the mounting angles, deg."""
-        return {"lever_arm_m": list(self.lever_arm_m),
-                "euler_vb_deg": np.rad2deg(self.euler_vb).tolist()}  # fmt: skip
+        return {
+            "lever_arm_m": list(self.lever_arm_m),
+            "euler_vb_deg": np.rad2deg(self.euler_vb).tolist(),
+        }
 
 
 @dataclass(frozen=True)
@@ -78,10 +80,12 @@ class Car:
 
     def to_dict(self):
         """JSON-able: the mounting and the gradients, deg per m/s^2."""
-        return {**self.mounting.to_dict(),
-                "slip_deg_per_mps2": float(np.rad2deg(self.slip_rad_per_mps2)),
-                "roll_deg_per_mps2": float(np.rad2deg(self.roll_rad_per_mps2)),
-                "pitch_deg_per_mps2": float(np.rad2deg(self.pitch_rad_per_mps2))}  # fmt: skip
+        return {
+            **self.mounting.to_dict(),
+            "slip_deg_per_mps2": float(np.rad2deg(self.slip_rad_per_mps2)),
+            "roll_deg_per_mps2": float(np.rad2deg(self.roll_rad_per_mps2)),
+            "pitch_deg_per_mps2": float(np.rad2deg(self.pitch_rad_per_mps2)),
+        }
 
 
 IDEAL_CAR = Car()  # the IMU at the rear axle, aligned, rigid, without slip: NHC holds exactly
@@ -92,8 +96,10 @@ def draw_car(seed):
     gen = rng(seed, "vehicle")
     arm = tuple(float(gen.uniform(lo, hi)) for lo, hi in LEVER_ARM_RANGE_M)
     euler = tuple(np.deg2rad(gen.uniform(-MOUNTING_RANGE_DEG, MOUNTING_RANGE_DEG, 3)).tolist())
-    slip, roll, pitch = (np.deg2rad(gen.uniform(*r)) for r in (
-        SLIP_RANGE_DEG_PER_MPS2, ROLL_RANGE_DEG_PER_MPS2, PITCH_RANGE_DEG_PER_MPS2))  # fmt: skip
+    slip, roll, pitch = (
+        np.deg2rad(gen.uniform(*r))
+        for r in (SLIP_RANGE_DEG_PER_MPS2, ROLL_RANGE_DEG_PER_MPS2, PITCH_RANGE_DEG_PER_MPS2)
+    )
     return Car(Mounting(arm, euler), float(slip), float(roll), float(pitch))
 
 
@@ -139,9 +145,14 @@ def car_motion(t, speed, course, gamma, car):
     course_rate = np.gradient(np.unwrap(course), dt)
     a_lat = speed * np.cos(gamma) * course_rate
     a_x = np.gradient(speed, dt)
-    euler_nv = np.stack([car.roll_rad_per_mps2 * a_lat,
-                         -gamma - car.pitch_rad_per_mps2 * a_x,
-                         course + car.slip_rad_per_mps2 * a_lat], axis=1)  # fmt: skip
+    euler_nv = np.stack(
+        [
+            car.roll_rad_per_mps2 * a_lat,
+            -gamma - car.pitch_rad_per_mps2 * a_x,
+            course + car.slip_rad_per_mps2 * a_lat,
+        ],
+        axis=1,
+    )
     vel_axle = speed[:, None] * np.stack(
         [np.cos(gamma) * np.cos(course), np.cos(gamma) * np.sin(course), np.sin(gamma)], axis=1
     )

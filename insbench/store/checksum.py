@@ -49,8 +49,11 @@ def intact(path, key=None):
     """Whether a file exists, matches its sidecar's SHA-256 and, if given, its key."""
     try:
         seal_ = json.loads(sidecar(path).read_text())
-        return (isinstance(seal_, dict) and seal_.get("sha256") == file_sha256(path)
-                and (key is None or seal_.get("key") == key))  # fmt: skip
+        return (
+            isinstance(seal_, dict)
+            and seal_.get("sha256") == file_sha256(path)
+            and (key is None or seal_.get("key") == key)
+        )
     except (OSError, ValueError):
         return False
 

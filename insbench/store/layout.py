@@ -44,8 +44,15 @@ def result_key(spec, method):
     """Key of one method's result on one run: a stored result with this key is reused. It
     covers the scenario, the seed and salt, the method's config, and the code (insbench's
     and, for a plugin, its package's)."""
-    key = [spec.scenario.to_dict(), spec.seed, salt_fingerprint(spec.salt), method,
-           spec.params.get(method, {}), __version__, code_hash()]  # fmt: skip
+    key = [
+        spec.scenario.to_dict(),
+        spec.seed,
+        salt_fingerprint(spec.salt),
+        method,
+        spec.params.get(method, {}),
+        __version__,
+        code_hash(),
+    ]
     if (plugin := method_code_hash(method)) is not None:
         key.append(plugin)
     return digest(key, 16)
@@ -60,8 +67,9 @@ def inside(out_dir, *parts):
     write out of the results folder)."""
     path = Path(out_dir).joinpath(*map(str, parts))
     if Path(out_dir).resolve() not in path.resolve().parents:
-        raise InputError(f"{'/'.join(map(str, parts))!r}: leads out of the results folder "
-                         f"{str(out_dir)!r}")  # fmt: skip
+        raise InputError(
+            f"{'/'.join(map(str, parts))!r}: leads out of the results folder {str(out_dir)!r}"
+        )
     return path
 
 

@@ -51,13 +51,18 @@ def folder_lock(out_dir, wait=False):
                 break
             except BlockingIOError:
                 if not wait:
-                    raise InputError(f"--out: {out_dir} is in use by another suite "
-                                     f"({_holder(path)}); wait for it to end, or pass "
-                                     "--wait") from None  # fmt: skip
+                    raise InputError(
+                        f"--out: {out_dir} is in use by another suite "
+                        f"({_holder(path)}); wait for it to end, or pass "
+                        "--wait"
+                    ) from None
                 time.sleep(_WAIT_POLL_S)
         if (before := _holder(path)) != "unknown":
-            print(f"insbench: {path}: taking over the lock of {before}, which ended without "
-                  "releasing it", file=sys.stderr)  # fmt: skip
+            print(
+                f"insbench: {path}: taking over the lock of {before}, which ended without "
+                "releasing it",
+                file=sys.stderr,
+            )
         fh.seek(0)
         fh.truncate()
         fh.write(json.dumps({"host": socket.gethostname(), "pid": os.getpid()}))

@@ -48,11 +48,17 @@ class ModelStore:
         if method.training_precision is not None:
             config.pop("precision", None)  # "auto" or not: the precision it resolved to counts
         versions = package_versions()
-        return {"scenario": scenario.training_dict(), "salt": training_fp,
-                "method": method.name, "config": config,
-                "training_precision": method.training_precision, "version": __version__,
-                "code_hash": code_hash(), "method_code_hash": method_code_hash(method.name),
-                "packages": {p: versions.get(p) for p in _MODEL_PACKAGES}}  # fmt: skip
+        return {
+            "scenario": scenario.training_dict(),
+            "salt": training_fp,
+            "method": method.name,
+            "config": config,
+            "training_precision": method.training_precision,
+            "version": __version__,
+            "code_hash": code_hash(),
+            "method_code_hash": method_code_hash(method.name),
+            "packages": {p: versions.get(p) for p in _MODEL_PACKAGES},
+        }
 
     def key(self, method, scenario, training_fp):
         return digest(self.key_parts(method, scenario, training_fp), 16)

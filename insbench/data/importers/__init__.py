@@ -27,8 +27,9 @@ def read_source(fmt, src, **options):
     accepted = [p for p in inspect.signature(module.read).parameters if p != "src"]
     for key in options:
         if key not in accepted:
-            raise LogError(f"option {key!r}: the {fmt} importer takes "
-                           f"{', '.join(accepted) or 'no options'}")  # fmt: skip
+            raise LogError(
+                f"option {key!r}: the {fmt} importer takes {', '.join(accepted) or 'no options'}"
+            )
     return module.read(src, **options)
 
 

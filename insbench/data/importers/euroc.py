@@ -56,30 +56,69 @@ from ..frames import mat_local_tangent, quat_from_matrix, rotation
 from ..native import LogError, LogInfo, RecordedLog
 from .synthetic import first_non_number, synthetic_fixes
 
-IMU_COLUMNS = ("timestamp", "w_RS_S_x", "w_RS_S_y", "w_RS_S_z", "a_RS_S_x", "a_RS_S_y",
-               "a_RS_S_z")  # fmt: skip
-GT_COLUMNS = ("timestamp", "p_RS_R_x", "p_RS_R_y", "p_RS_R_z", "q_RS_w", "q_RS_x", "q_RS_y",
-              "q_RS_z", "v_RS_R_x", "v_RS_R_y", "v_RS_R_z", "b_w_RS_S_x", "b_w_RS_S_y",
-              "b_w_RS_S_z", "b_a_RS_S_x", "b_a_RS_S_y", "b_a_RS_S_z")  # fmt: skip
+IMU_COLUMNS = ("timestamp", "w_RS_S_x", "w_RS_S_y", "w_RS_S_z", "a_RS_S_x", "a_RS_S_y", "a_RS_S_z")
+GT_COLUMNS = (
+    "timestamp",
+    "p_RS_R_x",
+    "p_RS_R_y",
+    "p_RS_R_z",
+    "q_RS_w",
+    "q_RS_x",
+    "q_RS_y",
+    "q_RS_z",
+    "v_RS_R_x",
+    "v_RS_R_y",
+    "v_RS_R_z",
+    "b_w_RS_S_x",
+    "b_w_RS_S_y",
+    "b_w_RS_S_z",
+    "b_a_RS_S_x",
+    "b_a_RS_S_y",
+    "b_a_RS_S_z",
+)
 GT_REQUIRED = 11  # position, quaternion and velocity; the biases may be absent
 # Units as the headers print them; a header may leave a unit out, never give another.
-UNITS = {"timestamp": "ns", "w": "rad s^-1", "a": "m s^-2", "p": "m", "v": "m s^-1",
-         "b_w": "rad s^-1", "b_a": "m s^-2"}  # fmt: skip
-IMU_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
-              "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")  # fmt: skip
+UNITS = {
+    "timestamp": "ns",
+    "w": "rad s^-1",
+    "a": "m s^-2",
+    "p": "m",
+    "v": "m s^-1",
+    "b_w": "rad s^-1",
+    "b_a": "m s^-2",
+}
+IMU_HEADER = (
+    "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+    "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]"
+)
 ETH_ZURICH_LLA_DEG = (47.3764, 8.5476, 500.0)
-LICENCE = ("In Copyright - Non-Commercial Use Permitted (rightsstatements.org InC-NC 1.0; "
-           "EuRoC MAV Dataset, ETH Zurich ASL, doi:10.3929/ethz-b-000690084)")  # fmt: skip
+LICENCE = (
+    "In Copyright - Non-Commercial Use Permitted (rightsstatements.org InC-NC 1.0; "
+    "EuRoC MAV Dataset, ETH Zurich ASL, doi:10.3929/ethz-b-000690084)"
+)
 # The ground truth's quoted accuracy: the Vicon's and the Leica MS50's millimetre.
 REFERENCE_SIGMA_M = 0.001
 QUAT_NORM_TOL = 1e-3
-NOISE_KEYS = ("gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
-              "accelerometer_random_walk")  # fmt: skip
+NOISE_KEYS = (
+    "gyroscope_noise_density",
+    "gyroscope_random_walk",
+    "accelerometer_noise_density",
+    "accelerometer_random_walk",
+)
 
 
-def read(src, origin_lla_deg=ETH_ZURICH_LLA_DEG, gnss_rate_hz=1.0, gnss_sigma_h_m=2.5,
-         gnss_sigma_v_m=5.0, seed=0, grade="industrial", reference_sigma_m=REFERENCE_SIGMA_M,
-         level_tol_deg=0.1, max_gap_s=0.1):  # fmt: skip
+def read(
+    src,
+    origin_lla_deg=ETH_ZURICH_LLA_DEG,
+    gnss_rate_hz=1.0,
+    gnss_sigma_h_m=2.5,
+    gnss_sigma_v_m=5.0,
+    seed=0,
+    grade="industrial",
+    reference_sigma_m=REFERENCE_SIGMA_M,
+    level_tol_deg=0.1,
+    max_gap_s=0.1,
+):
     """A EuRoC MAV sequence (ASL CSV) as a RecordedLog.
 
     Parameters
@@ -107,8 +146,12 @@ def read(src, origin_lla_deg=ETH_ZURICH_LLA_DEG, gnss_rate_hz=1.0, gnss_sigma_h_
         folder or file, a header that is not the format's, or a malformed line (its file and
         line named).
     """
-    opt = {"gnss_rate_hz": gnss_rate_hz, "gnss_sigma_h_m": gnss_sigma_h_m,
-           "gnss_sigma_v_m": gnss_sigma_v_m, "seed": seed}  # fmt: skip
+    opt = {
+        "gnss_rate_hz": gnss_rate_hz,
+        "gnss_sigma_h_m": gnss_sigma_h_m,
+        "gnss_sigma_v_m": gnss_sigma_v_m,
+        "seed": seed,
+    }
     mav = _mav_folder(Path(src))
     imu_path = mav / "imu0" / "data.csv"
     gt_path = mav / "state_groundtruth_estimate0" / "data.csv"
@@ -116,8 +159,10 @@ def read(src, origin_lla_deg=ETH_ZURICH_LLA_DEG, gnss_rate_hz=1.0, gnss_sigma_h_
     gt_sensor_path = gt_path.parent / "sensor.yaml"
     gt_sensor = read_sensor_yaml(gt_sensor_path) if gt_sensor_path.is_file() else {}
     if not np.allclose(gt_sensor.get("T_BS", np.eye(4)), np.eye(4)):
-        raise LogError(f"{gt_sensor_path}: T_BS is not the identity; insbench reads ground "
-                       "truth of the body frame only")  # fmt: skip
+        raise LogError(
+            f"{gt_sensor_path}: T_BS is not the identity; insbench reads ground "
+            "truth of the body frame only"
+        )
     origin_lla_deg, origin = _origin(origin_lla_deg)
     level_tol_deg = _option("level_tol_deg", level_tol_deg, 0.0, 90.0)
     ts_imu, imu_vals = read_asl_csv(imu_path, IMU_COLUMNS, len(IMU_COLUMNS))
@@ -131,15 +176,18 @@ def read(src, origin_lla_deg=ETH_ZURICH_LLA_DEG, gnss_rate_hz=1.0, gnss_sigma_h_
     quat_rb = _quaternions(gt_path, gt_vals[:, 3:7])
     has_bias = gt_vals.shape[1] == len(GT_COLUMNS) - 1
     bias_a = gt_vals[:, 13:16] if has_bias else np.zeros((len(t_gt), 3))
-    up, tilt_deg = gravity_up(t_imu, imu_vals[:, 3:6], t_gt, quat_rb, gt_vals[:, 7:10], bias_a,
-                              mat_bs)  # fmt: skip
+    up, tilt_deg = gravity_up(
+        t_imu, imu_vals[:, 3:6], t_gt, quat_rb, gt_vals[:, 7:10], bias_a, mat_bs
+    )
     level = np.eye(3) if tilt_deg <= level_tol_deg else levelling(up)
     reference, lla = _reference(t_gt, gt_vals, quat_rb, level, origin)
     gnss = synthetic_fixes(t_gt, lla, gnss_rate_hz, gnss_sigma_h_m, gnss_sigma_v_m, seed)
     warnings = ()
     if tilt_deg > level_tol_deg:
-        warnings = (f"euroc: the ground truth's frame R is {tilt_deg:.3f} deg from level (the "
-                    "mean specific force in R); R was levelled by that rotation",)  # fmt: skip
+        warnings = (
+            f"euroc: the ground truth's frame R is {tilt_deg:.3f} deg from level (the "
+            "mean specific force in R); R was levelled by that rotation",
+        )
     name = mav.parent.name
     info = LogInfo(
         source=f"EuRoC MAV Dataset, sequence {name} (mav0/, ASL CSV)",
@@ -163,8 +211,11 @@ def read(src, origin_lla_deg=ETH_ZURICH_LLA_DEG, gnss_rate_hz=1.0, gnss_sigma_h_
         warnings=warnings,
     )
     # check_log names rows: row k is the file's line k + 2 (after the header).
-    where = {"imu": f"{imu_path} (row k: line k + 2)", "reference": f"{gt_path} (row k: line "
-             "k + 2)", "gnss": f"fixes made from {gt_path}"}  # fmt: skip
+    where = {
+        "imu": f"{imu_path} (row k: line k + 2)",
+        "reference": f"{gt_path} (row k: line k + 2)",
+        "gnss": f"fixes made from {gt_path}",
+    }
     return RecordedLog(info, imu, gnss, reference, None, where)
 
 
@@ -182,8 +233,9 @@ def _origin(value):
     try:
         lat, lon, h = (float(v) for v in parts)
     except (TypeError, ValueError):
-        raise LogError(f"origin_lla_deg = {value!r}: must be (latitude deg, longitude deg, "
-                       "height m)") from None  # fmt: skip
+        raise LogError(
+            f"origin_lla_deg = {value!r}: must be (latitude deg, longitude deg, height m)"
+        ) from None
     _option("origin_lla_deg latitude", lat, -90.0, 90.0)
     _option("origin_lla_deg longitude", lon, -180.0, 180.0)
     _option("origin_lla_deg height", h, -1e4, 1e5)
@@ -192,20 +244,28 @@ def _origin(value):
 
 def _mav_folder(src):
     if not src.exists():
-        raise LogError(f"{src}: no such folder; give a EuRoC sequence folder (one holding "
-                       "mav0/imu0/ and mav0/state_groundtruth_estimate0/)")  # fmt: skip
+        raise LogError(
+            f"{src}: no such folder; give a EuRoC sequence folder (one holding "
+            "mav0/imu0/ and mav0/state_groundtruth_estimate0/)"
+        )
     if not src.is_dir():
-        raise LogError(f"{src}: not a folder; give a EuRoC sequence folder holding mav0/ (the "
-                       "ASL zip unpacked, not the ROS bag)")  # fmt: skip
+        raise LogError(
+            f"{src}: not a folder; give a EuRoC sequence folder holding mav0/ (the "
+            "ASL zip unpacked, not the ROS bag)"
+        )
     mav = src if src.name == "mav0" and not (src / "mav0").is_dir() else src / "mav0"
     if not mav.is_dir():
-        raise LogError(f"{mav}: missing; a EuRoC sequence in the ASL layout holds mav0/ (unzip "
-                       "the sequence's .zip, not its ROS bag)")  # fmt: skip
+        raise LogError(
+            f"{mav}: missing; a EuRoC sequence in the ASL layout holds mav0/ (unzip "
+            "the sequence's .zip, not its ROS bag)"
+        )
     for need in ("imu0/data.csv", "imu0/sensor.yaml", "state_groundtruth_estimate0/data.csv"):
         if not (mav / need).is_file():
-            raise LogError(f"{mav / need}: missing; a EuRoC sequence's mav0/ holds "
-                           "imu0/data.csv, imu0/sensor.yaml and "
-                           "state_groundtruth_estimate0/data.csv")  # fmt: skip
+            raise LogError(
+                f"{mav / need}: missing; a EuRoC sequence's mav0/ holds "
+                "imu0/data.csv, imu0/sensor.yaml and "
+                "state_groundtruth_estimate0/data.csv"
+            )
     return mav
 
 
@@ -221,8 +281,10 @@ def _quaternions(path, quat):
     norm = np.linalg.norm(quat, axis=1)
     if (k := np.flatnonzero(np.abs(norm - 1.0) > QUAT_NORM_TOL)).size:
         row = int(k[0])
-        raise LogError(f"{path} line {row + 2}: q_RS has norm {norm[row]:.6g}, not 1 (a "
-                       "tracking dropout written as zeros?); drop the line")  # fmt: skip
+        raise LogError(
+            f"{path} line {row + 2}: q_RS has norm {norm[row]:.6g}, not 1 (a "
+            "tracking dropout written as zeros?); drop the line"
+        )
     return quat / norm[:, None]
 
 
@@ -245,8 +307,10 @@ def gravity_up(t_imu, accel, t_gt, quat_rb, vel_r, bias_a, mat_bs):
     """
     inside = (t_gt >= t_imu[0]) & (t_gt <= t_imu[-1])
     if inside.sum() < 2:
-        raise LogError("imu0 and state_groundtruth_estimate0 do not overlap in time; both "
-                       "must be on the same clock (the sequence's own files)")  # fmt: skip
+        raise LogError(
+            "imu0 and state_groundtruth_estimate0 do not overlap in time; both "
+            "must be on the same clock (the sequence's own files)"
+        )
     k = np.clip(np.searchsorted(t_imu, t_gt[inside]), 0, len(t_imu) - 1)
     force_b = (accel[k] - bias_a[inside]) @ mat_bs.T
     force_r = rotation(quat_rb[inside]).apply(force_b)
@@ -281,31 +345,45 @@ def _reference(t, gt, quat_rb, level, origin):
     mat_nr = mat_local_tangent(lla, origin) @ level
     vel = np.einsum("nij,nj->ni", mat_nr, gt[:, 7:10])
     quat = quat_from_matrix(mat_nr @ rotation(quat_rb).as_matrix())
-    table = {"t": t, "lat_deg": np.rad2deg(lla[:, 0]), "lon_deg": np.rad2deg(lla[:, 1]),
-             "height_m": lla[:, 2], "vel_e": vel[:, 0], "vel_n": vel[:, 1],
-             "vel_u": vel[:, 2]}  # fmt: skip
+    table = {
+        "t": t,
+        "lat_deg": np.rad2deg(lla[:, 0]),
+        "lon_deg": np.rad2deg(lla[:, 1]),
+        "height_m": lla[:, 2],
+        "vel_e": vel[:, 0],
+        "vel_n": vel[:, 1],
+        "vel_u": vel[:, 2],
+    }
     table.update({c: quat[:, k] for k, c in enumerate(("qw", "qx", "qy", "qz"))})
     return table, lla
 
 
 def _notes(sensor, gt_sensor, gt, tilt_deg, level_tol_deg, gnss, opt):
-    parts = [f"IMU: {sensor.get('comment', 'imu0')}, T_BS identity"
-             if np.allclose(sensor["T_BS"], np.eye(4)) else
-             f"IMU: {sensor.get('comment', 'imu0')}, T_BS {sensor['T_BS'].tolist()}"]  # fmt: skip
+    parts = [
+        f"IMU: {sensor.get('comment', 'imu0')}, T_BS identity"
+        if np.allclose(sensor["T_BS"], np.eye(4))
+        else f"IMU: {sensor.get('comment', 'imu0')}, T_BS {sensor['T_BS'].tolist()}"
+    ]
     noise = [f"{k} {sensor[k]}" for k in NOISE_KEYS if k in sensor]
     if noise:
         parts.append("imu0/sensor.yaml " + ", ".join(noise))
     parts.append(f"reference: {gt_sensor.get('comment', 'state_groundtruth_estimate0')}")
     if gt.shape[1] == len(GT_COLUMNS) - 1:
         b_w, b_a = gt[:, 10:13].mean(axis=0), gt[:, 13:16].mean(axis=0)
-        parts.append(f"its mean biases: gyro {np.round(b_w, 6).tolist()} rad/s, accel "
-                     f"{np.round(b_a, 5).tolist()} m/s^2 (IMU axes)")  # fmt: skip
+        parts.append(
+            f"its mean biases: gyro {np.round(b_w, 6).tolist()} rad/s, accel "
+            f"{np.round(b_a, 5).tolist()} m/s^2 (IMU axes)"
+        )
     verdict = "levelled" if tilt_deg > level_tol_deg else "taken as level"
-    parts.append(f"R's z is {tilt_deg:.3f} deg from the mean specific force's up: {verdict} "
-                 f"(level_tol_deg {level_tol_deg:g}); R's x, y taken as East, North")  # fmt: skip
-    parts.append(f"{len(gnss['t'])} synthetic fixes at {opt['gnss_rate_hz']:g} Hz, sigma "
-                 f"{opt['gnss_sigma_h_m']:g} m horizontal, {opt['gnss_sigma_v_m']:g} m vertical, "
-                 f"seed {opt['seed']}")  # fmt: skip
+    parts.append(
+        f"R's z is {tilt_deg:.3f} deg from the mean specific force's up: {verdict} "
+        f"(level_tol_deg {level_tol_deg:g}); R's x, y taken as East, North"
+    )
+    parts.append(
+        f"{len(gnss['t'])} synthetic fixes at {opt['gnss_rate_hz']:g} Hz, sigma "
+        f"{opt['gnss_sigma_h_m']:g} m horizontal, {opt['gnss_sigma_v_m']:g} m vertical, "
+        f"seed {opt['seed']}"
+    )
     return "; ".join(parts)
 
 
@@ -336,8 +414,10 @@ def read_sensor_yaml(path):
             except ValueError:
                 raise LogError(f"{path}: {key} = {keys[key]!r}, not a number") from None
     if keys.get("sensor_type", "imu") not in ("imu", "visual-inertial"):
-        raise LogError(f"{path}: sensor_type = {keys['sensor_type']!r}; imu0/sensor.yaml "
-                       "describes the IMU (sensor_type: imu)")  # fmt: skip
+        raise LogError(
+            f"{path}: sensor_type = {keys['sensor_type']!r}; imu0/sensor.yaml "
+            "describes the IMU (sensor_type: imu)"
+        )
     keys["T_BS"] = _t_bs(path, text)
     return keys
 
@@ -346,8 +426,9 @@ def _t_bs(path, text):
     match = re.search(r"^T_BS\s*:.*?data\s*:\s*\[([^\]]*)\]", text, re.S | re.M)
     if match is None:
         if re.search(r"^T_BS\s*:", text, re.M):
-            raise LogError(f"{path}: T_BS has no 'data: [16 numbers]'; give the 4x4 "
-                           "transformation row by row")  # fmt: skip
+            raise LogError(
+                f"{path}: T_BS has no 'data: [16 numbers]'; give the 4x4 transformation row by row"
+            )
         return np.eye(4)
     try:
         values = [float(v) for v in match.group(1).replace("\n", " ").split(",") if v.strip()]
@@ -355,8 +436,9 @@ def _t_bs(path, text):
         values = []
     mat = np.array(values).reshape(4, 4) if len(values) == 16 else None
     if mat is None or not np.allclose(mat[3], [0, 0, 0, 1]):
-        raise LogError(f"{path}: T_BS data is not a 4x4 rigid transformation (16 numbers, "
-                       "last row 0 0 0 1)")  # fmt: skip
+        raise LogError(
+            f"{path}: T_BS data is not a 4x4 rigid transformation (16 numbers, last row 0 0 0 1)"
+        )
     rot = mat[:3, :3]
     if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
         raise LogError(f"{path}: T_BS's rotation part is not a rotation matrix")
@@ -388,25 +470,31 @@ def read_asl_csv(path, names, min_columns):
 def _check_header(path, header, names, min_columns):
     example = ",".join(names)
     if not header.startswith("#"):
-        raise LogError(f"{path} line 1: {header[:60]!r} is not an ASL header; the first line "
-                       f"names the columns, '#{example}' (units in brackets optional)")  # fmt: skip
+        raise LogError(
+            f"{path} line 1: {header[:60]!r} is not an ASL header; the first line "
+            f"names the columns, '#{example}' (units in brackets optional)"
+        )
     fields = [f.strip() for f in header[1:].split(",")]
     if fields and not fields[-1]:
         fields.pop()  # a trailing comma
     if len(fields) < min_columns or len(fields) > len(names):
         count = str(min_columns) if min_columns == len(names) else f"{min_columns} to {len(names)}"
-        raise LogError(f"{path} line 1: {len(fields)} columns; this file has {count} "
-                       f"('#{example}')")  # fmt: skip
+        raise LogError(
+            f"{path} line 1: {len(fields)} columns; this file has {count} ('#{example}')"
+        )
     for k, field in enumerate(fields):
         match = re.fullmatch(r"([^\[\]\s]+)\s*(?:\[(.*)\])?", field)
         name, unit = (match.group(1), match.group(2)) if match else (field, None)
         if name != names[k]:
-            raise LogError(f"{path} line 1: column {k + 1} is {field!r}, {names[k]!r} expected "
-                           f"('#{example}')")  # fmt: skip
+            raise LogError(
+                f"{path} line 1: column {k + 1} is {field!r}, {names[k]!r} expected ('#{example}')"
+            )
         expected = UNITS.get(name) or UNITS.get(name.split("_RS")[0])
         if unit and unit.strip() and expected and unit.strip() != expected:
-            raise LogError(f"{path} line 1: column {k + 1} {name} is in [{unit}], the format's "
-                           f"[{expected}]; convert the column")  # fmt: skip
+            raise LogError(
+                f"{path} line 1: column {k + 1} {name} is in [{unit}], the format's "
+                f"[{expected}]; convert the column"
+            )
     return len(fields)
 
 
@@ -415,8 +503,9 @@ def _parse_csv(path, n):
 
     dtype = {0: np.int64} | {k: np.float64 for k in range(1, n)}
     try:
-        frame = pd.read_csv(path, header=None, skiprows=1, dtype=dtype, engine="c",
-                            skipinitialspace=True)  # fmt: skip
+        frame = pd.read_csv(
+            path, header=None, skiprows=1, dtype=dtype, engine="c", skipinitialspace=True
+        )
     except pd.errors.EmptyDataError:
         return np.zeros(0, dtype=np.int64), np.zeros((0, n - 1))
     except (ValueError, OverflowError, pd.errors.ParserError):
@@ -438,13 +527,19 @@ def _line_problem(path, names):
                 continue
             fields = [f.strip() for f in line.split(",")]
             if len(fields) != len(names):
-                return LogError(f"{path} line {number}: {len(fields)} fields, {len(names)} "
-                                f"expected ({','.join(names)})")  # fmt: skip
+                return LogError(
+                    f"{path} line {number}: {len(fields)} fields, {len(names)} "
+                    f"expected ({','.join(names)})"
+                )
             if not re.fullmatch(r"[0-9]+", fields[0]):
-                return LogError(f"{path} line {number}: timestamp {fields[0]!r} is not a whole "
-                                "number of nanoseconds")  # fmt: skip
+                return LogError(
+                    f"{path} line {number}: timestamp {fields[0]!r} is not a whole "
+                    "number of nanoseconds"
+                )
             if (k := first_non_number(fields[1:])) is not None:
                 k += 1
-                return LogError(f"{path} line {number}: field {k + 1} ({names[k]}) is "
-                                f"{fields[k]!r}, not a finite number; fix or drop it")  # fmt: skip
+                return LogError(
+                    f"{path} line {number}: field {k + 1} ({names[k]}) is "
+                    f"{fields[k]!r}, not a finite number; fix or drop it"
+                )
     return LogError(f"{path}: its lines could not be read as {len(names)} numbers each")

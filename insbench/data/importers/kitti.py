@@ -51,10 +51,38 @@ import numpy as np
 from ..native import LogError, LogInfo, RecordedLog
 from .synthetic import first_non_number, synthetic_fixes
 
-OXTS_FIELDS = ("lat", "lon", "alt", "roll", "pitch", "yaw", "vn", "ve", "vf", "vl", "vu",
-               "ax", "ay", "az", "af", "al", "au", "wx", "wy", "wz", "wf", "wl", "wu",
-               "pos_accuracy", "vel_accuracy", "navstat", "numsats", "posmode", "velmode",
-               "orimode")  # fmt: skip
+OXTS_FIELDS = (
+    "lat",
+    "lon",
+    "alt",
+    "roll",
+    "pitch",
+    "yaw",
+    "vn",
+    "ve",
+    "vf",
+    "vl",
+    "vu",
+    "ax",
+    "ay",
+    "az",
+    "af",
+    "al",
+    "au",
+    "wx",
+    "wy",
+    "wz",
+    "wf",
+    "wl",
+    "wu",
+    "pos_accuracy",
+    "vel_accuracy",
+    "navstat",
+    "numsats",
+    "posmode",
+    "velmode",
+    "orimode",
+)
 FIELD = {name: i for i, name in enumerate(OXTS_FIELDS)}
 LICENCE = "CC BY-NC-SA 3.0 (KITTI Vision Benchmark Suite, www.cvlibs.net/datasets/kitti)"
 STAMP_EXAMPLE = "2011-09-26 13:02:25.964389445"
@@ -63,8 +91,15 @@ STAMP_EXAMPLE = "2011-09-26 13:02:25.964389445"
 GAP_STEPS = 3.0
 
 
-def read(src, gnss_rate_hz=1.0, gnss_sigma_h_m=2.5, gnss_sigma_v_m=5.0, seed=0,
-         grade="industrial", max_gap_s=None):  # fmt: skip
+def read(
+    src,
+    gnss_rate_hz=1.0,
+    gnss_sigma_h_m=2.5,
+    gnss_sigma_v_m=5.0,
+    seed=0,
+    grade="industrial",
+    max_gap_s=None,
+):
     """A KITTI raw drive's OXTS records as a RecordedLog.
 
     Parameters
@@ -97,8 +132,10 @@ def read(src, gnss_rate_hz=1.0, gnss_sigma_h_m=2.5, gnss_sigma_v_m=5.0, seed=0,
     step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     if max_gap_s is None:
         max_gap_s = max(0.1, round(GAP_STEPS * step, 6))
-    lla = np.stack([np.deg2rad(rec[:, FIELD["lat"]]), np.deg2rad(rec[:, FIELD["lon"]]),
-                    rec[:, FIELD["alt"]]], axis=1)  # fmt: skip
+    lla = np.stack(
+        [np.deg2rad(rec[:, FIELD["lat"]]), np.deg2rad(rec[:, FIELD["lon"]]), rec[:, FIELD["alt"]]],
+        axis=1,
+    )
     reference = _reference(t, rec)
     imu = {"t": t}
     for axis in "xyz":
@@ -138,18 +175,24 @@ def read(src, gnss_rate_hz=1.0, gnss_sigma_h_m=2.5, gnss_sigma_v_m=5.0, seed=0,
 
 def _oxts_folder(src):
     if not src.exists():
-        raise LogError(f"{src}: no such folder; give a KITTI raw drive folder (one holding "
-                       "oxts/timestamps.txt and oxts/data/)")  # fmt: skip
+        raise LogError(
+            f"{src}: no such folder; give a KITTI raw drive folder (one holding "
+            "oxts/timestamps.txt and oxts/data/)"
+        )
     if not src.is_dir():
         raise LogError(f"{src}: not a folder; give a KITTI raw drive folder holding oxts/")
     oxts = src if src.name == "oxts" and not (src / "oxts").is_dir() else src / "oxts"
     if not oxts.is_dir():
-        raise LogError(f"{oxts}: missing; a KITTI raw drive folder holds oxts/ (unzip the "
-                       "drive's _sync.zip or _extract.zip into it)")  # fmt: skip
+        raise LogError(
+            f"{oxts}: missing; a KITTI raw drive folder holds oxts/ (unzip the "
+            "drive's _sync.zip or _extract.zip into it)"
+        )
     for need in ("timestamps.txt", "data"):
         if not (oxts / need).exists():
-            raise LogError(f"{oxts / need}: missing; a KITTI oxts folder holds timestamps.txt "
-                           "and data/ (an incomplete download?)")  # fmt: skip
+            raise LogError(
+                f"{oxts / need}: missing; a KITTI oxts folder holds timestamps.txt "
+                "and data/ (an incomplete download?)"
+            )
     return oxts
 
 
@@ -165,9 +208,11 @@ def _warnings(step):
     if step <= 0.05:
         return ()
     # The synced layout keeps one record per camera frame, not an average over the interval.
-    return (f"kitti: OXTS records every {step:.3g} s (the synced layout keeps one per camera "
-            "frame): the IMU columns are point samples, not means over the interval; the "
-            "*_extract layout has every 100 Hz record for inertial navigation",)  # fmt: skip
+    return (
+        f"kitti: OXTS records every {step:.3g} s (the synced layout keeps one per camera "
+        "frame): the IMU columns are point samples, not means over the interval; the "
+        "*_extract layout has every 100 Hz record for inertial navigation",
+    )
 
 
 def _reference(t, rec):
@@ -175,9 +220,15 @@ def _reference(t, rec):
 
     euler = np.ascontiguousarray(rec[:, [FIELD["roll"], FIELD["pitch"], FIELD["yaw"]]])
     quat = quat_from_euler_array(euler)
-    columns = {"t": t, "lat_deg": rec[:, FIELD["lat"]], "lon_deg": rec[:, FIELD["lon"]],
-               "height_m": rec[:, FIELD["alt"]], "vel_e": rec[:, FIELD["ve"]],
-               "vel_n": rec[:, FIELD["vn"]], "vel_u": rec[:, FIELD["vu"]]}  # fmt: skip
+    columns = {
+        "t": t,
+        "lat_deg": rec[:, FIELD["lat"]],
+        "lon_deg": rec[:, FIELD["lon"]],
+        "height_m": rec[:, FIELD["alt"]],
+        "vel_e": rec[:, FIELD["ve"]],
+        "vel_n": rec[:, FIELD["vn"]],
+        "vel_u": rec[:, FIELD["vu"]],
+    }
     columns.update({c: quat[:, k] for k, c in enumerate(("qw", "qx", "qy", "qz"))})
     return columns
 
@@ -207,8 +258,10 @@ def read_timestamps(path):
         ns, bad = None, [_bad_stamp(stamps)]
     if len(bad):
         row = int(bad[0])
-        raise LogError(f"{path} line {row + 1}: {lines[row]!r} is not a time stamp like "
-                       f"{STAMP_EXAMPLE!r}; fix or drop the line and its record")  # fmt: skip
+        raise LogError(
+            f"{path} line {row + 1}: {lines[row]!r} is not a time stamp like "
+            f"{STAMP_EXAMPLE!r}; fix or drop the line and its record"
+        )
     t = (ns - ns[0]).astype(np.int64) * 1e-9
     return t, str(stamps[0])
 
@@ -234,12 +287,16 @@ def read_records(folder, n_expected, stamps_path):
     expected = [f"{k:010d}.txt" for k in range(len(names))]
     if names != expected:
         k = next(k for k, (a, b) in enumerate(zip(names, expected, strict=True)) if a != b)
-        raise LogError(f"{folder}: {expected[k]} missing (found {names[k]} in its place); "
-                       "records are 0000000000.txt, 0000000001.txt, ... with no hole")  # fmt: skip
+        raise LogError(
+            f"{folder}: {expected[k]} missing (found {names[k]} in its place); "
+            "records are 0000000000.txt, 0000000001.txt, ... with no hole"
+        )
     if len(names) != n_expected:
-        raise LogError(f"{stamps_path}: {n_expected} time stamp lines, but {folder} holds "
-                       f"{len(names)} records; each record needs its line (a truncated file "
-                       "or download?)")  # fmt: skip
+        raise LogError(
+            f"{stamps_path}: {n_expected} time stamp lines, but {folder} holds "
+            f"{len(names)} records; each record needs its line (a truncated file "
+            "or download?)"
+        )
     blobs = _read_files(folder, names)
     # One record per file: a stripped record that is empty or holds a newline would shift
     # every later row, so such files go to the slow path that names them.
@@ -282,8 +339,14 @@ def _parse(text, n):
     if not text.strip():
         return None
     try:
-        frame = pd.read_csv(io.BytesIO(text), sep=" ", header=None, dtype=np.float64,
-                            engine="c", skip_blank_lines=False)  # fmt: skip
+        frame = pd.read_csv(
+            io.BytesIO(text),
+            sep=" ",
+            header=None,
+            dtype=np.float64,
+            engine="c",
+            skip_blank_lines=False,
+        )
     except (ValueError, pd.errors.ParserError):
         return None
     rec = frame.to_numpy()
@@ -299,17 +362,22 @@ def _record_problem(folder, names, lines):
         fields = line.split()
         if b"\n" in line or not fields:
             what = f"{len(line.splitlines())} lines" if fields else "empty"
-            return LogError(f"{path}: {what}; a KITTI OXTS record is one line of "
-                            f"{len(OXTS_FIELDS)} space-separated numbers")  # fmt: skip
+            return LogError(
+                f"{path}: {what}; a KITTI OXTS record is one line of "
+                f"{len(OXTS_FIELDS)} space-separated numbers"
+            )
         if len(fields) != len(OXTS_FIELDS):
-            return LogError(f"{path} line 1: {len(fields)} fields, {len(OXTS_FIELDS)} expected "
-                            f"({' '.join(OXTS_FIELDS)}); a truncated or mixed file?")  # fmt: skip
+            return LogError(
+                f"{path} line 1: {len(fields)} fields, {len(OXTS_FIELDS)} expected "
+                f"({' '.join(OXTS_FIELDS)}); a truncated or mixed file?"
+            )
         if (k := first_non_number(fields)) is not None:
-            return LogError(f"{path} line 1: field {k + 1} ({OXTS_FIELDS[k]}) is "
-                            f"{fields[k].decode(errors='replace')!r}, not a finite number; "
-                            "fix the file or drop the record and its time stamp")  # fmt: skip
-    return LogError(f"{folder}: its records could not be read as {len(OXTS_FIELDS)} numbers "
-                    "a line")  # fmt: skip
+            return LogError(
+                f"{path} line 1: field {k + 1} ({OXTS_FIELDS[k]}) is "
+                f"{fields[k].decode(errors='replace')!r}, not a finite number; "
+                "fix the file or drop the record and its time stamp"
+            )
+    return LogError(f"{folder}: its records could not be read as {len(OXTS_FIELDS)} numbers a line")
 
 
 # -- synthetic GNSS (also for euroc) --------------------------------------------------------

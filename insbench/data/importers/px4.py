@@ -38,8 +38,13 @@ from ..native import LogError, LogInfo, RecordedLog, _is_number
 
 GNSS_TOPICS = ("vehicle_gps_position", "sensor_gps")
 # The topics read; pyulog parses only these (a flight's log holds a hundred others).
-TOPICS = ("sensor_combined", *GNSS_TOPICS, "vehicle_global_position", "vehicle_local_position",
-          "vehicle_attitude")  # fmt: skip
+TOPICS = (
+    "sensor_combined",
+    *GNSS_TOPICS,
+    "vehicle_global_position",
+    "vehicle_local_position",
+    "vehicle_attitude",
+)
 # sensor_combined.msg: a relative time stamp of this value marks the sensor's values invalid.
 RELATIVE_TIMESTAMP_INVALID = 2147483647
 MIN_FIX_TYPE = 3  # 3D fix or better (4 RTCM differential, 5/6 RTK float/fixed, 8 extrapolated)
@@ -50,8 +55,7 @@ DEFAULT_LICENCE = "unknown: a PX4 log states none; ask its owner"
 COVERAGE_WARNING = 0.9  # fraction of the log the IMU's integration windows must cover
 
 
-def read(src, vehicle="air", grade="consumer", licence=None, max_gap_s=None,
-         gnss_delay_s=None):  # fmt: skip
+def read(src, vehicle="air", grade="consumer", licence=None, max_gap_s=None, gnss_delay_s=None):
     """A PX4 ULog file as a RecordedLog.
 
     Parameters
@@ -115,8 +119,11 @@ def read(src, vehicle="air", grade="consumer", licence=None, max_gap_s=None,
         info = LogInfo(**fields)
     except InputError as exc:  # an option LogInfo refuses (vehicle, grade)
         raise LogError(f"{path}: {exc}") from None
-    where = {"imu": f"{path}:sensor_combined", "gnss": f"{path}:{gnss_name}",
-             "reference": f"{path}:vehicle_global_position"}  # fmt: skip
+    where = {
+        "imu": f"{path}:sensor_combined",
+        "gnss": f"{path}:{gnss_name}",
+        "reference": f"{path}:vehicle_global_position",
+    }
     return RecordedLog(info, imu, gnss, reference, None, where)
 
 
@@ -124,8 +131,9 @@ def _check_options(path, gap, delay):
     if not _is_number(gap) or not 0.0 < gap <= 60.0:
         raise LogError(f"{path}: max_gap_s = {gap!r}: a gap in s, in (0, 60], is needed")
     if delay is not None and (not _is_number(delay) or not -1.0 <= delay <= 1.0):
-        raise LogError(f"{path}: gnss_delay_s = {delay!r}: a receiver delay in s, within "
-                       "+-1 s, is needed")  # fmt: skip
+        raise LogError(
+            f"{path}: gnss_delay_s = {delay!r}: a receiver delay in s, within +-1 s, is needed"
+        )
 
 
 def open_ulog(path):
@@ -143,8 +151,10 @@ def open_ulog(path):
     # pyulog documents no error types: a header that is not ULog's is a TypeError, a truncated
     # definition a struct.error or IndexError; any of them means the file cannot be read.
     except Exception as exc:
-        raise LogError(f"{path}: not a readable PX4 ULog file ({type(exc).__name__}: {exc}); "
-                       "a .ulg file written by PX4's logger is needed") from None  # fmt: skip
+        raise LogError(
+            f"{path}: not a readable PX4 ULog file ({type(exc).__name__}: {exc}); "
+            "a .ulg file written by PX4's logger is needed"
+        ) from None
 
 
 def imu_table(ulog, path, warnings, max_gap_s=LogInfo.max_gap_s):
@@ -155,21 +165,30 @@ def imu_table(ulog, path, warnings, max_gap_s=LogInfo.max_gap_s):
     ``max_gap_s`` (s) before the second is the logger's copy of the topic's last message when
     it subscribed, not part of the stream: it is dropped.
     """
-    d = dataset(ulog, path, ("sensor_combined",), "the log has no IMU samples (sensor_combined "
-                "is in PX4's default logged set: was the logger profile changed?)")  # fmt: skip
+    d = dataset(
+        ulog,
+        path,
+        ("sensor_combined",),
+        "the log has no IMU samples (sensor_combined "
+        "is in PX4's default logged set: was the logger profile changed?)",
+    )
     t_us = d.data["timestamp"].astype(np.int64)
     gyro = _vector(d, "gyro_rad")
     accel = _vector(d, "accelerometer_m_s2")
     rel = d.data.get("accelerometer_timestamp_relative", np.zeros(len(t_us))).astype(np.int64)
     valid = rel != RELATIVE_TIMESTAMP_INVALID
     if not valid.all():
-        warnings.append(f"px4: {np.count_nonzero(~valid)} sensor_combined rows without a valid "
-                        "accelerometer sample dropped")  # fmt: skip
+        warnings.append(
+            f"px4: {np.count_nonzero(~valid)} sensor_combined rows without a valid "
+            "accelerometer sample dropped"
+        )
     if len(t_us) > 2 and t_us[1] - t_us[0] > max_gap_s * 1e6:
         valid[0] = False
-        warnings.append(f"px4: the first sensor_combined row, {(t_us[1] - t_us[0]) * 1e-3:.4g} "
-                        "ms before the stream (the logger's snapshot when it subscribed), "
-                        "dropped")  # fmt: skip
+        warnings.append(
+            f"px4: the first sensor_combined row, {(t_us[1] - t_us[0]) * 1e-3:.4g} "
+            "ms before the stream (the logger's snapshot when it subscribed), "
+            "dropped"
+        )
     t_us, gyro, accel, rel = t_us[valid], gyro[valid], accel[valid], rel[valid]
     if np.any(rel != 0):
         # Older PX4 combined an accelerometer and a gyro sampled at different instants.
@@ -179,13 +198,17 @@ def imu_table(ulog, path, warnings, max_gap_s=LogInfo.max_gap_s):
         inside = (t_us >= t_acc[0]) & (t_us <= t_acc[-1])
         accel = np.stack([np.interp(t_us, t_acc, accel[:, k]) for k in range(3)], axis=1)
         t_us, gyro, accel = t_us[inside], gyro[inside], accel[inside]
-        warnings.append(f"px4: accelerometer samples up to {np.abs(rel).max() * 1e-3:.3g} ms "
-                        "from the gyro's, interpolated onto the gyro's time stamps")  # fmt: skip
+        warnings.append(
+            f"px4: accelerometer samples up to {np.abs(rel).max() * 1e-3:.3g} ms "
+            "from the gyro's, interpolated onto the gyro's time stamps"
+        )
     _check_coverage(d, t_us, warnings)
     for name in ("accelerometer_clipping", "gyro_clipping"):
         if name in d.data and (n := int(np.count_nonzero(d.data[name]))):
-            warnings.append(f"px4: sensor_combined {name} flagged in {n} rows (the sensor's range "
-                            "was exceeded: those samples are cut off)")  # fmt: skip
+            warnings.append(
+                f"px4: sensor_combined {name} flagged in {n} rows (the sensor's range "
+                "was exceeded: those samples are cut off)"
+            )
     gyro, accel = flu_from_frd(gyro), flu_from_frd(accel)
     table = {"t": t_us * 1e-6}
     for k, axis in enumerate("xyz"):
@@ -210,15 +233,22 @@ def gnss_table(ulog, path, delay_s, warnings):
         (t s, ellipsoid height - MSL height, m) per fix: the receiver's geoid model, to put the
         reference on the ellipsoid; None where the receiver reports no ellipsoid height.
     """
-    d = dataset(ulog, path, GNSS_TOPICS, "the log has no GNSS receiver output; the fixes are "
-                "needed (and a board without GNSS has no global reference either)")  # fmt: skip
+    d = dataset(
+        ulog,
+        path,
+        GNSS_TOPICS,
+        "the log has no GNSS receiver output; the fixes are "
+        "needed (and a board without GNSS has no global reference either)",
+    )
     data = d.data
     lat, lon, msl, ell = _gnss_position(data)
     keep = data["fix_type"] >= MIN_FIX_TYPE
     keep &= np.isfinite(lat) & np.isfinite(lon) & np.isfinite(msl)
     if not keep.any():
-        raise LogError(f"{path}:{d.name}: no fix with fix_type >= {MIN_FIX_TYPE} (3D) among "
-                       f"{len(keep)} messages; a log with GNSS fixes is needed")  # fmt: skip
+        raise LogError(
+            f"{path}:{d.name}: no fix with fix_type >= {MIN_FIX_TYPE} (3D) among "
+            f"{len(keep)} messages; a log with GNSS fixes is needed"
+        )
     t = (_sample_time_us(data) * 1e-6 - delay_s)[keep]
     table = {"t": t, "lat_deg": lat[keep], "lon_deg": lon[keep]}
     undulation = None
@@ -227,9 +257,11 @@ def gnss_table(ulog, path, delay_s, warnings):
         undulation = (t, ell[keep] - msl[keep])
     else:
         table["height_m"] = msl[keep]
-        warnings.append(f"px4: {d.name} gives no ellipsoid height; GNSS and reference heights "
-                        "are above mean sea level (off the ellipsoid by the geoid undulation, "
-                        "up to 100 m; positions relative to the origin barely change)")  # fmt: skip
+        warnings.append(
+            f"px4: {d.name} gives no ellipsoid height; GNSS and reference heights "
+            "are above mean sea level (off the ellipsoid by the geoid undulation, "
+            "up to 100 m; positions relative to the origin barely change)"
+        )
     for column, field in (("sigma_h_m", "eph"), ("sigma_v_m", "epv")):
         if field in data and _usable_sigma(data[field][keep]):
             table[column] = data[field][keep].astype(np.float64)
@@ -252,10 +284,18 @@ def reference_table(ulog, path, undulation, warnings):
         ``alt_ellipsoid``; None: heights stay above mean sea level, like the fixes'.
     """
     gpos = dataset(ulog, path, ("vehicle_global_position",), _no_global_position(ulog))
-    lpos = dataset(ulog, path, ("vehicle_local_position",), "the estimator's velocity (vx, vy, "
-                   "vz NED) is needed for the reference")  # fmt: skip
-    att = dataset(ulog, path, ("vehicle_attitude",), "the estimator's attitude (q, FRD body to "
-                  "NED) is needed for the reference")  # fmt: skip
+    lpos = dataset(
+        ulog,
+        path,
+        ("vehicle_local_position",),
+        "the estimator's velocity (vx, vy, vz NED) is needed for the reference",
+    )
+    att = dataset(
+        ulog,
+        path,
+        ("vehicle_attitude",),
+        "the estimator's attitude (q, FRD body to NED) is needed for the reference",
+    )
     g = gpos.data
     ok = np.isfinite(g["lat"]) & np.isfinite(g["lon"]) & np.isfinite(g["alt"])
     for flag in ("lat_lon_valid", "alt_valid"):
@@ -267,13 +307,18 @@ def reference_table(ulog, path, undulation, warnings):
     ok &= _increasing(t_pos)
     ok &= (t_pos >= max(t_vel[0], t_att[0])) & (t_pos <= min(t_vel[-1], t_att[-1]))
     if np.count_nonzero(ok) < 2:
-        raise LogError(f"{path}:vehicle_global_position: fewer than 2 valid positions inside "
-                       "the span vehicle_local_position and vehicle_attitude cover; the "
-                       "estimator never had a global position to serve as a reference")  # fmt: skip
+        raise LogError(
+            f"{path}:vehicle_global_position: fewer than 2 valid positions inside "
+            "the span vehicle_local_position and vehicle_attitude cover; the "
+            "estimator never had a global position to serve as a reference"
+        )
     t = t_pos[ok]
-    table = {"t": t, "lat_deg": g["lat"][ok].astype(np.float64),
-             "lon_deg": g["lon"][ok].astype(np.float64),
-             "height_m": _reference_height(g, ok, t, undulation)}  # fmt: skip
+    table = {
+        "t": t,
+        "lat_deg": g["lat"][ok].astype(np.float64),
+        "lon_deg": g["lon"][ok].astype(np.float64),
+        "height_m": _reference_height(g, ok, t, undulation),
+    }
     for k, axis in enumerate(("e", "n", "u")):
         table[f"vel_{axis}"] = np.interp(t, t_vel, vel[:, k])
     q = slerp(t_att, quat, t)
@@ -354,8 +399,9 @@ def _gnss_velocity(d, keep, table, warnings):
     if not all(f"vel_{a}_m_s" in data for a in "ned"):
         return
     if "vel_ned_valid" in data and not np.all(data["vel_ned_valid"][keep]):
-        warnings.append(f"px4: {d.name} vel_ned_valid false in some fixes; the GNSS velocities "
-                        "are left out")  # fmt: skip
+        warnings.append(
+            f"px4: {d.name} vel_ned_valid false in some fixes; the GNSS velocities are left out"
+        )
         return
     ned = np.stack([data[f"vel_{a}_m_s"][keep] for a in "ned"], axis=1).astype(np.float64)
     enu = enu_from_ned(ned)
@@ -372,8 +418,10 @@ def _local_velocity(lpos, path):
         if flag in data:
             ok &= data[flag].astype(bool)
     if np.count_nonzero(ok) < 2:
-        raise LogError(f"{path}:vehicle_local_position: the estimator's velocity is never valid "
-                       "(v_xy_valid, v_z_valid); it cannot be a reference")  # fmt: skip
+        raise LogError(
+            f"{path}:vehicle_local_position: the estimator's velocity is never valid "
+            "(v_xy_valid, v_z_valid); it cannot be a reference"
+        )
     ned = np.stack([data[c][ok] for c in ("vx", "vy", "vz")], axis=1).astype(np.float64)
     return t[ok], enu_from_ned(ned)
 
@@ -406,12 +454,13 @@ def _reference_height(g, ok, t, undulation):
 
 def _no_global_position(ulog):
     """Why a log has no vehicle_global_position, as far as its local position tells."""
-    text = ("the log has no estimator position (a flight without GNSS?); it cannot be a "
-            "reference")  # fmt: skip
+    text = "the log has no estimator position (a flight without GNSS?); it cannot be a reference"
     lpos = [d for d in ulog.data_list if d.name == "vehicle_local_position" and d.multi_id == 0]
     if lpos and "xy_global" in lpos[0].data and not lpos[0].data["xy_global"].any():
-        text += (" (vehicle_local_position: xy_global false throughout, the estimator never set "
-                 "a global origin: it fused no GNSS position)")  # fmt: skip
+        text += (
+            " (vehicle_local_position: xy_global false throughout, the estimator never set "
+            "a global origin: it fused no GNSS position)"
+        )
     return text
 
 
@@ -420,12 +469,16 @@ def _estimator_warnings(g, ok, warnings):
     reckoning (it drifts)."""
     for counter in ("lat_lon_reset_counter", "alt_reset_counter"):
         if counter in g and (n := int(np.count_nonzero(np.diff(g[counter][ok])))):
-            warnings.append(f"px4: vehicle_global_position {counter} changes {n} times: "
-                            "the estimator reset its position and the reference jumps")  # fmt: skip
+            warnings.append(
+                f"px4: vehicle_global_position {counter} changes {n} times: "
+                "the estimator reset its position and the reference jumps"
+            )
     if "dead_reckoning" in g and (n := int(np.count_nonzero(g["dead_reckoning"][ok]))):
-        warnings.append(f"px4: vehicle_global_position dead_reckoning in {n} of "
-                        f"{np.count_nonzero(ok)} rows: the estimator fused no position there "
-                        "and the reference drifts")  # fmt: skip
+        warnings.append(
+            f"px4: vehicle_global_position dead_reckoning in {n} of "
+            f"{np.count_nonzero(ok)} rows: the estimator fused no position there "
+            "and the reference drifts"
+        )
 
 
 def _check_coverage(d, t_us, warnings):
@@ -437,10 +490,12 @@ def _check_coverage(d, t_us, warnings):
     step = float(np.median(np.diff(t_us)))
     window = float(np.median(d.data["gyro_integral_dt"]))
     if span > 0 and window < COVERAGE_WARNING * step:
-        warnings.append(f"px4: each IMU sample averages {window * 1e-3:.3g} ms "
-                        f"(gyro_integral_dt) but the rows are {step * 1e-3:.3g} ms apart: the "
-                        "log keeps about one sample in "
-                        f"{step / window:.2g} (logger rate limit?)")  # fmt: skip
+        warnings.append(
+            f"px4: each IMU sample averages {window * 1e-3:.3g} ms "
+            f"(gyro_integral_dt) but the rows are {step * 1e-3:.3g} ms apart: the "
+            "log keeps about one sample in "
+            f"{step / window:.2g} (logger rate limit?)"
+        )
 
 
 # -- run.toml ---------------------------------------------------------------------------------
@@ -452,8 +507,10 @@ def _file_warnings(ulog):
     warnings = []
     if ulog.dropouts:
         ms = [d.duration for d in ulog.dropouts]
-        warnings.append(f"px4: the logger lost messages in {len(ms)} dropouts ({sum(ms)} ms in "
-                        f"all, the longest {max(ms)} ms): the topics have gaps there")  # fmt: skip
+        warnings.append(
+            f"px4: the logger lost messages in {len(ms)} dropouts ({sum(ms)} ms in "
+            f"all, the longest {max(ms)} ms): the topics have gaps there"
+        )
     if ulog.file_corruption:
         warnings.append("px4: pyulog found corrupt data in the file and skipped it")
     return warnings
@@ -469,15 +526,19 @@ def _lever_arms(params):
     # Parameters are float32: rounded to the micrometre, run.toml shows 0.1, not 0.10000000149.
     imu = np.array([params[f"EKF2_IMU_POS_{a}"] for a in "XYZ"], dtype=float).round(6)
     gps = np.array([params[f"EKF2_GPS_POS_{a}"] for a in "XYZ"], dtype=float).round(6)
-    return {"gnss_lever_arm_m": tuple(flu_from_frd(gps - imu).round(6).tolist()),
-            "reference_lever_arm_m": tuple(flu_from_frd(-imu).tolist())}  # fmt: skip
+    return {
+        "gnss_lever_arm_m": tuple(flu_from_frd(gps - imu).round(6).tolist()),
+        "reference_lever_arm_m": tuple(flu_from_frd(-imu).tolist()),
+    }
 
 
 def _reference_sigma(reference, warnings):
     sigma = reference.get("sigma_m")
     if sigma is None:
-        warnings.append(f"px4: vehicle_global_position has no eph; reference_sigma_m = "
-                        f"{DEFAULT_REFERENCE_SIGMA_M} m assumed")  # fmt: skip
+        warnings.append(
+            f"px4: vehicle_global_position has no eph; reference_sigma_m = "
+            f"{DEFAULT_REFERENCE_SIGMA_M} m assumed"
+        )
         return DEFAULT_REFERENCE_SIGMA_M
     return float(min(np.median(sigma), 100.0))
 
@@ -496,7 +557,9 @@ def _source(ulog, path):
 
 
 def _notes(gnss_name, delay_s):
-    return (f"Imported from PX4 ULog: imu sensor_combined (FRD to FLU), gnss {gnss_name} "
-            f"(fix_type >= {MIN_FIX_TYPE}, stamps less {delay_s * 1e3:g} ms receiver delay), "
-            "reference the board's EKF (vehicle_global_position, vehicle_local_position "
-            "velocity, vehicle_attitude), on the global position's stamps.")  # fmt: skip
+    return (
+        f"Imported from PX4 ULog: imu sensor_combined (FRD to FLU), gnss {gnss_name} "
+        f"(fix_type >= {MIN_FIX_TYPE}, stamps less {delay_s * 1e3:g} ms receiver delay), "
+        "reference the board's EKF (vehicle_global_position, vehicle_local_position "
+        "velocity, vehicle_attitude), on the global position's stamps."
+    )

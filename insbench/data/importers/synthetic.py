@@ -56,9 +56,11 @@ def synthetic_fixes(t, lla, rate_hz, sigma_h_m, sigma_v_m, seed):
     n = int(np.floor(span * rate_hz + 1e-9))
     epochs = t[0] + np.arange(1, n + 1) / rate_hz
     if n < 2:
-        raise LogError(f"the reference spans {span:.3g} s: fewer than 2 synthetic fixes at "
-                       f"gnss_rate_hz = {rate_hz:g}; raise the rate or import a longer "
-                       "log")  # fmt: skip
+        raise LogError(
+            f"the reference spans {span:.3g} s: fewer than 2 synthetic fixes at "
+            f"gnss_rate_hz = {rate_hz:g}; raise the rate or import a longer "
+            "log"
+        )
     xyz = lla_to_ecef(lla)
     truth = np.stack([np.interp(epochs, t, xyz[:, k]) for k in range(3)], axis=1)
     noise = np.random.default_rng(seed).standard_normal((n, 3))  # epoch by epoch: E, N, U
@@ -66,6 +68,11 @@ def synthetic_fixes(t, lla, rate_hz, sigma_h_m, sigma_v_m, seed):
     truth_lla = ecef_to_lla(truth)
     # C_enu_ecef^T turns each fix's ENU noise into ECEF.
     noisy = ecef_to_lla(truth + np.einsum("nji,nj->ni", mat_enu_ecef(truth_lla), noise_enu))
-    return {"t": epochs, "lat_deg": np.rad2deg(noisy[:, 0]), "lon_deg": np.rad2deg(noisy[:, 1]),
-            "height_m": noisy[:, 2], "sigma_h_m": np.full(n, sigma_h_m),
-            "sigma_v_m": np.full(n, sigma_v_m)}  # fmt: skip
+    return {
+        "t": epochs,
+        "lat_deg": np.rad2deg(noisy[:, 0]),
+        "lon_deg": np.rad2deg(noisy[:, 1]),
+        "height_m": noisy[:, 2],
+        "sigma_h_m": np.full(n, sigma_h_m),
+        "sigma_v_m": np.full(n, sigma_v_m),
+    }
