@@ -176,6 +176,12 @@ class Method:
     # "ablation" (a learned row with one part removed or changed, to say where a gain comes
     # from), "diagnostic" (a row that tests the simulation, never ranked) or "reference".
     role = "classical"
+    # What the outputs group and draw a row by, so they never read a method's name: the
+    # build a learned row shares with its siblings ("velocity-ekf", "nhc-covariance",
+    # "coast", "window"; None for the others) and the regressor it learns with ("ridge" or a
+    # Table 2 depth: "shallow", "medium", "deep"; None for the others).
+    family = None
+    regressor = None
     protocols = ("paper", "outage")  # the protocols it has a reading for
     learns = False  # True if fit learns from the training data (the harness then builds it)
     # The precision fit trains in, "float32" or "bfloat16", for a method whose numbers depend
