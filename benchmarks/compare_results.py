@@ -6,8 +6,9 @@ BEFORE and AFTER are results folders of the same suite (``results/<suite>/<id>``
 above one: the one results folder below it is taken). Compared, to the bit: every field of
 every result record (runs/**.json) but what says when, where or by which code it was computed
 (timings, checksums, keys and code hashes); every array of every tracks file; and every column
-of runs.csv, outages.csv and leaderboard.csv but the timing columns. Prints one line per
-difference (at most ``--most``), then a summary; exit 1 when anything differs or is missing.
+of runs.csv, outages.csv and leaderboard.csv but the timing columns (a column only AFTER has is
+named, not counted). Prints one line per difference (at most ``--most``), then a summary;
+exits 1 when anything differs or is missing.
 """
 
 import argparse
@@ -106,8 +107,8 @@ def compare_csv(before, after, name, out):
     if missing:
         out.append(f"{name}: columns missing after: {missing}")
     extra = [c for c in b.columns if c not in a.columns and not volatile(c)]
-    if extra:
-        out.append(f"{name}: new columns after: {extra}")
+    if extra:  # a new column moves no number; it is said, not counted
+        print(f"{name}: new columns after: {extra}")
     if len(a) != len(b):
         out.append(f"{name}: {len(a)} rows before, {len(b)} after")
         return

@@ -161,6 +161,8 @@ class Estimate:
     info: dict | None = None
 
 
+# What a row can be in the report (Method.role), in the report's order.
+ROLES = ("classical", "learned", "ablation", "diagnostic", "reference")
 # The roles of the rows that learn: each is held against a classical bar, and trains in a
 # suite's training draws.
 LEARNED_ROLES = ("learned", "ablation")
