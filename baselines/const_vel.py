@@ -4,8 +4,7 @@ prior: what a learned corrector must beat before it can claim to have learned th
 import numpy as np
 
 import insbench as ib
-
-from .coasting import aided_states
+from insbench.filters.coasting import aided_states
 
 
 class ConstVel(ib.Method):

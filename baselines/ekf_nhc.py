@@ -1,26 +1,12 @@
-"""ekf-nhc, ekf-nhc-fixed, ekf-nhc-air: the ``ekf`` with a road vehicle's motion constraints.
+"""ekf-nhc, ekf-nhc-fixed, ekf-nhc-air: the ``ekf`` with a road vehicle's motion constraints
+(insbench.filters.constraint has the constraint, its tuning and the zero-velocity update).
 
-The non-holonomic constraint (Dissanayake et al. 2001; Shin 2001; Groves 2013, sec. 15.4.1):
-the rear axle's velocity has no lateral and no vertical component in the vehicle frame. The
-IMU's velocity is carried to the axle through the mounting the user surveyed (lever arm r^v,
-rotation C_vb), v^v = C_vb (C_bn v^n - omega_ib^b x r^b), r^b = C_bv r^v, and (v_y^v, v_z^v)
-= 0 is a pseudo-measurement every 1 / ``nhc_rate_hz`` s, aided spans and outages alike.
-
-``ekf-nhc-fixed`` is that constraint with a sigma set by hand (0.1 m/s), the surveyed mounting
-taken as exact. ``ekf-nhc`` is tuned on the outage protocol's cross-training runs, as the
-learned methods are trained on them, and never on the scored run (``tune_constraint``):
-
-- the mounting's pitch and yaw error (what the survey gets wrong: a boresight error turns
-  forward speed into lateral and vertical velocity) are two more error states, their initial
-  sigma the spread of the per-run boresight the training references show;
-- the constraint's sigma per axis is the RMS of the training references' axle velocity after
-  each run's boresight, and its variance is inflated by the number of updates per correlation
-  time of that residual: the filter assumes white measurement noise, and slip in a turn is
-  the same slip for seconds (Groves 2013, sec. 3.4: correlated measurement noise);
-- a zero-velocity update (ZUPT) when the IMU says the vehicle stands still: the SHOE detector
-  (Skog et al. 2010), its threshold the largest under which no training sample at speed
-  falls, its sigma the speed the references have where it fires. Where that threshold
-  detects no stop (no vibration tells a steady cruise from a stop), it is off.
+``ekf-nhc-fixed`` is the non-holonomic constraint with a sigma set by hand (0.1 m/s), the
+surveyed mounting taken as exact. ``ekf-nhc`` is tuned on the outage protocol's
+cross-training runs, as the learned methods are trained on them, and never on the scored run:
+the mounting's boresight error states, the constraint's sigma per axis inflated by its
+residual's correlation, and a zero-velocity update where the IMU says the vehicle stands
+still.
 
 ``ekf-nhc-air`` is ``ekf-nhc`` on an aircraft, the constraint on the IMU's body axes: a
 diagnostic, never ranked. If the simulated aircraft still obeyed a constraint, this row shows
@@ -30,235 +16,18 @@ it.
 import numpy as np
 
 import insbench as ib
-from insbench.protocol.scenario import PARKED_MPS, REST_VELOCITY_SIGMA_MPS
-from insbench.validation import InputError, require_positive
-
-from .ekf import Aid, Ekf, body_velocity, gravity_of, samples_in
-from .ekf_states import N_STATES, VEL
-
-MOUNT = slice(N_STATES, N_STATES + 2)  # the mounting's pitch and yaw error, rad
-N_STATES_NHC = N_STATES + 2
-MOVING_MPS = 1.0  # the boresight is fitted on, and no ZUPT fires at, samples this fast
-MIN_MOUNT_SIGMA_RAD = 1e-4  # the boresight's initial sigma where the training runs show none
-TUNED = (
-    "sigma_lat_mps",
-    "sigma_up_mps",
-    "corr_time_lat_s",
-    "corr_time_up_s",
-    "inflation_lat",
-    "inflation_up",
-    "mount_sigma_pitch_rad",
-    "mount_sigma_yaw_rad",
-    "zupt_threshold",
-    "zupt_sigma_mps",
-    "zupt_detection",
-    "zupt_false_alarm",
-    "n_samples",
+from insbench.filters.constraint import (
+    AxleConstraint,
+    boresight_info,
+    check_vehicle,
+    fit_constraint,
+    tuned_measurements,
+    tuned_variance,
 )
+from insbench.filters.ekf import estimate, samples_in
+from insbench.validation import require_positive
 
-
-def axle_velocity(vel_enu, quat_nb, gyro, mounting):
-    """The rear axle's velocity in the vehicle frame (M, 3), m/s, from the IMU's velocity
-    vel_enu (M, 3) and attitude quat_nb (M, 4), the angular rate gyro (M, 3) rad/s and the
-    mounting, v^v = C_vb (C_bn v^n - omega x r^b); without a mounting, the body velocity."""
-    from insbench.nav import rotate_array
-
-    v_b = rotate_array(
-        np.asarray(quat_nb, dtype=float), np.asarray(vel_enu, dtype=float), inverse=True
-    )
-    if mounting is None:
-        return v_b
-    return (v_b - np.cross(gyro, mounting.lever_arm_b)) @ mounting.mat_vb.T
-
-
-def shoe_statistic(imu, ends, window, gravity, sigma_a, sigma_g):
-    """The SHOE stance statistic (Skog et al. 2010, eq. 9) of the ``window`` samples before
-    each of ``ends`` (M,) sample counts, its gyro term about the window's mean (a MEMS gyro's
-    bias would otherwise decide it):
-    T = 1/N sum_k (|f_k - g f_bar / |f_bar||^2 / sigma_a^2 + |omega_k - omega_bar|^2 / sigma_g^2),
-    sigma_a, sigma_g the per-sample noise sigmas, m/s^2 and rad/s. Small when still."""
-    ends = np.asarray(ends, dtype=int)
-    lo = np.maximum(ends - window, 0)
-    n = (ends - lo)[:, None]
-
-    def window_sum(x):
-        c = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
-        return c[ends] - c[lo]
-
-    f_sum = window_sum(imu.accel)
-    f_sq = window_sum(np.sum(imu.accel**2, axis=1, keepdims=True))[:, 0]
-    w_sum = window_sum(imu.gyro)
-    w_sq = window_sum(np.sum(imu.gyro**2, axis=1, keepdims=True))[:, 0]
-    w_sq -= np.sum(w_sum**2, axis=1) / n[:, 0]  # sum |w - w_bar|^2 = sum |w|^2 - |sum w|^2 / N
-    u = f_sum / np.linalg.norm(f_sum, axis=1, keepdims=True)
-    # sum |f - g u|^2 = sum |f|^2 - 2 g u . sum f + N g^2
-    accel_term = f_sq - 2.0 * gravity * np.sum(u * f_sum, axis=1) + n[:, 0] * gravity**2
-    return (accel_term / sigma_a**2 + w_sq / sigma_g**2) / n[:, 0]
-
-
-def noise_sigmas(grade, rate_hz):
-    """Per-sample white-noise sigma of the accelerometers and gyros, m/s^2 and rad/s."""
-    return (
-        grade.accel.noise_density * np.sqrt(rate_hz),
-        grade.gyro.noise_density * np.sqrt(rate_hz),
-    )
-
-
-def reference_residuals(episode, ends):
-    """What the constraint sees in a training run: at the samples ``ends`` where the reference
-    has an epoch, the reference's axle velocity (M, 3) through the stated mounting and its
-    speed (M,), and the ends kept."""
-    ref, imu = episode.reference_traj, episode.imu
-    k = ref.indices(imu.t[ends - 1])
-    ends, k = ends[k >= 0], k[k >= 0]
-    v_v = axle_velocity(ref.vel_enu[k], ref.quat_nb[k], imu.gyro[ends - 1], episode.mounting)
-    return ends, v_v, np.linalg.norm(ref.vel_enu[k], axis=1)
-
-
-def boresight(v_v, speed):
-    """The pitch and yaw (2,) rad that, as a mounting error, best explain a run's vertical and
-    lateral axle velocity by its forward speed (least squares over the moving samples):
-    v_z = -v_x pitch, v_y = v_x yaw."""
-    moving = speed > MOVING_MPS
-    vx = v_v[moving, 0]
-    if not np.any(moving):
-        return np.zeros(2)
-    norm = np.sum(vx**2)
-    return np.array([-np.sum(v_v[moving, 2] * vx) / norm, np.sum(v_v[moving, 1] * vx) / norm])
-
-
-def without_boresight(v_v, angles):
-    """The lateral and vertical axle velocity (M, 2) left after a boresight (pitch, yaw)."""
-    return np.column_stack([v_v[:, 1] - v_v[:, 0] * angles[1], v_v[:, 2] + v_v[:, 0] * angles[0]])
-
-
-def correlation_time(x, dt):
-    """The lag, s, at which the autocorrelation of the series x (N,) (samples dt apart) first
-    falls under 1/e; its length where it never does."""
-    x = np.asarray(x, dtype=float)
-    n = len(x)
-    if n < 2:
-        return 0.0
-    x = x - np.mean(x)
-    if not np.any(x):
-        return 0.0
-    spec = np.fft.rfft(x, 2 * n)
-    ac = np.fft.irfft(spec * np.conj(spec))[:n]
-    below = np.flatnonzero(ac < ac[0] / np.e)
-    return float((below[0] if len(below) else n) * dt)
-
-
-def tune_constraint(train, rate_hz, zupt_window_s, min_sigma_mps):
-    """The constraint's settings from the training runs' references (never a scored run's).
-
-    Parameters
-    ----------
-    train : tuple of Episode
-        Training runs with reference trajectories (and the mounting each user surveyed).
-    rate_hz : float
-        The constraint's update rate, Hz.
-    zupt_window_s : float
-        The stillness detector's window, s.
-    min_sigma_mps : float
-        Floor of the constraint's sigma per axis, m/s.
-
-    Returns
-    -------
-    dict
-        TUNED: the sigma per axis (m/s), the residual's correlation time (s) and the variance
-        inflation it gives, the boresight's initial sigma (rad), the ZUPT's threshold (NaN:
-        off), sigma (m/s), detection and false-alarm rates on the training samples, and the
-        number of samples.
-    """
-    residual, speeds, stats, angles, corr = [], [], [], [], []
-    for ep in train:
-        rate = ep.imu.rate_hz
-        stride = samples_in(1.0 / rate_hz, rate)
-        window = max(2, int(round(zupt_window_s * rate)))
-        ends, v_v, speed = reference_residuals(
-            ep, np.arange(max(stride, window), len(ep.imu) + 1, stride)
-        )
-        angle = boresight(v_v, speed)
-        r = without_boresight(v_v, angle)
-        angles.append(angle)
-        residual.append(r[speed > PARKED_MPS])
-        corr.append([correlation_time(r[:, j], stride / rate) for j in range(2)])
-        speeds.append(speed)
-        stats.append(
-            shoe_statistic(ep.imu, ends, window, gravity_of(ep), *noise_sigmas(ep.grade, rate))
-        )
-    residual, speed, stat = (np.concatenate(x) for x in (residual, speeds, stats))
-    if not len(speed):
-        raise InputError(
-            f"the training runs' references have no epoch at the constraint's "
-            f"samples (every {1.0 / rate_hz:g} s of the IMU): nothing to tune "
-            "ekf-nhc on; ekf-nhc-fixed needs no training"
-        )
-    sigma = np.maximum(np.sqrt(np.mean(residual**2, axis=0)), min_sigma_mps)
-    corr_s = np.median(np.array(corr), axis=0)
-    mount = np.maximum(np.sqrt(np.mean(np.array(angles) ** 2, axis=0)), MIN_MOUNT_SIGMA_RAD)
-    out = {
-        "sigma_lat_mps": sigma[0],
-        "sigma_up_mps": sigma[1],
-        "corr_time_lat_s": corr_s[0],
-        "corr_time_up_s": corr_s[1],
-        "inflation_lat": max(1.0, corr_s[0] * rate_hz),
-        "inflation_up": max(1.0, corr_s[1] * rate_hz),
-        "mount_sigma_pitch_rad": mount[0],
-        "mount_sigma_yaw_rad": mount[1],
-    }
-    out |= zupt_threshold(stat, speed)
-    out["n_samples"] = len(speed)
-    return {k: float(out[k]) for k in TUNED}
-
-
-def zupt_threshold(stat, speed):
-    """The SHOE threshold under which no training sample at MOVING_MPS or faster falls (NaN
-    where none of the still ones does either), its detection rate on the still samples
-    (reference speed under PARKED_MPS), its false-alarm rate on the others, and the RMS speed
-    of the samples it flags (floored at the sigma of a vehicle known to stand still)."""
-    still = speed < PARKED_MPS
-    off = {
-        "zupt_threshold": np.nan,
-        "zupt_sigma_mps": np.nan,
-        "zupt_detection": 0.0,
-        "zupt_false_alarm": 0.0,
-    }
-    if not np.any(still):
-        return off
-    # A ZUPT at speed is a large error made with confidence: none on the training runs.
-    fast = speed >= MOVING_MPS
-    gamma = np.min(stat[fast]) if np.any(fast) else np.inf
-    fires = stat < gamma
-    if not np.any(fires & still):
-        return off
-    return {
-        "zupt_threshold": gamma,
-        "zupt_sigma_mps": max(np.sqrt(np.mean(speed[fires] ** 2)), REST_VELOCITY_SIGMA_MPS),
-        "zupt_detection": np.mean(fires[still]),
-        "zupt_false_alarm": np.mean(fires[~still]),
-    }
-
-
-def constraint_rows(vel, quat, n, omega, mounting, c_vb):
-    """The axle velocity u (3,) in the vehicle frame at the nominal velocity vel (3,) and
-    attitude quat (4,) of n error states, and its H (3, n), through the mounting's lever arm
-    and the rotation c_vb (the surveyed one, or as corrected by the filter); without a
-    mounting, the body velocity."""
-    v_b, h = body_velocity(vel, quat, n)
-    if mounting is None:
-        return c_vb @ v_b, c_vb @ h
-    # The gyro bias (under 0.15 deg/s in every grade here) moves omega x r by under 6 mm/s
-    # against the constraint's sigma: the measured rate is used as it is.
-    return c_vb @ (v_b - np.cross(omega, mounting.lever_arm_b)), c_vb @ h
-
-
-def check_vehicle(method, vehicle):
-    """NotApplicable unless the run's vehicle is one the method's constraint is for."""
-    if vehicle not in method.vehicles:
-        raise ib.NotApplicable(
-            f"{method.name}: {method.applies}; this run's vehicle is {vehicle!r}"
-        )
+from .ekf import Ekf
 
 
 class EkfNhcFixed(Ekf):
@@ -291,18 +60,11 @@ class EkfNhcFixed(Ekf):
         self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
         self.nhc_sigma_mps = require_positive("nhc_sigma_mps", nhc_sigma_mps)
 
-    def _aids(self, episode, last):
+    def measurements(self, episode, last):
         check_vehicle(self, episode.vehicle)
-        mounting = episode.mounting
-        c_vb = np.eye(3) if mounting is None else mounting.mat_vb
-        r = np.eye(2) * self.nhc_sigma_mps**2
-
-        def measure(n_k, vel, quat, n):
-            u, h = constraint_rows(vel, quat, n, episode.imu.gyro[n_k - 1], mounting, c_vb)
-            return u[1:], r, h[1:]
-
         stride = samples_in(1.0 / self.nhc_rate_hz, episode.imu.rate_hz)
-        return (Aid(np.arange(stride, last + 1, stride), measure),)
+        samples = np.arange(stride, last + 1, stride)
+        return (AxleConstraint(samples, episode.imu.gyro, episode.mounting, self.nhc_sigma_mps),)
 
 
 class EkfNhc(Ekf):
@@ -345,14 +107,7 @@ class EkfNhc(Ekf):
 
     def fit(self, train):
         """Tune the constraint on the training set (a tuple of Episodes with references)."""
-        if not isinstance(train, tuple) or not train:
-            raise InputError(f"{self.name}: needs the outage protocol's training set of runs")
-        if any(ep.reference_traj is None for ep in train):
-            raise InputError(f"{self.name}: a training run has no reference trajectory")
-        check_vehicle(self, train[0].vehicle)
-        self.constraint_ = tune_constraint(
-            train, self.nhc_rate_hz, self.zupt_window_s, self.min_sigma_mps
-        )
+        self.constraint_ = fit_constraint(self, train)
         return self
 
     def model_state(self):
@@ -364,80 +119,24 @@ class EkfNhc(Ekf):
         self.constraint_ = {k: float(v) for k, v in state["constraint"].items()}
         return self
 
-    def n_states(self, grade):
-        return N_STATES_NHC
-
-    def _noise_model(self, grade, rate_hz, initial_sigma=None):
-        p0, psd = super()._noise_model(grade, rate_hz, initial_sigma)
-        c = self.constraint_
-        p0[MOUNT, MOUNT] = np.diag([c["mount_sigma_pitch_rad"], c["mount_sigma_yaw_rad"]]) ** 2
-        return p0, psd
+    def measurements(self, episode, last):
+        check_vehicle(self, episode.vehicle)
+        return tuned_measurements(
+            episode,
+            last,
+            self.constraint_,
+            self.nhc_rate_hz,
+            self.zupt_window_s,
+            lambda episode, samples: tuned_variance(self.constraint_, samples),
+        )
 
     def predict(self, test):
         """The filter; info adds the tuned settings and the mounting's pitch and yaw error the
         filter estimated by the end (``boresight_deg``, the survey's rotation less the true)."""
         ib.check_fitted(self, "constraint_")
-        est = super().predict(test)
-        info = {
-            **est.info,
-            "constraint": dict(self.constraint_),
-            "boresight_deg": np.rad2deg(self._boresight[1:]).tolist(),
-        }
-        return ib.Estimate(est.enu, est.cov, info)
-
-    def constraint_variance(self, episode, samples):
-        """The constraint's per-update variance (M, 2) at the samples, m^2/s^2, before the
-        correlation inflation: the tuned sigma's square (AI-IMU's rows learn it)."""
-        c = self.constraint_
-        return np.tile([c["sigma_lat_mps"] ** 2, c["sigma_up_mps"] ** 2], (len(samples), 1))
-
-    def _aids(self, episode, last):
-        from insbench.nav import quat_from_rotvec
-
-        from .ekf_dynamics import dcm, skew
-
-        check_vehicle(self, episode.vehicle)
-        c = self.constraint_
-        mounting = episode.mounting
-        c_vb0 = np.eye(3) if mounting is None else mounting.mat_vb
-        # The filter's estimate of the mounting's error, rad: C_vb(true) = exp([m x]) C_vb(told).
-        correction = self._boresight = np.zeros(3)
-        stride = samples_in(1.0 / self.nhc_rate_hz, episode.imu.rate_hz)
-        samples = np.arange(stride, last + 1, stride)
-        inflation = np.array([c["inflation_lat"], c["inflation_up"]])
-        variance = self.constraint_variance(episode, samples) * inflation  # row n_k // stride - 1
-
-        def constraint(n_k, vel, quat, n):
-            c_vb = dcm(*quat_from_rotvec(*correction)) @ c_vb0
-            u, h = constraint_rows(vel, quat, n, episode.imu.gyro[n_k - 1], mounting, c_vb)
-            h = h[1:].copy()
-            # v^v_hat - v^v = C_vb' H_b dx - [u x] dm (dm: the correction's error; its pitch
-            # and yaw are states, its roll mixes two zeros and is not observable).
-            h[:, MOUNT] = -skew(*u)[1:, 1:]
-            return u[1:], np.diag(variance[n_k // stride - 1]), h
-
-        def feed_back(dx):
-            correction[1:] -= dx[MOUNT]
-
-        aids = [Aid(samples, constraint, feed_back)]
-        if np.isfinite(c["zupt_threshold"]):
-            window = max(2, int(round(self.zupt_window_s * episode.imu.rate_hz)))
-            stat = shoe_statistic(
-                episode.imu,
-                samples,
-                window,
-                gravity_of(episode),
-                *noise_sigmas(episode.grade, episode.imu.rate_hz),
-            )
-            r = np.eye(3) * c["zupt_sigma_mps"] ** 2
-
-            def zupt(n_k, vel, quat, n):
-                h = np.zeros((3, n))
-                h[:, VEL] = np.eye(3)
-                return np.asarray(vel), r, h  # v^n = 0
-
-            aids.append(Aid(samples[stat < c["zupt_threshold"]], zupt))
-        return tuple(aids)
+        out = self.filter().run(test, test.t, self.measurements)
+        est = estimate(out, test)
+        return ib.Estimate(est.enu, est.cov, {**est.info, **boresight_info(out, self.constraint_)})
 
 
 class EkfNhcAir(EkfNhc):

@@ -13,8 +13,7 @@ the IMU (holding the last fix is such a prior): a fact to read, not an accusatio
 """
 
 import insbench as ib
-
-from .coasting import coast
+from insbench.filters.coasting import coast
 
 
 class Oracle(ib.Method):

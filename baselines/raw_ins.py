@@ -9,8 +9,7 @@ sensor estimates applied it would be ``ekf`` coasting itself.)
 """
 
 import insbench as ib
-
-from .coasting import aided_states, coast
+from insbench.filters.coasting import aided_states, coast
 
 
 class RawIns(ib.Method):

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from test_outage import _outage_rows
 
 import insbench as ib
-from insbench.baselines.ekf_nhc import (
+from insbench.filters.constraint import (
     boresight,
     correlation_time,
     noise_sigmas,
@@ -240,13 +240,13 @@ def test_speed_ablation_adds_one_forward_row_to_ekf_nhc(small_run):
     speed = ib.make_method("convnet-shallow-speed-nhc", max_epochs=1).fit(train)
     nhc = ib.make_method("ekf-nhc").fit(train)
     last = len(test.imu)
-    mine, theirs = speed._aids(test, last), nhc._aids(test, last)
+    mine, theirs = speed.measurements(test, last), nhc.measurements(test, last)
     assert len(mine) == len(theirs) + 1
     for a, b in zip(mine, theirs, strict=False):
         np.testing.assert_array_equal(a.samples, b.samples)
     extra = mine[-1]
     n_k = int(extra.samples[0])
-    z, r, h = extra.measure(n_k, test.initial_state.vel_enu, test.initial_state.quat_nb, 17)
+    z, r, h = extra.matrices(n_k, test.initial_state.vel_enu, test.initial_state.quat_nb, 17)
     assert z.shape == (1,) and r.shape == (1, 1) and h.shape == (1, 17)
 
 

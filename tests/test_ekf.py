@@ -1,4 +1,5 @@
-"""The ekf / ekf-sf baselines: linearisation, observability, consistency, accuracy."""
+"""The ekf / ekf-sf baselines and their filter engine (insbench.filters): linearisation,
+observability, consistency, accuracy."""
 
 import dataclasses
 
@@ -7,7 +8,9 @@ import pytest
 from scipy.stats import chi2
 
 import insbench as ib
-from insbench.baselines.ekf import (
+from insbench.baselines.ekf import Ekf, EkfScaleFactor
+from insbench.filters.dynamics import error_transition
+from insbench.filters.states import (
     ACC_BIAS,
     ACC_MIS,
     ACC_SF,
@@ -18,10 +21,7 @@ from insbench.baselines.ekf import (
     OFF_DIAGONAL,
     POS,
     VEL,
-    Ekf,
-    EkfScaleFactor,
 )
-from insbench.baselines.ekf_dynamics import error_transition
 from insbench.nav import local_enu_offset, quat_conj, quat_from_rotvec, quat_mul, rotvec_from_quat
 from insbench.protocol.evaluate import evaluate
 
@@ -43,7 +43,7 @@ def aided(scenario, seed, method=Ekf):
     """Run the filter over the training span of a run, output at every fix."""
     run = ib.build_run(scenario, seed)
     train, _ = run.episodes()
-    return run, method().run_filter(train, train.t)
+    return run, method().filter().run(train, train.t)
 
 
 def error_state(run, out):
@@ -224,7 +224,7 @@ def test_unavailable_fixes_are_not_used():
     mask = np.ones(len(train.t), dtype=bool)
     mask[100:130] = False
     fixes = dataclasses.replace(train.fixes, available=mask)
-    out = Ekf().run_filter(dataclasses.replace(train, fixes=fixes), train.t)
+    out = Ekf().filter().run(dataclasses.replace(train, fixes=fixes), train.t)
     assert len(out.nis) == mask.sum()
     sigma_e = np.sqrt(out.cov[:, 0, 0])
     assert np.all(np.diff(sigma_e[100:130]) > 0.0) and sigma_e[129] > 3.0 * sigma_e[99]
@@ -234,15 +234,15 @@ def test_registered_and_guards_its_inputs():
     assert isinstance(ib.make_method("ekf"), Ekf)
     sf = ib.make_method("ekf-sf")
     assert isinstance(sf, EkfScaleFactor) and sf.n_params == 0
-    assert sf.n_states(PAPER) == 21 and sf.n_states(ib.GRADES["industrial"]) == 33
-    assert sf.n_states(ib.GRADES["industrial"].active(("bias", "noise"))) == 21
-    assert ib.make_method("ekf").n_states(ib.GRADES["industrial"]) == 15
+    assert sf.filter().n_states(PAPER) == 21 and sf.filter().n_states(ib.GRADES["industrial"]) == 33
+    assert sf.filter().n_states(ib.GRADES["industrial"].active(("bias", "noise"))) == 21
+    assert ib.make_method("ekf").filter().n_states(ib.GRADES["industrial"]) == 15
     run = ib.build_run(ib.Scenario(duration_s=20.0), 0)
     train, test = run.episodes()
     with pytest.raises(ib.InputError, match="no GNSS fixes"):
         Ekf().predict(dataclasses.replace(test, fixes=None))
     with pytest.raises(ib.InputError, match="IMU sample times"):
-        Ekf().run_filter(test, test.t + 0.005)
+        Ekf().filter().run(test, test.t + 0.005)
     with pytest.raises(ib.InputError, match="cov_rate_hz"):
         Ekf(cov_rate_hz=0.0)
 

@@ -17,7 +17,8 @@ SOURCES = {
     "insbench.suites": ROOT / "suites",
 }
 # Bottom first; a module may import its own layer (without a circle) and the ones below.
-# "insbench" is the facade (``import insbench as ib``): it re-exports the layers under it.
+# "insbench" is the facade (``import insbench as ib``): it re-exports the layers under it. The
+# filter engine sits under it: it imports the layers it needs, never the facade.
 LAYERS = {
     "insbench.validation": 0,
     "insbench.suites": 0,
@@ -25,15 +26,16 @@ LAYERS = {
     "insbench.sim": 2,
     "insbench.data": 3,
     "insbench.protocol": 4,
-    "insbench": 5,
-    "insbench.learned": 6,
-    "insbench.baselines": 6,
-    "insbench.store": 7,
-    "insbench.outputs": 8,
-    "insbench.harness": 9,
-    "insbench.selfcheck": 9,
-    "insbench.cli": 10,
-    "insbench.__main__": 11,
+    "insbench.filters": 5,
+    "insbench": 6,
+    "insbench.learned": 7,
+    "insbench.baselines": 7,
+    "insbench.store": 8,
+    "insbench.outputs": 9,
+    "insbench.harness": 10,
+    "insbench.selfcheck": 10,
+    "insbench.cli": 11,
+    "insbench.__main__": 12,
 }
 
 
@@ -128,7 +130,9 @@ def test_the_graph_is_read_from_the_source(graph):
     # Spot checks that the parser resolves relative, deferred and package imports.
     assert "insbench.protocol.api" in graph["insbench.protocol.scenario"]
     assert "insbench.harness.runner" in graph["insbench.cli"]  # deferred into a function
-    assert "insbench.nav" in graph["insbench.baselines.ekf"]
+    assert "insbench.nav" in graph["insbench.filters.ekf"]
+    assert "insbench.filters.ekf" in graph["insbench.baselines.ekf"]
+    assert "insbench.filters.constraint" in graph["insbench.learned.nhc_covariance"]
     assert "insbench" in graph["insbench.baselines.oracle"]
 
 

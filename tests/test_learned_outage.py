@@ -34,10 +34,11 @@ SMALL = ib.Scenario(
 TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
 PREDICTION = (
     "predict",
-    "_aids",
-    "velocity_aid",
-    "measure",
-    "constraint",
+    "measurements",
+    "velocity_measurement",
+    "regress",
+    "matrices",
+    "tuned_measurements",
     "constraint_variance",
     "predict_targets",
 )
@@ -50,6 +51,8 @@ PREDICTION = (
         "insbench/learned/coast_error.py",
         "insbench/learned/gaussian.py",
         "insbench/learned/nhc_covariance.py",
+        "insbench/filters/constraint.py",
+        "insbench/filters/measurements.py",
         "baselines/ekf_nhc.py",
     ],
 )

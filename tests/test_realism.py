@@ -187,14 +187,14 @@ def test_the_ekf_nees_over_the_convergence_span_is_in_its_band_with_the_realisti
         outage_jitter_s=0.0,
         ideal=["gnss"],
     )
-    from insbench.baselines.ekf import Ekf
+    from insbench.filters.ekf import ErrorStateEkf
 
     values = []
     for seed in range(6):
         run = ib.build_run(sc, seed)
         _, test = run.episodes(training=False)
         t_out = run.epoch_t[run.train_idx][:300]
-        out = Ekf().run_filter(test, t_out)
+        out = ErrorStateEkf().run(test, t_out)
         truth = run.traj.select(run.epochs[run.train_idx][:300])
         d = ib.lla_to_enu(out.lla, run.traj.origin_lla) - truth.enu
         cov = out.cov[:, :3, :3]

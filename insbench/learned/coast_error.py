@@ -27,44 +27,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from insbench.baselines.ekf import Ekf
+from insbench.filters.coasting import coasting
 
 from ..protocol.api import Estimate, NotApplicable, in_outage
 from ..validation import require_count, require_positive, require_range
 from .architectures import ARCHITECTURES
 from .gaussian import OutageLearner
+from .rows import make_rows
 
 N_CHANNELS = 14
 AGE = 6  # the channel of the time since the outage began
 MIN_AGE_SCALE_M = 1e-3  # the age scale's floor: errors under a millimetre are not resolved
 _last_set = {}  # the last training set built, with the training runs it was built from
 _GAP_S, _JITTER_S = 120.0, 60.0  # the outage protocol's defaults (docs/protocol.md)
-
-
-def coasting(episode, outages):
-    """The ``ekf`` aided outside ``outages`` and coasting through them, at the rows: each
-    outage's start, then its epochs of episode.t, outage after outage.
-
-    Returns
-    -------
-    enu, vel : (R, 3)
-        ENU positions, m, and velocities, m/s, at the rows.
-    rows : (R,) s
-    first : list of int
-        The row where each outage's rows begin, and R.
-    epochs : (R - n,) int
-        The rows that are outage epochs (every row but the starts), in order.
-    """
-    from ..nav import lla_to_enu
-
-    rows, first = [], [0]
-    for start, end in outages:
-        inside = episode.t[(episode.t > start + 1e-9) & (episode.t <= end + 1e-9)]
-        rows += [start, *inside]
-        first.append(len(rows))
-    out = Ekf().run_filter(episode, np.asarray(rows))
-    epochs = np.delete(np.arange(len(rows)), first[:-1])
-    return lla_to_enu(out.lla, episode.origin_lla), out.vel_enu, np.asarray(rows), first, epochs
 
 
 def coast_windows(episode, enu, vel, rows, first, window):
@@ -95,7 +70,7 @@ def coast_windows(episode, enu, vel, rows, first, window):
 
 
 class CoastError(OutageLearner):
-    """``ekf`` coasting minus a learned prediction of its error; subclasses fix the regressor.
+    """``ekf`` coasting minus a learned prediction of its error; the rows fix the regressor.
 
     Parameters
     ----------
@@ -299,12 +274,9 @@ def _coasting_once(test):
     return _recent[-1][1]
 
 
-class RidgeCoast(CoastError):
-    """``ridge-coast``: the linear control, ridge on the flattened window; alpha given, or
+class RidgeCoastError(CoastError):
+    """``CoastError`` with the linear control, ridge on the flattened window; alpha given, or
     chosen on the validation tail when None."""
-
-    name = "ridge-coast"
-    model = "ridge"
 
     def __init__(
         self,
@@ -324,22 +296,5 @@ class RidgeCoast(CoastError):
         self._check_training(None, None, None, None, val_fraction, alpha)
 
 
-class ConvNetShallowCoast(CoastError):
-    """``convnet-shallow-coast``: Table 2's superficial depth predicts the coasting error."""
-
-    name = "convnet-shallow-coast"
-    model = "shallow"
-
-
-class ConvNetMediumCoast(CoastError):
-    """``convnet-medium-coast``: Table 2's medium depth predicts the coasting error."""
-
-    name = "convnet-medium-coast"
-    model = "medium"
-
-
-class ConvNetDeepCoast(CoastError):
-    """``convnet-deep-coast``: Table 2's deep net predicts the coasting error."""
-
-    name = "convnet-deep-coast"
-    model = "deep"
+# ridge-coast, convnet-shallow-coast, -medium-coast, -deep-coast.
+make_rows("coast", {"convnet": CoastError, "ridge": RidgeCoastError}, globals())

@@ -21,6 +21,8 @@ from ..validation import require_choice, require_count, require_positive, requir
 from .architectures import architecture
 from .features import FEATURES, N_AXES, WindowMethod
 from .precision import check_precision, resolve_precision
+from .ridge import RidgeWindow
+from .rows import make_rows
 
 # bfloat16 where the CPU runs it natively (insbench.learned.precision): the depths it is
 # faster for (one thread, paper protocol, AMX, CPU s per epoch: deep 4.8 -> 2.2, medium
@@ -39,7 +41,8 @@ def count_parameters(depth, window, n_in=N_AXES, n_out=N_AXES):
 
 
 class ConvNet(WindowMethod):
-    """A Table 2 ConvNet on windows of free-INS positions; subclasses fix the depth.
+    """A Table 2 ConvNet on windows of free-INS positions; the rows fix the depth
+    (``regressor``).
 
     Parameters
     ----------
@@ -68,8 +71,6 @@ class ConvNet(WindowMethod):
         torch intra-op threads for fit and predict.
     """
 
-    depth = None
-
     def __init__(
         self,
         window=64,
@@ -94,7 +95,7 @@ class ConvNet(WindowMethod):
         self.random_state = random_state
         self.n_threads = n_threads
         # Checked here, not at fit, so a bad suite entry fails before any run starts.
-        self._n_params = count_parameters(self.depth, window)
+        self._n_params = count_parameters(self.regressor, window)
         require_choice("features", features, FEATURES)
         check_precision(precision)
         for key in ("max_epochs", "patience", "batch_size", "n_threads"):
@@ -110,7 +111,7 @@ class ConvNet(WindowMethod):
     @property
     def training_precision(self):
         """The precision fit trains in: the setting, with "auto" resolved on this machine."""
-        return resolve_precision(self.precision, self.depth in BF16_DEPTHS)
+        return resolve_precision(self.precision, self.regressor in BF16_DEPTHS)
 
     def _fit_scaled(self, x, y):
         import torch
@@ -120,7 +121,7 @@ class ConvNet(WindowMethod):
         with torch_threads(self.n_threads), torch.random.fork_rng(devices=[]):
             # fork_rng keeps the seeding local: other torch users in the process are unaffected.
             torch.manual_seed(self.random_state)
-            self.net_ = build_network(self.depth, self.window)
+            self.net_ = build_network(self.regressor, self.window)
             record = train_network(
                 self.net_,
                 x,
@@ -143,23 +144,5 @@ class ConvNet(WindowMethod):
         return out, {"infer_ms_per_window": ms}
 
 
-class ConvNetShallow(ConvNet):
-    """Table 2 "superficial": conv 32, pool, conv 64, pool, FC 128, linear output 3."""
-
-    name = "convnet-shallow"
-    depth = "shallow"
-
-
-class ConvNetMedium(ConvNet):
-    """Table 2 "medium depth": conv 32, 64, pool, 128, 256, pool, FC 512, 256, output 3."""
-
-    name = "convnet-medium"
-    depth = "medium"
-
-
-class ConvNetDeep(ConvNet):
-    """Table 2 "deep": conv 32, 64, pool, 128, 256, pool, 512, 512, pool, 1024, 1024, pool,
-    FC 1024, 512, 256, linear output 3."""
-
-    name = "convnet-deep"
-    depth = "deep"
+# convnet-shallow, -medium, -deep and ridge: the paper protocol's rows.
+make_rows("window", {"convnet": ConvNet, "ridge": RidgeWindow}, globals())

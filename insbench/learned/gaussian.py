@@ -169,7 +169,7 @@ class OutageLearner(Method):
     model that depends on the scenario, its config and the training seeds only, so the harness
     may store it and reuse it for every scored seed (``model_state`` / ``load_model_state``).
 
-    Subclasses set ``model`` (a MODELS entry) and ``n_in`` / ``n_out``, and implement
+    Subclasses set ``regressor`` (a MODELS entry) and ``n_in`` / ``n_out``, and implement
     ``training_set(train)`` -> (windows (M, W, C), targets (M, k)) in sample order, the
     validation tail last. ``training_params`` are the regressor's ``training`` dict.
     """
@@ -177,7 +177,6 @@ class OutageLearner(Method):
     protocols = ("outage",)
     learns = True
     role = "learned"
-    model = None
     n_in = n_out = 0
     head = "gaussian"  # or "variance": zero-mean targets in units of ``target_scale()``
     bf16_models = BF16_DEPTHS  # the regressors "auto" trains in bfloat16 where it is native
@@ -194,7 +193,7 @@ class OutageLearner(Method):
     ):
         """Validate and keep the training parameters (the ConvNets' or ridge's)."""
         require_range("val_fraction", val_fraction, 0.0, 1.0, closed=False)
-        if self.model == "ridge":
+        if self.regressor == "ridge":
             if alpha is not None:
                 require_positive("alpha", alpha)
             self.training_params = {"alpha": alpha, "val_fraction": val_fraction}
@@ -218,16 +217,18 @@ class OutageLearner(Method):
     def training_precision(self):
         """The precision the ConvNet regressor trains in ("auto" resolved on this machine);
         None for ridge."""
-        if self.model == "ridge":
+        if self.regressor == "ridge":
             return None
-        return resolve_precision(self.training_params["precision"], self.model in self.bf16_models)
+        return resolve_precision(
+            self.training_params["precision"], self.regressor in self.bf16_models
+        )
 
     def _regressor(self):
         training = self.training_params
-        if self.model != "ridge":
+        if self.regressor != "ridge":
             training = {**training, "precision": self.training_precision}
         return GaussianRegressor(
-            self.model,
+            self.regressor,
             self.window,
             self.n_in,
             self.n_out,

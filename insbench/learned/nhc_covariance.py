@@ -5,10 +5,11 @@ hybrid's learned forward speed.
 AI-IMU dead reckoning (Brossard, Barrau, Bonnabel 2020): a small network reads the IMU and
 outputs the covariance of the non-holonomic pseudo-measurements of the vehicle's filter, so
 the constraint is tight on a straight road and loose in a turn, with slip, or over a bump.
-Here the filter is ``ekf-nhc`` (its boresight states and ZUPT tuned on the same training
-runs), and a regressor (a Table 2 depth or ridge) reads the IMU window of the ``-ekf`` rows'
-features, without gravity removed (the covariance is a function of the IMU alone, as in AI-IMU,
-so it is computed for the whole run in one batched pass before the filter runs), and outputs
+Here the filter is ``ekf-nhc``'s (insbench.filters.constraint: its boresight states and ZUPT
+tuned on the same training runs), and a regressor (a Table 2 depth or ridge) reads the IMU
+window of the ``-ekf`` rows' features, without gravity removed (the covariance is a function
+of the IMU alone, as in AI-IMU, so it is computed for the whole run in one batched pass before
+the filter runs), and outputs
 the variance of the lateral and of the vertical constraint: the tuned sigma's square times
 10^(3 tanh(u / 3)) (AI-IMU's bound, beta = 3). It is trained on the cross-training runs by the
 Gaussian negative log-likelihood of the reference's lateral and vertical rear-axle velocity
@@ -22,46 +23,85 @@ filter runs, so the methods load and instantiate without them.
 
 import numpy as np
 
-from insbench.baselines.ekf import samples_in
-from insbench.baselines.ekf_nhc import (
-    EkfNhc,
+from insbench.filters.constraint import (
     boresight,
+    boresight_info,
+    check_vehicle,
+    fit_constraint,
     reference_residuals,
+    tuned_measurements,
+    tuned_variance,
     without_boresight,
 )
+from insbench.filters.ekf import ErrorStateEkf, estimate, samples_in
 
+from ..protocol.api import Estimate, check_fitted
 from ..validation import require_positive
 from .gaussian import OutageLearner
+from .rows import make_rows
 from .velocity_ekf import N_CHANNELS, VelocityEkf, block_features, set_windows
 
 
-class NhcLearner(OutageLearner, EkfNhc):
-    """A learned part on the tuned ``ekf-nhc``: fit tunes the constraint on the training runs,
-    then trains the regressor on them; the stored model holds both."""
+class NhcLearner:
+    """What a learned row on ``ekf-nhc``'s filter adds to its learner (a mixin before it):
+    fit tunes the constraint on the training runs (insbench.filters.constraint), then trains
+    the regressor on them; the stored model holds both; the filter runs with the tuned
+    constraint's measurements, their variance ``constraint_variance``."""
+
+    vehicles = ("ground",)
+    applies = "the non-holonomic constraint holds for ground vehicles"
+
+    def _set_constraint(self, nhc_rate_hz, zupt_window_s, min_sigma_mps):
+        self.nhc_rate_hz = require_positive("nhc_rate_hz", nhc_rate_hz)
+        self.zupt_window_s = require_positive("zupt_window_s", zupt_window_s)
+        self.min_sigma_mps = require_positive("min_sigma_mps", min_sigma_mps)
 
     def fit(self, train):
-        EkfNhc.fit(self, train)
-        return OutageLearner.fit(self, train)
+        self.constraint_ = fit_constraint(self, train)
+        return super().fit(train)
 
     def model_state(self):
-        return {**OutageLearner.model_state(self), **EkfNhc.model_state(self)}
+        state = super().model_state()
+        check_fitted(self, "constraint_")
+        return {**state, "constraint": dict(self.constraint_)}
 
     def load_model_state(self, state):
-        EkfNhc.load_model_state(self, state)
-        return OutageLearner.load_model_state(self, state)
+        self.constraint_ = {k: float(v) for k, v in state["constraint"].items()}
+        return super().load_model_state(state)
+
+    def constraint_variance(self, episode, samples):
+        """The constraint's per-update variance (M, 2) at the samples, m^2/s^2, before the
+        correlation inflation: the tuned sigma's square (AI-IMU's rows learn it)."""
+        return tuned_variance(self.constraint_, samples)
+
+    def measurements(self, episode, last):
+        """The tuned constraint's measurements over the first ``last`` IMU samples of a run."""
+        check_vehicle(self, episode.vehicle)
+        return tuned_measurements(
+            episode,
+            last,
+            self.constraint_,
+            self.nhc_rate_hz,
+            self.zupt_window_s,
+            self.constraint_variance,
+        )
 
     def predict(self, test):
-        """The filter; info adds the tuned settings and the training record."""
+        """The filter; info adds the tuned settings, the boresight the filter estimated and
+        the training record."""
         from .network import torch_threads
 
         with torch_threads(self.n_threads):
-            est = EkfNhc.predict(self, test)
-        return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
+            check_fitted(self, "constraint_")
+            out = ErrorStateEkf(self.name).run(test, test.t, self.measurements)
+            est = estimate(out, test)
+        info = {**est.info, **boresight_info(out, self.constraint_), **self.train_info_}
+        return Estimate(est.enu, est.cov, info)
 
 
-class ConstraintCovariance(NhcLearner):
-    """``ekf-nhc`` with the constraint's variance learned from the IMU; subclasses fix the
-    regressor (``model``: a Table 2 depth or ridge).
+class ConstraintCovariance(NhcLearner, OutageLearner):
+    """``ekf-nhc``'s filter with the constraint's variance learned from the IMU; the rows fix
+    the regressor (``regressor``: a Table 2 depth or ridge).
 
     Parameters
     ----------
@@ -97,9 +137,7 @@ class ConstraintCovariance(NhcLearner):
         random_state=0,
         n_threads=1,
     ):
-        EkfNhc.__init__(
-            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
-        )
+        self._set_constraint(nhc_rate_hz, zupt_window_s, min_sigma_mps)
         set_windows(self, window, block_s, stride_s)
         self.cov_step_s = require_positive("cov_step_s", cov_step_s)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
@@ -149,12 +187,10 @@ class ConstraintCovariance(NhcLearner):
         return variance
 
 
-class RidgeNhc(ConstraintCovariance):
-    """``ridge-nhc``: the linear control, ridge on the flattened window predicting log10 of
-    the squared residual; alpha given, or chosen on the validation tail when None."""
-
-    name = "ridge-nhc"
-    model = "ridge"
+class RidgeConstraintCovariance(ConstraintCovariance):
+    """``ConstraintCovariance`` with the linear control, ridge on the flattened window
+    predicting log10 of the squared residual; alpha given, or chosen on the validation tail
+    when None."""
 
     def __init__(
         self,
@@ -170,9 +206,7 @@ class RidgeNhc(ConstraintCovariance):
         random_state=0,
         n_threads=1,
     ):
-        EkfNhc.__init__(
-            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
-        )
+        self._set_constraint(nhc_rate_hz, zupt_window_s, min_sigma_mps)
         set_windows(self, window, block_s, stride_s)
         self.cov_step_s = require_positive("cov_step_s", cov_step_s)
         self.alpha, self.val_fraction = alpha, val_fraction
@@ -180,28 +214,15 @@ class RidgeNhc(ConstraintCovariance):
         self._check_training(None, None, None, None, val_fraction, alpha)
 
 
-class ConvNetShallowNhc(ConstraintCovariance):
-    """``convnet-shallow-nhc``: Table 2's superficial depth learns the constraint's variance."""
-
-    name = "convnet-shallow-nhc"
-    model = "shallow"
-
-
-class ConvNetMediumNhc(ConstraintCovariance):
-    """``convnet-medium-nhc``: Table 2's medium depth learns the constraint's variance."""
-
-    name = "convnet-medium-nhc"
-    model = "medium"
+# ridge-nhc, convnet-shallow-nhc, -medium-nhc, -deep-nhc.
+make_rows(
+    "nhc-covariance",
+    {"convnet": ConstraintCovariance, "ridge": RidgeConstraintCovariance},
+    globals(),
+)
 
 
-class ConvNetDeepNhc(ConstraintCovariance):
-    """``convnet-deep-nhc``: Table 2's deep net learns the constraint's variance."""
-
-    name = "convnet-deep-nhc"
-    model = "deep"
-
-
-class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
+class ConvNetShallowSpeedNhc(NhcLearner, VelocityEkf):
     """``convnet-shallow-speed-nhc`` (ablation): the tuned ``ekf-nhc`` plus the forward row
     only of ``convnet-shallow-ekf``'s learned body velocity, inside outages. Beside the hybrid
     (all three rows, no constraint) and ``convnet-shallow-ekf-yz`` (its lateral and vertical
@@ -210,7 +231,8 @@ class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
 
     name = "convnet-shallow-speed-nhc"
     role = "ablation"
-    model = "shallow"
+    family = "nhc-covariance"
+    regressor = "shallow"
     measured_rows = (0,)
 
     def __init__(
@@ -232,8 +254,7 @@ class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
         nhc_rate_hz=2.0,
         zupt_window_s=0.5,
     ):
-        VelocityEkf.__init__(
-            self,
+        super().__init__(
             window,
             block_s,
             stride_s,
@@ -249,9 +270,7 @@ class ConvNetShallowSpeedNhc(VelocityEkf, NhcLearner):
             random_state,
             n_threads,
         )
-        EkfNhc.__init__(
-            self, nhc_rate_hz=nhc_rate_hz, zupt_window_s=zupt_window_s, min_sigma_mps=min_sigma_mps
-        )
+        self._set_constraint(nhc_rate_hz, zupt_window_s, min_sigma_mps)
 
-    def _aids(self, episode, last):
-        return (*EkfNhc._aids(self, episode, last), self.velocity_aid(episode, last))
+    def measurements(self, episode, last):
+        return (*super().measurements(episode, last), self.velocity_measurement(episode, last))

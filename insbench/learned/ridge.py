@@ -16,7 +16,7 @@ from .features import FEATURES, MAX_WINDOW, N_AXES, WindowMethod
 
 class RidgeWindow(WindowMethod):
     """Ridge regression of the position (or correction) at an epoch on the INS window ending
-    there.
+    there (the paper protocol's ``ridge``).
 
     Parameters
     ----------
@@ -27,8 +27,6 @@ class RidgeWindow(WindowMethod):
     alpha : float
         L2 penalty on the standardised inputs (1.0).
     """
-
-    name = "ridge"
 
     def __init__(self, window=64, features="absolute", alpha=1.0):
         self.window = window

@@ -5,9 +5,9 @@ The field's hybrid (TLIO: a network's displacement and covariance as the EKF's m
 the outage-bridging literature: pseudo-GNSS from a network while GNSS is out): a regressor
 reads a short window of the measured IMU, with gravity removed by the filter's own attitude,
 and outputs the vehicle's velocity in its body axes and a variance per axis. The filter takes
-it as the measurement z = v^b with R = diag(variance) (H in ``body_velocity``,
-insbench.baselines.ekf) once a second inside outages (``aid = "outage"``) or through the whole
-run (``"always"``).
+it as the measurement z = v^b with R = diag(variance) (``LearnedVelocity``,
+insbench.filters.measurements) once a second inside outages (``aid = "outage"``) or through
+the whole run (``"always"``).
 
 Built on the 15-state ``ekf``, not on ``ekf-nhc``: the learned velocity has the lateral and
 vertical components the non-holonomic constraint would set to zero, so both together would
@@ -29,12 +29,14 @@ filter runs, so the methods load and instantiate without them.
 
 import numpy as np
 
-from insbench.baselines.ekf import Aid, Ekf, body_velocity, gravity_of, samples_in
+from insbench.filters.ekf import ErrorStateEkf, estimate, gravity_of, samples_in
+from insbench.filters.measurements import LearnedVelocity
 
 from ..protocol.api import in_outage
 from ..validation import require_choice, require_count, require_positive
 from .architectures import ARCHITECTURES
 from .gaussian import OutageLearner
+from .rows import make_rows
 
 N_CHANNELS = 9
 AID = ("outage", "always")
@@ -107,9 +109,10 @@ def set_windows(method, window, block_s, stride_s):
     method.stride_s = require_positive("stride_s", stride_s)
 
 
-class VelocityEkf(OutageLearner, Ekf):
-    """The ``ekf`` with a learned body velocity as a pseudo-measurement; subclasses fix the
-    regressor (``model``: a Table 2 depth or ridge).
+class VelocityEkf(OutageLearner):
+    """The ``ekf`` with a learned body velocity as a pseudo-measurement: the filter engine
+    (insbench.filters) run with the LearnedVelocity of this row's regressor; the rows fix the
+    regressor (``regressor``: a Table 2 depth or ridge).
 
     Parameters
     ----------
@@ -164,7 +167,6 @@ class VelocityEkf(OutageLearner, Ekf):
         random_state=0,
         n_threads=1,
     ):
-        Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
         self.max_epochs, self.patience, self.batch_size = max_epochs, patience, batch_size
         self.learning_rate, self.val_fraction = learning_rate, val_fraction
@@ -206,39 +208,34 @@ class VelocityEkf(OutageLearner, Ekf):
         from .network import torch_threads
 
         with torch_threads(self.n_threads):
-            est = super().predict(test)
+            est = estimate(ErrorStateEkf(self.name).run(test, test.t, self.measurements), test)
         return type(est)(est.enu, est.cov, {**est.info, **self.train_info_})
 
-    def _aids(self, episode, last):
-        return (self.velocity_aid(episode, last),)
+    def measurements(self, episode, last):
+        """The filter's pseudo-measurements over the first ``last`` IMU samples of a run."""
+        return (self.velocity_measurement(episode, last),)
 
-    def velocity_aid(self, episode, last):
-        """The learned body velocity's rows ``measured_rows`` as an Aid, once every
+    def velocity_measurement(self, episode, last):
+        """The learned body velocity's rows ``measured_rows`` as a LearnedVelocity, once every
         1 / aid_rate_hz s from the first whole window (inside outages unless aid = "always")."""
         step = samples_in(1.0 / self.aid_rate_hz, episode.imu.rate_hz)
         block = samples_in(self.block_s, episode.imu.rate_hz)
         n = np.arange(max(step, self.window * block), last + 1, step)
         if self.aid != "always":
             n = n[in_outage(episode.imu.t[n - 1], episode.outages)]
-        rows, gravity = list(self.measured_rows), gravity_of(episode)
+        gravity = gravity_of(episode)
 
-        def measure(n_k, vel, quat, n_states):
+        def regress(n_k, quat):
             x = block_features(episode.imu, [n_k], quat[None], self.window, block, gravity)
-            v_b, var = self.predict_targets(x)
-            predicted, h = body_velocity(vel, quat, n_states)
-            r = np.diag(np.maximum(var[0], self.min_sigma_mps**2)[rows])
-            return (predicted - v_b[0])[rows], r, h[rows]
+            return self.predict_targets(x)
 
-        return Aid(n, measure)
+        return LearnedVelocity(n, regress, self.measured_rows, self.min_sigma_mps)
 
 
-class RidgeEkf(VelocityEkf):
-    """``ridge-ekf``: the linear control, ridge on the flattened window; alpha (on the
+class RidgeVelocityEkf(VelocityEkf):
+    """``VelocityEkf`` with the linear control, ridge on the flattened window; alpha (on the
     standardised inputs) given, or chosen on the validation tail when None; its variance the
     validation tail's mean squared residual."""
-
-    name = "ridge-ekf"
-    model = "ridge"
 
     def __init__(
         self,
@@ -253,35 +250,17 @@ class RidgeEkf(VelocityEkf):
         random_state=0,
         n_threads=1,
     ):
-        Ekf.__init__(self)
         self._set_window(window, block_s, stride_s, aid_rate_hz, aid, min_sigma_mps)
         self.alpha, self.val_fraction = alpha, val_fraction
         self.random_state, self.n_threads = random_state, n_threads
         self._check_training(None, None, None, None, val_fraction, alpha)
 
 
-class ConvNetShallowEkf(VelocityEkf):
-    """``convnet-shallow-ekf``: Table 2's superficial depth as the velocity regressor."""
-
-    name = "convnet-shallow-ekf"
-    model = "shallow"
+# ridge-ekf, convnet-shallow-ekf, -medium-ekf, -deep-ekf.
+ROWS = make_rows("velocity-ekf", {"convnet": VelocityEkf, "ridge": RidgeVelocityEkf}, globals())
 
 
-class ConvNetMediumEkf(VelocityEkf):
-    """``convnet-medium-ekf``: Table 2's medium depth as the velocity regressor."""
-
-    name = "convnet-medium-ekf"
-    model = "medium"
-
-
-class ConvNetDeepEkf(VelocityEkf):
-    """``convnet-deep-ekf``: Table 2's deep net as the velocity regressor."""
-
-    name = "convnet-deep-ekf"
-    model = "deep"
-
-
-class ConvNetShallowEkfYz(ConvNetShallowEkf):
+class ConvNetShallowEkfYz(ROWS["shallow"]):
     """``convnet-shallow-ekf-yz`` (ablation): ``convnet-shallow-ekf`` measuring the lateral
     and vertical rows of its learned body velocity only, not the forward speed: a constraint
     whose sigma is learned, against the hybrid that also learns the speed."""
@@ -291,7 +270,7 @@ class ConvNetShallowEkfYz(ConvNetShallowEkf):
     measured_rows = (1, 2)
 
 
-class ConvNetShallowEkfAlways(ConvNetShallowEkf):
+class ConvNetShallowEkfAlways(ROWS["shallow"]):
     """``convnet-shallow-ekf-always`` (ablation): ``convnet-shallow-ekf`` with its learned
     velocity fed through the whole run, aided spans too (``aid = "always"``), not only inside
     outages."""
@@ -301,7 +280,7 @@ class ConvNetShallowEkfAlways(ConvNetShallowEkf):
     default_aid = "always"
 
 
-class ConvNetShallowRonin(ConvNetShallowEkf):
+class ConvNetShallowRonin(ROWS["shallow"]):
     """``convnet-shallow-ronin`` (ablation): RoNIN's reading (Herath et al. 2020), the
     learned body velocity integrated without a filter. Inside each outage the position is the
     aided ``ekf``'s at its start plus the integral (trapezoidal, every ``step_s``) of
@@ -329,7 +308,7 @@ class ConvNetShallowRonin(ConvNetShallowEkf):
             rows.append(np.unique(np.r_[np.arange(n0, n1, step), n1]))
             first.append(first[-1] + len(rows[-1]))
         n = np.concatenate(rows)
-        out = Ekf().run_filter(test, imu.t[n - 1])
+        out = ErrorStateEkf().run(test, imu.t[n - 1])
         with torch_threads(self.n_threads):
             x = block_features(imu, n, out.quat_nb, self.window, block, gravity_of(test))
             v_b, _ = self.predict_targets(x)

@@ -1,17 +1,94 @@
-"""The method registry: methods are found by name through the entry-point group
-``insbench.methods`` of installed packages, or registered for this process only::
+"""The method registry: insbench's own methods are found by name in its table of shipped
+methods (``shipped()``), a third party's through the entry-point group ``insbench.methods`` of
+installed packages, and a method may be registered for this process only::
 
     [project.entry-points."insbench.methods"]
     my-method = "my_package.module:MyMethod"
+
+The table names each method's class as an entry point does ("module:class"), so listing the
+names imports no method; the learned rows in it are every regressor in every family, and each
+family's module makes its rows' classes from the same table (insbench.learned.rows), so a
+depth or a family is one line here.
 """
 
+import importlib
 import inspect
 from functools import cache
 from importlib.metadata import entry_points
+from typing import NamedTuple
 
 from ..validation import InputError, require_name
 
 ENTRY_POINT_GROUP = "insbench.methods"
+# The methods insbench ships that learn nothing (baselines/, installed as insbench.baselines).
+CLASSICAL = {
+    "raw-ins": "insbench.baselines.raw_ins:RawIns",
+    "oracle": "insbench.baselines.oracle:Oracle",
+    "last-fix": "insbench.baselines.last_fix:LastFix",
+    "ekf": "insbench.baselines.ekf:Ekf",
+    "ekf-sf": "insbench.baselines.ekf:EkfScaleFactor",
+    "ekf-nhc": "insbench.baselines.ekf_nhc:EkfNhc",
+    "ekf-nhc-fixed": "insbench.baselines.ekf_nhc:EkfNhcFixed",
+    "ekf-nhc-air": "insbench.baselines.ekf_nhc:EkfNhcAir",
+    "const-vel": "insbench.baselines.const_vel:ConstVel",
+}
+# The learned rows' regressors: the linear control and the Table 2 depths
+# (insbench.learned.architectures).
+REGRESSORS = ("ridge", "shallow", "medium", "deep")
+# The learned rows' families: the module that builds each family's rows, and the suffix of
+# their names ("convnet-deep" + "-ekf").
+FAMILIES = {
+    "window": ("insbench.learned.convnet", ""),
+    "velocity-ekf": ("insbench.learned.velocity_ekf", "-ekf"),
+    "nhc-covariance": ("insbench.learned.nhc_covariance", "-nhc"),
+    "coast": ("insbench.learned.coast_error", "-coast"),
+}
+# Learned rows with one part removed or changed, each a class of its family's module.
+ABLATIONS = {
+    "convnet-shallow-ekf-yz": "insbench.learned.velocity_ekf",
+    "convnet-shallow-ekf-always": "insbench.learned.velocity_ekf",
+    "convnet-shallow-ronin": "insbench.learned.velocity_ekf",
+    "convnet-shallow-speed-nhc": "insbench.learned.nhc_covariance",
+}
+
+
+def row_name(family, regressor):
+    """The name of a family's row with a regressor: 'ridge-ekf', 'convnet-deep-coast'."""
+    prefix = "ridge" if regressor == "ridge" else f"convnet-{regressor}"
+    return prefix + FAMILIES[family][1]
+
+
+def class_name(name):
+    """The class of a shipped learned row: 'convnet-deep-ekf' -> 'ConvNetDeepEkf'."""
+    return "".join("ConvNet" if p == "convnet" else p.capitalize() for p in name.split("-"))
+
+
+def shipped():
+    """{name: 'module:class'} of every method insbench ships."""
+    learned = {
+        row_name(family, regressor): f"{module}:{class_name(row_name(family, regressor))}"
+        for family, (module, _) in FAMILIES.items()
+        for regressor in REGRESSORS
+    }
+    ablations = {name: f"{module}:{class_name(name)}" for name, module in ABLATIONS.items()}
+    return CLASSICAL | learned | ablations
+
+
+class _Shipped(NamedTuple):
+    """A shipped method, found as its entry point would be."""
+
+    name: str
+    value: str
+
+    @property
+    def module(self):
+        return self.value.partition(":")[0]
+
+    def load(self):
+        module, _, attr = self.value.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+
 # A cross-trained method's training draw d > 0 runs under the name "<method>@<d>"
 # (insbench.harness.config: a suite's training_draws); draw 0 is the method's own name.
 DRAW_MARK = "@"
@@ -36,9 +113,10 @@ def register_method(name, factory):
 
 @cache
 def _installed():
-    """{name: [entry points]} of the installed methods. Read once per process: scanning every
-    distribution's metadata costs ~20 ms, and a suite looks methods up thousands of times."""
-    out = {}
+    """{name: [entry points]} of the shipped and installed methods. Read once per process:
+    scanning every distribution's metadata costs ~20 ms, and a suite looks methods up
+    thousands of times."""
+    out = {name: [_Shipped(name, value)] for name, value in shipped().items()}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.value not in (e.value for e in out.get(ep.name, [])):
             out.setdefault(ep.name, []).append(ep)
@@ -47,10 +125,13 @@ def _installed():
 
 def _origin(name):
     """'package (module:object)' of each entry point registered under name."""
-    return " and ".join(
-        f"{ep.dist.name if ep.dist else 'an unknown package'} ({ep.value})"
-        for ep in _installed()[name]
-    )
+    return " and ".join(f"{_package(ep)} ({ep.value})" for ep in _installed()[name])
+
+
+def _package(ep):
+    if isinstance(ep, _Shipped):
+        return "insbench"
+    return ep.dist.name if ep.dist else "an unknown package"
 
 
 def split_draw(name):

@@ -54,13 +54,11 @@ def code_hash():
     a change to the code is never served a stale number. The version string alone would not
     do: it stays put between commits."""
     import insbench
-    import insbench.baselines
 
+    # The baselines' folder without importing the methods' package (a layer above this one).
+    baselines = importlib.util.find_spec("insbench.baselines").submodule_search_locations
     return source_hash(
-        {
-            "insbench": Path(insbench.__file__).parent,
-            "insbench/baselines": Path(insbench.baselines.__file__).parent,
-        },
+        {"insbench": Path(insbench.__file__).parent, "insbench/baselines": next(iter(baselines))},
         PRESENTATION,
     )
 

@@ -1,7 +1,7 @@
 """The error state of ekf, ekf-sf and ekf-nhc: its layout (slices of each block) and sizes.
 
-Plain constants, shared by the filter (insbench.baselines.ekf) and its numba kernels
-(insbench.baselines.ekf_dynamics).
+Plain constants, shared by the filter (insbench.filters.ekf) and its numba kernels
+(insbench.filters.dynamics).
 """
 
 # Error-state layout: ekf uses the first 15; ekf-sf 21, or all 33 where the grade's

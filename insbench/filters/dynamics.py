@@ -14,7 +14,7 @@ from insbench.nav import (
     transport_rate_enu,
 )
 
-from .ekf_states import (
+from .states import (
     ACC_BIAS,
     ACC_MIS,
     ACC_SF,

@@ -1,0 +1,371 @@
+"""The motion constraints of a road vehicle and the zero-velocity update: ekf-nhc's and
+ekf-nhc-fixed's machinery, and AI-IMU's rows' (insbench.learned.nhc_covariance).
+
+The non-holonomic constraint (Dissanayake et al. 2001; Shin 2001; Groves 2013, sec. 15.4.1):
+the rear axle's velocity has no lateral and no vertical component in the vehicle frame. The
+IMU's velocity is carried to the axle through the mounting the user surveyed (lever arm r^v,
+rotation C_vb), v^v = C_vb (C_bn v^n - omega_ib^b x r^b), r^b = C_bv r^v, and (v_y^v, v_z^v)
+= 0 is a pseudo-measurement every 1 / ``nhc_rate_hz`` s, aided spans and outages alike.
+
+``AxleConstraint`` is that constraint with a sigma set by hand, the surveyed mounting taken
+as exact (ekf-nhc-fixed). ``tune_constraint`` tunes it on the outage protocol's
+cross-training runs, as the learned methods are trained on them, and never on the scored run;
+``tuned_measurements`` then gives a run's:
+
+- the mounting's pitch and yaw error (what the survey gets wrong: a boresight error turns
+  forward speed into lateral and vertical velocity) are two more error states
+  (``BoresightConstraint``), their initial sigma the spread of the per-run boresight the
+  training references show;
+- the constraint's sigma per axis is the RMS of the training references' axle velocity after
+  each run's boresight, and its variance is inflated by the number of updates per correlation
+  time of that residual: the filter assumes white measurement noise, and slip in a turn is
+  the same slip for seconds (Groves 2013, sec. 3.4: correlated measurement noise);
+- a zero-velocity update (ZUPT) when the IMU says the vehicle stands still: the SHOE detector
+  (Skog et al. 2010), its threshold the largest under which no training sample at speed
+  falls, its sigma the speed the references have where it fires. Where that threshold
+  detects no stop (no vibration tells a steady cruise from a stop), it is off.
+"""
+
+import numpy as np
+
+from insbench.protocol.api import NotApplicable
+from insbench.protocol.scenario import PARKED_MPS, REST_VELOCITY_SIGMA_MPS
+from insbench.validation import InputError
+
+from .ekf import gravity_of, samples_in
+from .measurements import Measurement, ZeroVelocity, body_velocity
+from .states import N_STATES
+
+MOUNT = slice(N_STATES, N_STATES + 2)  # the mounting's pitch and yaw error, rad
+N_STATES_NHC = N_STATES + 2
+MOVING_MPS = 1.0  # the boresight is fitted on, and no ZUPT fires at, samples this fast
+MIN_MOUNT_SIGMA_RAD = 1e-4  # the boresight's initial sigma where the training runs show none
+TUNED = (
+    "sigma_lat_mps",
+    "sigma_up_mps",
+    "corr_time_lat_s",
+    "corr_time_up_s",
+    "inflation_lat",
+    "inflation_up",
+    "mount_sigma_pitch_rad",
+    "mount_sigma_yaw_rad",
+    "zupt_threshold",
+    "zupt_sigma_mps",
+    "zupt_detection",
+    "zupt_false_alarm",
+    "n_samples",
+)
+
+
+def axle_velocity(vel_enu, quat_nb, gyro, mounting):
+    """The rear axle's velocity in the vehicle frame (M, 3), m/s, from the IMU's velocity
+    vel_enu (M, 3) and attitude quat_nb (M, 4), the angular rate gyro (M, 3) rad/s and the
+    mounting, v^v = C_vb (C_bn v^n - omega x r^b); without a mounting, the body velocity."""
+    from insbench.nav import rotate_array
+
+    v_b = rotate_array(
+        np.asarray(quat_nb, dtype=float), np.asarray(vel_enu, dtype=float), inverse=True
+    )
+    if mounting is None:
+        return v_b
+    return (v_b - np.cross(gyro, mounting.lever_arm_b)) @ mounting.mat_vb.T
+
+
+def shoe_statistic(imu, ends, window, gravity, sigma_a, sigma_g):
+    """The SHOE stance statistic (Skog et al. 2010, eq. 9) of the ``window`` samples before
+    each of ``ends`` (M,) sample counts, its gyro term about the window's mean (a MEMS gyro's
+    bias would otherwise decide it):
+    T = 1/N sum_k (|f_k - g f_bar / |f_bar||^2 / sigma_a^2 + |omega_k - omega_bar|^2 / sigma_g^2),
+    sigma_a, sigma_g the per-sample noise sigmas, m/s^2 and rad/s. Small when still."""
+    ends = np.asarray(ends, dtype=int)
+    lo = np.maximum(ends - window, 0)
+    n = (ends - lo)[:, None]
+
+    def window_sum(x):
+        c = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+        return c[ends] - c[lo]
+
+    f_sum = window_sum(imu.accel)
+    f_sq = window_sum(np.sum(imu.accel**2, axis=1, keepdims=True))[:, 0]
+    w_sum = window_sum(imu.gyro)
+    w_sq = window_sum(np.sum(imu.gyro**2, axis=1, keepdims=True))[:, 0]
+    w_sq -= np.sum(w_sum**2, axis=1) / n[:, 0]  # sum |w - w_bar|^2 = sum |w|^2 - |sum w|^2 / N
+    u = f_sum / np.linalg.norm(f_sum, axis=1, keepdims=True)
+    # sum |f - g u|^2 = sum |f|^2 - 2 g u . sum f + N g^2
+    accel_term = f_sq - 2.0 * gravity * np.sum(u * f_sum, axis=1) + n[:, 0] * gravity**2
+    return (accel_term / sigma_a**2 + w_sq / sigma_g**2) / n[:, 0]
+
+
+def noise_sigmas(grade, rate_hz):
+    """Per-sample white-noise sigma of the accelerometers and gyros, m/s^2 and rad/s."""
+    return (
+        grade.accel.noise_density * np.sqrt(rate_hz),
+        grade.gyro.noise_density * np.sqrt(rate_hz),
+    )
+
+
+def reference_residuals(episode, ends):
+    """What the constraint sees in a training run: at the samples ``ends`` where the reference
+    has an epoch, the reference's axle velocity (M, 3) through the stated mounting and its
+    speed (M,), and the ends kept."""
+    ref, imu = episode.reference_traj, episode.imu
+    k = ref.indices(imu.t[ends - 1])
+    ends, k = ends[k >= 0], k[k >= 0]
+    v_v = axle_velocity(ref.vel_enu[k], ref.quat_nb[k], imu.gyro[ends - 1], episode.mounting)
+    return ends, v_v, np.linalg.norm(ref.vel_enu[k], axis=1)
+
+
+def boresight(v_v, speed):
+    """The pitch and yaw (2,) rad that, as a mounting error, best explain a run's vertical and
+    lateral axle velocity by its forward speed (least squares over the moving samples):
+    v_z = -v_x pitch, v_y = v_x yaw."""
+    moving = speed > MOVING_MPS
+    vx = v_v[moving, 0]
+    if not np.any(moving):
+        return np.zeros(2)
+    norm = np.sum(vx**2)
+    return np.array([-np.sum(v_v[moving, 2] * vx) / norm, np.sum(v_v[moving, 1] * vx) / norm])
+
+
+def without_boresight(v_v, angles):
+    """The lateral and vertical axle velocity (M, 2) left after a boresight (pitch, yaw)."""
+    return np.column_stack([v_v[:, 1] - v_v[:, 0] * angles[1], v_v[:, 2] + v_v[:, 0] * angles[0]])
+
+
+def correlation_time(x, dt):
+    """The lag, s, at which the autocorrelation of the series x (N,) (samples dt apart) first
+    falls under 1/e; its length where it never does."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 2:
+        return 0.0
+    x = x - np.mean(x)
+    if not np.any(x):
+        return 0.0
+    spec = np.fft.rfft(x, 2 * n)
+    ac = np.fft.irfft(spec * np.conj(spec))[:n]
+    below = np.flatnonzero(ac < ac[0] / np.e)
+    return float((below[0] if len(below) else n) * dt)
+
+
+def tune_constraint(train, rate_hz, zupt_window_s, min_sigma_mps):
+    """The constraint's settings from the training runs' references (never a scored run's).
+
+    Parameters
+    ----------
+    train : tuple of Episode
+        Training runs with reference trajectories (and the mounting each user surveyed).
+    rate_hz : float
+        The constraint's update rate, Hz.
+    zupt_window_s : float
+        The stillness detector's window, s.
+    min_sigma_mps : float
+        Floor of the constraint's sigma per axis, m/s.
+
+    Returns
+    -------
+    dict
+        TUNED: the sigma per axis (m/s), the residual's correlation time (s) and the variance
+        inflation it gives, the boresight's initial sigma (rad), the ZUPT's threshold (NaN:
+        off), sigma (m/s), detection and false-alarm rates on the training samples, and the
+        number of samples.
+    """
+    residual, speeds, stats, angles, corr = [], [], [], [], []
+    for ep in train:
+        rate = ep.imu.rate_hz
+        stride = samples_in(1.0 / rate_hz, rate)
+        window = max(2, int(round(zupt_window_s * rate)))
+        ends, v_v, speed = reference_residuals(
+            ep, np.arange(max(stride, window), len(ep.imu) + 1, stride)
+        )
+        angle = boresight(v_v, speed)
+        r = without_boresight(v_v, angle)
+        angles.append(angle)
+        residual.append(r[speed > PARKED_MPS])
+        corr.append([correlation_time(r[:, j], stride / rate) for j in range(2)])
+        speeds.append(speed)
+        stats.append(
+            shoe_statistic(ep.imu, ends, window, gravity_of(ep), *noise_sigmas(ep.grade, rate))
+        )
+    residual, speed, stat = (np.concatenate(x) for x in (residual, speeds, stats))
+    if not len(speed):
+        raise InputError(
+            f"the training runs' references have no epoch at the constraint's "
+            f"samples (every {1.0 / rate_hz:g} s of the IMU): nothing to tune "
+            "ekf-nhc on; ekf-nhc-fixed needs no training"
+        )
+    sigma = np.maximum(np.sqrt(np.mean(residual**2, axis=0)), min_sigma_mps)
+    corr_s = np.median(np.array(corr), axis=0)
+    mount = np.maximum(np.sqrt(np.mean(np.array(angles) ** 2, axis=0)), MIN_MOUNT_SIGMA_RAD)
+    out = {
+        "sigma_lat_mps": sigma[0],
+        "sigma_up_mps": sigma[1],
+        "corr_time_lat_s": corr_s[0],
+        "corr_time_up_s": corr_s[1],
+        "inflation_lat": max(1.0, corr_s[0] * rate_hz),
+        "inflation_up": max(1.0, corr_s[1] * rate_hz),
+        "mount_sigma_pitch_rad": mount[0],
+        "mount_sigma_yaw_rad": mount[1],
+    }
+    out |= zupt_threshold(stat, speed)
+    out["n_samples"] = len(speed)
+    return {k: float(out[k]) for k in TUNED}
+
+
+def zupt_threshold(stat, speed):
+    """The SHOE threshold under which no training sample at MOVING_MPS or faster falls (NaN
+    where none of the still ones does either), its detection rate on the still samples
+    (reference speed under PARKED_MPS), its false-alarm rate on the others, and the RMS speed
+    of the samples it flags (floored at the sigma of a vehicle known to stand still)."""
+    still = speed < PARKED_MPS
+    off = {
+        "zupt_threshold": np.nan,
+        "zupt_sigma_mps": np.nan,
+        "zupt_detection": 0.0,
+        "zupt_false_alarm": 0.0,
+    }
+    if not np.any(still):
+        return off
+    # A ZUPT at speed is a large error made with confidence: none on the training runs.
+    fast = speed >= MOVING_MPS
+    gamma = np.min(stat[fast]) if np.any(fast) else np.inf
+    fires = stat < gamma
+    if not np.any(fires & still):
+        return off
+    return {
+        "zupt_threshold": gamma,
+        "zupt_sigma_mps": max(np.sqrt(np.mean(speed[fires] ** 2)), REST_VELOCITY_SIGMA_MPS),
+        "zupt_detection": np.mean(fires[still]),
+        "zupt_false_alarm": np.mean(fires[~still]),
+    }
+
+
+def constraint_rows(vel, quat, n, omega, mounting, c_vb):
+    """The axle velocity u (3,) in the vehicle frame at the nominal velocity vel (3,) and
+    attitude quat (4,) of n error states, and its H (3, n), through the mounting's lever arm
+    and the rotation c_vb (the surveyed one, or as corrected by the filter); without a
+    mounting, the body velocity."""
+    v_b, h = body_velocity(vel, quat, n)
+    if mounting is None:
+        return c_vb @ v_b, c_vb @ h
+    # The gyro bias (under 0.15 deg/s in every grade here) moves omega x r by under 6 mm/s
+    # against the constraint's sigma: the measured rate is used as it is.
+    return c_vb @ (v_b - np.cross(omega, mounting.lever_arm_b)), c_vb @ h
+
+
+def check_vehicle(method, vehicle):
+    """NotApplicable unless the run's vehicle is one the method's constraint is for."""
+    if vehicle not in method.vehicles:
+        raise NotApplicable(f"{method.name}: {method.applies}; this run's vehicle is {vehicle!r}")
+
+
+def fit_constraint(method, train):
+    """The constraint's settings (TUNED) of a method on its training set (a tuple of
+    Episodes with references): its ``nhc_rate_hz``, ``zupt_window_s`` and ``min_sigma_mps``,
+    on the vehicles it is for."""
+    if not isinstance(train, tuple) or not train:
+        raise InputError(f"{method.name}: needs the outage protocol's training set of runs")
+    if any(ep.reference_traj is None for ep in train):
+        raise InputError(f"{method.name}: a training run has no reference trajectory")
+    check_vehicle(method, train[0].vehicle)
+    return tune_constraint(train, method.nhc_rate_hz, method.zupt_window_s, method.min_sigma_mps)
+
+
+def tuned_variance(tuned, samples):
+    """The tuned constraint's per-update variance (M, 2) at the samples, m^2/s^2, before the
+    correlation inflation: the tuned sigma's square."""
+    return np.tile([tuned["sigma_lat_mps"] ** 2, tuned["sigma_up_mps"] ** 2], (len(samples), 1))
+
+
+class AxleConstraint(Measurement):
+    """The non-holonomic constraint (v_y^v, v_z^v) = 0 with a hand-set sigma, m/s, through the
+    surveyed mounting taken as exact; gyro (N, 3) rad/s the run's measured rates."""
+
+    def __init__(self, samples, gyro, mounting, sigma_mps):
+        super().__init__(samples)
+        self.gyro, self.mounting = gyro, mounting
+        self.c_vb = np.eye(3) if mounting is None else mounting.mat_vb
+        self.r = np.eye(2) * sigma_mps**2
+
+    def matrices(self, n_k, vel, quat, n):
+        u, h = constraint_rows(vel, quat, n, self.gyro[n_k - 1], self.mounting, self.c_vb)
+        return u[1:], self.r, h[1:]
+
+
+class BoresightConstraint(Measurement):
+    """The non-holonomic constraint with the mounting's pitch and yaw error as error states
+    (MOUNT) and a variance (M, 2) per update, m^2/s^2 (row n_k // stride - 1).
+
+    ``correction`` (3,) rad is the filter's estimate of the mounting's error so far:
+    C_vb(true) = exp([m x]) C_vb(told).
+    """
+
+    states = MOUNT
+
+    def __init__(self, samples, stride, gyro, mounting, variance, initial_sigma):
+        super().__init__(samples)
+        self.stride, self.gyro, self.mounting, self.variance = stride, gyro, mounting, variance
+        self.initial_sigma = initial_sigma
+        self.c_vb0 = np.eye(3) if mounting is None else mounting.mat_vb
+        self.correction = np.zeros(3)
+
+    def matrices(self, n_k, vel, quat, n):
+        from insbench.nav import quat_from_rotvec
+
+        from .dynamics import dcm, skew
+
+        c_vb = dcm(*quat_from_rotvec(*self.correction)) @ self.c_vb0
+        u, h = constraint_rows(vel, quat, n, self.gyro[n_k - 1], self.mounting, c_vb)
+        h = h[1:].copy()
+        # v^v_hat - v^v = C_vb' H_b dx - [u x] dm (dm: the correction's error; its pitch
+        # and yaw are states, its roll mixes two zeros and is not observable).
+        h[:, MOUNT] = -skew(*u)[1:, 1:]
+        return u[1:], np.diag(self.variance[n_k // self.stride - 1]), h
+
+    def feed_back(self, dx):
+        self.correction[1:] -= dx[MOUNT]
+
+
+def tuned_measurements(episode, last, tuned, rate_hz, zupt_window_s, variance):
+    """The tuned constraint's measurements over the first ``last`` samples of a run: the
+    BoresightConstraint every 1 / rate_hz s and, where the tuning set a threshold, the ZUPT
+    at those samples the SHOE detector finds still.
+
+    Parameters
+    ----------
+    tuned : dict
+        TUNED, of ``tune_constraint``.
+    variance : callable
+        variance(episode, samples) -> the constraint's variance (M, 2) at the samples before
+        the correlation inflation (``tuned_variance``, or AI-IMU's learned one).
+    """
+    c = tuned
+    mounting = episode.mounting
+    stride = samples_in(1.0 / rate_hz, episode.imu.rate_hz)
+    samples = np.arange(stride, last + 1, stride)
+    inflation = np.array([c["inflation_lat"], c["inflation_up"]])
+    sigma = [c["mount_sigma_pitch_rad"], c["mount_sigma_yaw_rad"]]
+    constraint = BoresightConstraint(
+        samples, stride, episode.imu.gyro, mounting, variance(episode, samples) * inflation, sigma
+    )
+    if not np.isfinite(c["zupt_threshold"]):
+        return (constraint,)
+    window = max(2, int(round(zupt_window_s * episode.imu.rate_hz)))
+    stat = shoe_statistic(
+        episode.imu,
+        samples,
+        window,
+        gravity_of(episode),
+        *noise_sigmas(episode.grade, episode.imu.rate_hz),
+    )
+    return constraint, ZeroVelocity(samples[stat < c["zupt_threshold"]], c["zupt_sigma_mps"])
+
+
+def boresight_info(out, tuned):
+    """What a constrained run adds to its Estimate's info: the tuned settings and the
+    mounting's pitch and yaw error the filter estimated by the end (``boresight_deg``, the
+    survey's rotation less the true), of its first measurement, the BoresightConstraint."""
+    return {
+        "constraint": dict(tuned),
+        "boresight_deg": np.rad2deg(out.measurements[0].correction[1:]).tolist(),
+    }
