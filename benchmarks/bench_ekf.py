@@ -15,7 +15,8 @@ import time
 import numpy as np
 
 import insbench as ib
-from insbench.baselines.ekf import ACC_BIAS, GYRO_BIAS, GYRO_SF, POS, Ekf, EkfScaleFactor
+from insbench.baselines.ekf import Ekf, EkfScaleFactor
+from insbench.filters.states import ACC_BIAS, GYRO_BIAS, GYRO_SF, POS
 
 HOUR = 3600.0
 
@@ -54,10 +55,10 @@ def main():
     print(f"{HOUR:.0f} s at 100 Hz IMU, {len(train.t)} GNSS fixes at 1 Hz, paper grade")
     print("method   cov rate Hz   s per simulated hour   max change / sigma vs 100 Hz")
     for cls in (Ekf, EkfScaleFactor):
-        ref_out = cls(cov_rate_hz=100.0).run_filter(train, train.t)
+        ref_out = cls(cov_rate_hz=100.0).filter().run(train, train.t)
         for rate in (1.0, 10.0, 100.0):
-            ekf = cls(cov_rate_hz=rate)
-            seconds, out = best_time(lambda ekf=ekf: ekf.run_filter(train, train.t), args.repeats)
+            ekf = cls(cov_rate_hz=rate).filter()
+            seconds, out = best_time(lambda ekf=ekf: ekf.run(train, train.t), args.repeats)
             per_hour = seconds * HOUR / (train.t[-1] - train.initial_state.t)
             change = largest_change(out, ref_out)
             default = "  (default)" if rate == Ekf().cov_rate_hz else ""

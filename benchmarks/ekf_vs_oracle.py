@@ -26,8 +26,9 @@ from multiprocessing import get_context
 import numpy as np
 
 import insbench as ib
-from insbench.baselines.ekf import ACC_BIAS, ATT, GYRO_BIAS, POS, Ekf
-from insbench.baselines.ekf_dynamics import error_transition
+from insbench.filters.dynamics import error_transition
+from insbench.filters.ekf import ErrorStateEkf
+from insbench.filters.states import ACC_BIAS, ATT, GYRO_BIAS, POS
 from insbench.protocol.evaluate import evaluate
 
 GRADES = ("paper", "industrial", "tactical")
@@ -41,15 +42,15 @@ BLOCKS = {
 
 def coast_budget(train, test):
     """Predicted end-of-coast position variance of ekf and the part of it from each block."""
-    ekf = Ekf()
+    ekf = ErrorStateEkf()
     t0 = train.t[-1]
-    out = ekf.run_filter(test, np.array([t0]))
+    out = ekf.run(test, np.array([t0]))
     imu = test.imu.span(t0)
     accel = imu.accel - out.accel_bias[0]
     gyro = imu.gyro - out.gyro_bias[0]
     start = ib.NavState(t0, out.lla[0], out.vel_enu[0], out.quat_nb[0])
     nav = ib.mechanize(ib.ImuData(imu.t, gyro, accel, imu.rate_hz), start)
-    _, psd = ekf._noise_model(test.grade, imu.rate_hz)
+    _, psd = ekf.noise_model(test.grade, imu.rate_hz, ekf.n_states(test.grade))
     stride = int(round(imu.rate_hz / ekf.cov_rate_hz))
     phi, q = error_transition(
         nav.lla,

@@ -28,7 +28,8 @@ import argparse
 import numpy as np
 
 import insbench as ib
-from insbench.baselines.ekf import ATT, GYRO_BIAS, POS, VEL, Ekf
+from insbench.filters.ekf import ErrorStateEkf
+from insbench.filters.states import ATT, GYRO_BIAS, POS, VEL
 from insbench.nav.earth import GAMMA_E
 
 RAYLEIGH_MEDIAN = np.sqrt(2.0 * np.log(2.0))  # median of |x| for x ~ N(0, s^2 I_2), over s
@@ -65,7 +66,7 @@ def main():
                 run = ib.build_run(sc, seed)
                 _, test = run.episodes(training=False)
                 starts = run.outages[:, 0]
-                out = Ekf().run_filter(test, np.union1d(starts, run.outages[:, 1]))
+                out = ErrorStateEkf().run(test, np.union1d(starts, run.outages[:, 1]))
                 at = {t: k for k, t in enumerate(out.t)}
                 truth = run.traj.enu[np.searchsorted(run.traj.t, run.outages[:, 1] - 1e-9)]
                 end = ib.lla_to_enu(

@@ -37,7 +37,6 @@ from .measurements import Measurement, ZeroVelocity, body_velocity
 from .states import N_STATES
 
 MOUNT = slice(N_STATES, N_STATES + 2)  # the mounting's pitch and yaw error, rad
-N_STATES_NHC = N_STATES + 2
 MOVING_MPS = 1.0  # the boresight is fitted on, and no ZUPT fires at, samples this fast
 MIN_MOUNT_SIGMA_RAD = 1e-4  # the boresight's initial sigma where the training runs show none
 TUNED = (

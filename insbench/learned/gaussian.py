@@ -20,12 +20,10 @@ import numpy as np
 
 from ..protocol.api import Method, check_fitted
 from ..validation import InputError, require_count, require_positive, require_range
-from .architectures import ARCHITECTURES
 from .convnet import BF16_DEPTHS, count_parameters
 from .features import Normaliser
 from .precision import check_precision, resolve_precision
 
-MODELS = (*ARCHITECTURES, "ridge")  # the three Table 2 depths and the linear control
 RIDGE_ALPHAS = tuple(10.0 ** np.arange(-2, 6))  # on standardised inputs
 
 
@@ -169,9 +167,10 @@ class OutageLearner(Method):
     model that depends on the scenario, its config and the training seeds only, so the harness
     may store it and reuse it for every scored seed (``model_state`` / ``load_model_state``).
 
-    Subclasses set ``regressor`` (a MODELS entry) and ``n_in`` / ``n_out``, and implement
-    ``training_set(train)`` -> (windows (M, W, C), targets (M, k)) in sample order, the
-    validation tail last. ``training_params`` are the regressor's ``training`` dict.
+    Subclasses set ``regressor`` (ridge or a Table 2 depth: the registry's REGRESSORS) and
+    ``n_in`` / ``n_out``, and implement ``training_set(train)`` -> (windows (M, W, C),
+    targets (M, k)) in sample order, the validation tail last. ``training_params`` are the
+    regressor's ``training`` dict.
     """
 
     protocols = ("outage",)
