@@ -15,15 +15,11 @@ class Ekf(ib.Method):
 
     Parameters
     ----------
-    cov_rate_hz : float
-        Rate at which F is evaluated and the transition matrix accumulated, Hz (at most the
-        IMU rate; the strapdown itself always runs at the IMU rate).
-    gnss_sigma_floor_m : float
-        Lower bound of the fix sigma, m, so noise-free reference positions stay well-posed.
+    cov_rate_hz, gnss_sigma_floor_m : float
     accel_bias_rw, gyro_bias_rw : float or None
-        Bias random walk, m/s^2/sqrt(s) and rad/s/sqrt(s), a tuning knob. None takes it from
-        the grade: its random walk and, for a bias instability sigma_b with correlation time
-        tau, the random walk 2 sigma_b^2 / tau of the same short-term growth.
+        The filter engine's (insbench.filters.ekf.ErrorStateEkf): the rate of the transition
+        matrix, Hz (10), the fix sigma's floor, m (0.1), and the bias random walks,
+        m/s^2/sqrt(s) and rad/s/sqrt(s) (None: from the grade).
     """
 
     name = "ekf"

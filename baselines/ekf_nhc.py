@@ -22,7 +22,6 @@ from insbench.filters.constraint import (
     check_vehicle,
     fit_constraint,
     tuned_measurements,
-    tuned_variance,
 )
 from insbench.filters.ekf import estimate, samples_in
 from insbench.validation import require_positive
@@ -120,15 +119,7 @@ class EkfNhc(Ekf):
         return self
 
     def measurements(self, episode, last):
-        check_vehicle(self, episode.vehicle)
-        return tuned_measurements(
-            episode,
-            last,
-            self.constraint_,
-            self.nhc_rate_hz,
-            self.zupt_window_s,
-            lambda episode, samples: tuned_variance(self.constraint_, samples),
-        )
+        return tuned_measurements(self, episode, last)
 
     def predict(self, test):
         """The filter; info adds the tuned settings and the mounting's pitch and yaw error the

@@ -325,31 +325,33 @@ class BoresightConstraint(Measurement):
         self.correction[1:] -= dx[MOUNT]
 
 
-def tuned_measurements(episode, last, tuned, rate_hz, zupt_window_s, variance):
-    """The tuned constraint's measurements over the first ``last`` samples of a run: the
-    BoresightConstraint every 1 / rate_hz s and, where the tuning set a threshold, the ZUPT
-    at those samples the SHOE detector finds still.
+def tuned_measurements(method, episode, last, variance=None):
+    """The tuned constraint's measurements over the first ``last`` samples of a run, for a
+    method on the vehicles it is for, fitted by ``fit_constraint`` (its ``constraint_``,
+    ``nhc_rate_hz`` and ``zupt_window_s``): the BoresightConstraint every 1 / nhc_rate_hz s
+    and, where the tuning set a threshold, the ZUPT at those samples the SHOE detector finds
+    still.
 
     Parameters
     ----------
-    tuned : dict
-        TUNED, of ``tune_constraint``.
-    variance : callable
+    variance : callable or None
         variance(episode, samples) -> the constraint's variance (M, 2) at the samples before
-        the correlation inflation (``tuned_variance``, or AI-IMU's learned one).
+        the correlation inflation (AI-IMU's learned one); None: ``tuned_variance``.
     """
-    c = tuned
+    check_vehicle(method, episode.vehicle)
+    c = method.constraint_
     mounting = episode.mounting
-    stride = samples_in(1.0 / rate_hz, episode.imu.rate_hz)
+    stride = samples_in(1.0 / method.nhc_rate_hz, episode.imu.rate_hz)
     samples = np.arange(stride, last + 1, stride)
     inflation = np.array([c["inflation_lat"], c["inflation_up"]])
+    base = tuned_variance(c, samples) if variance is None else variance(episode, samples)
     sigma = [c["mount_sigma_pitch_rad"], c["mount_sigma_yaw_rad"]]
     constraint = BoresightConstraint(
-        samples, stride, episode.imu.gyro, mounting, variance(episode, samples) * inflation, sigma
+        samples, stride, episode.imu.gyro, mounting, base * inflation, sigma
     )
     if not np.isfinite(c["zupt_threshold"]):
         return (constraint,)
-    window = max(2, int(round(zupt_window_s * episode.imu.rate_hz)))
+    window = max(2, int(round(method.zupt_window_s * episode.imu.rate_hz)))
     stat = shoe_statistic(
         episode.imu,
         samples,

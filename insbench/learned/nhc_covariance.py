@@ -26,7 +26,6 @@ import numpy as np
 from insbench.filters.constraint import (
     boresight,
     boresight_info,
-    check_vehicle,
     fit_constraint,
     reference_residuals,
     tuned_measurements,
@@ -76,15 +75,7 @@ class NhcLearner:
 
     def measurements(self, episode, last):
         """The tuned constraint's measurements over the first ``last`` IMU samples of a run."""
-        check_vehicle(self, episode.vehicle)
-        return tuned_measurements(
-            episode,
-            last,
-            self.constraint_,
-            self.nhc_rate_hz,
-            self.zupt_window_s,
-            self.constraint_variance,
-        )
+        return tuned_measurements(self, episode, last, self.constraint_variance)
 
     def predict(self, test):
         """The filter; info adds the tuned settings, the boresight the filter estimated and
