@@ -31,7 +31,14 @@ SMALL = ib.Scenario(
 
 
 # Where a reference may be read (the training runs'), and the prediction path, which may not.
-TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
+TRAINING = (
+    "training_set",
+    "_training_set",
+    "fit",
+    "fit_constraint",
+    "tune_constraint",
+    "reference_residuals",
+)
 PREDICTION = (
     "predict",
     "measurements",
