@@ -31,13 +31,21 @@ SMALL = ib.Scenario(
 
 
 # Where a reference may be read (the training runs'), and the prediction path, which may not.
-TRAINING = ("training_set", "_training_set", "fit", "tune_constraint", "reference_residuals")
+TRAINING = (
+    "training_set",
+    "_training_set",
+    "fit",
+    "fit_constraint",
+    "tune_constraint",
+    "reference_residuals",
+)
 PREDICTION = (
     "predict",
-    "_aids",
-    "velocity_aid",
-    "measure",
-    "constraint",
+    "measurements",
+    "velocity_measurement",
+    "regress",
+    "matrices",
+    "tuned_measurements",
     "constraint_variance",
     "predict_targets",
 )
@@ -50,6 +58,8 @@ PREDICTION = (
         "insbench/learned/coast_error.py",
         "insbench/learned/gaussian.py",
         "insbench/learned/nhc_covariance.py",
+        "insbench/filters/constraint.py",
+        "insbench/filters/measurements.py",
         "baselines/ekf_nhc.py",
     ],
 )
