@@ -13,8 +13,6 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-import numpy as np
-
 from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
@@ -123,23 +121,14 @@ def _run_table(scenario, seed, results):
         f"{scenario.span_s:g} s, {scenario.reading}{' (LEAKY)' if scenario.leaky else ''}, "
         f"seed {seed}"
     )
-    if scenario.protocol == "outage":
-        lengths = sorted(set(scenario.outage_s))
-        heads = [f"{x:g} s" for x in lengths]
-        head += "\nmedian horizontal error at the outage end (m), per outage length"
-    else:
-        cols = ("rmse_e", "rmse_n", "rmse_u", "rmse_avg3", "rmse_3d", "improvement_vs_raw_pct")
-        heads = ("rmse E m", "rmse N m", "rmse U m", "avg3 m", "rmse 3D m", "vs raw %")
+    heads, note = scenario.rules.table_heads(scenario)
+    head += f"\n{note}" if note else ""
     lines = [head, f"{'method':<27}" + "".join(f"{c:>12}" for c in heads) + f"{'fit s':>9}"]
     for name, r in results.items():
         if r.status != "ok":
             lines.append(f"{name:<27}{r.status.upper()}: {r.error.strip().splitlines()[-1]}")
             continue
-        if scenario.protocol == "outage":
-            ends = [[o["end_h"] for o in r.outage_metrics if o["length_s"] == x] for x in lengths]
-            values = [np.median(e) if e else np.nan for e in ends]
-        else:
-            values = [r.metrics[c] for c in cols]
+        values = scenario.rules.table_row(scenario, r)
         row = "".join(f"{v:>12.4g}" for v in values)
         tag = " (reference)" if r.reference else ""
         lines.append(f"{name:<27}{row}{r.timing['fit_s']:>9.2f}{tag}")

@@ -16,6 +16,7 @@ from insbench.harness.runner import run_suite
 from insbench.nav.rotation import rotate_array
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.protocol.evaluate import evaluate
+from insbench.protocol.outage import outage_intervals
 from insbench.protocol.scenario import training_runs
 from insbench.sim.seeding import MAX_SEED, root_seed, training_root
 from insbench.store.layout import recording_path
@@ -57,7 +58,7 @@ def test_outage_placement():
     assert sc.duration_s == 3600.0  # the protocol's default
     for seed in range(20):
         run = ib.build_run(sc, seed) if seed < 3 else None
-        outages = sc.outage_intervals(root_seed(seed))
+        outages = outage_intervals(sc, root_seed(seed))
         starts, ends = outages[:, 0], outages[:, 1]
         assert starts[0] >= sc.convergence_s and ends[-1] <= sc.duration_s
         assert np.all(starts[1:] - ends[:-1] >= sc.aided_gap_s)
@@ -79,8 +80,8 @@ def test_outage_placement():
             np.testing.assert_array_equal(run.test_idx, np.flatnonzero(inside))
             np.testing.assert_array_equal(run.train_idx, np.flatnonzero(~inside))
             assert len(run.test_idx) == lengths.sum()
-    np.testing.assert_array_equal(sc.outage_intervals(7), sc.outage_intervals(7))
-    assert not np.array_equal(sc.outage_intervals(7), sc.outage_intervals(8))
+    np.testing.assert_array_equal(outage_intervals(sc, 7), outage_intervals(sc, 7))
+    assert not np.array_equal(outage_intervals(sc, 7), outage_intervals(sc, 8))
 
 
 def test_outages_fall_on_turns_straights_and_stops():

@@ -13,6 +13,7 @@ import insbench as ib
 from insbench.data.native import write_log
 from insbench.harness.config import ConfigError, parse_suite
 from insbench.nav.rotation import rotate_array
+from insbench.protocol.outage import outage_intervals
 from insbench.protocol.scenario import IDEAL_START_SIGMA, REALISM
 from insbench.sim.gnss import GnssErrors, correlation_time, make_fixes
 from insbench.sim.vehicle import (
@@ -211,7 +212,7 @@ def test_outage_orders_differ_between_seeds_and_each_length_is_used_equally():
     sc = ib.Scenario(protocol="outage", family="land", duration_s=7200.0)
     orders = []
     for seed in range(4):
-        lengths = np.diff(sc.outage_intervals(seed), axis=1)[:, 0]
+        lengths = np.diff(outage_intervals(sc, seed), axis=1)[:, 0]
         orders.append(tuple(lengths[:5]))
         assert sorted(lengths[:5]) == sorted(sc.outage_s)  # one round: each length once
     assert len(set(orders)) > 1

@@ -11,6 +11,7 @@ import insbench as ib
 from insbench.baselines.oracle import Oracle
 from insbench.harness.config import ConfigError, parse_suite
 from insbench.nav.earth import normal_gravity
+from insbench.protocol.outage import causal_view
 from insbench.sim.grades import (
     AMBIENT_C,
     G0,
@@ -79,7 +80,7 @@ def test_temperature_channel_is_reported_and_reaches_the_episodes(land):
     np.testing.assert_array_equal(test.imu.temperature, run.meas.temperature)
     assert test.imu.errors is None  # the temperature is a measurement, the errors are not
     assert len(train[0].imu.temperature) == len(train[0].imu)
-    view = run.causal_view(test, 0)
+    view = causal_view(run, test, 0)
     np.testing.assert_array_equal(view.imu.temperature, run.meas.temperature[: len(view.imu)])
 
     paper = ib.build_run(

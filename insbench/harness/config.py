@@ -377,7 +377,7 @@ def _scenario_grid(where, table, base=Path(".")):
                     f"has no reading in protocol "
                     f"{scenario.protocol!r}; it runs in {', '.join(offered)}",
                 )
-            cross = scenario.protocol == "outage" and scenario.train == "cross"
+            cross = scenario.cross_trained
             on_logs = scenario.data or scenario.family.startswith("log:")
             if cross and on_logs and not scenario.train_data and method_class(m).learns:
                 _fail(

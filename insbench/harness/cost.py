@@ -163,7 +163,7 @@ def _scales(rate, precision, protocol, speed):
     if precision not in TRAINED:
         return (speed.ratio(FILTER_PROBE),) * 2
     train = speed.ratio(precision, rate.get("precision", "float32"))
-    return (train if protocol == "paper" else speed.ratio("float32")), train
+    return (train if protocol.trains_per_run else speed.ratio("float32")), train
 
 
 def job_cost(scenario, methods, trains, precisions=None, speed=TABLE_SPEED):
@@ -183,7 +183,7 @@ def job_cost(scenario, methods, trains, precisions=None, speed=TABLE_SPEED):
         if rate is None:
             unknown.append(m)
             rate = {"run": default}
-        run_scale, train_scale = _scales(rate, precisions.get(m), scenario.protocol, speed)
+        run_scale, train_scale = _scales(rate, precisions.get(m), scenario.rules, speed)
         run_s += rate["run"] * run_h * run_scale
         if trains and _keeps_model(m, scenario):
             train_s += rate.get("train", 0.0) * train_h * train_scale

@@ -37,6 +37,8 @@ import pandas as pd
 from ..protocol.api import LEARNED_ROLES
 from ..protocol.evaluate import CAUSAL_TOLERANCE_M
 from ..protocol.metrics import METRICS, OUTAGE_METRICS
+from ..protocol.outage import OUTAGE
+from ..protocol.protocols import PROTOCOLS, get_protocol
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
@@ -96,7 +98,7 @@ CONSTRAINED_METHOD = "ekf-nhc"  # the motion-constrained bar of ground vehicles
 # of them in its cell (scenario group and outage length), whichever that is.
 CLASSICAL_BARS = ("ekf", "ekf-sf", "ekf-nhc", "ekf-nhc-fixed")
 ROLES = ("classical", "learned", "ablation", "diagnostic", "reference")  # the report's order
-OUTAGE_RANK_METRIC = "end_h"
+OUTAGE_RANK_METRIC = OUTAGE.rank_metric
 # Statuses that unrank a method; "skipped" does not.
 FAILED = ("failed", "timeout", "missing", "stale")
 
@@ -335,6 +337,11 @@ def _generator(*parts):
     return np.random.default_rng(zlib.crc32("/".join(map(str, parts)).encode()))
 
 
+def _per_outage(runs):
+    """Mask of the rows of ``runs`` whose protocol is scored per outage."""
+    return runs.protocol.isin([p.name for p in PROTOCOLS.values() if p.per_outage])
+
+
 def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
     """One row per (outage-protocol scenario group, outage length, method).
 
@@ -366,7 +373,7 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
     if "draw" not in outages:
         outages = outages.assign(draw=0)
     metric = OUTAGE_RANK_METRIC
-    for group_key, group in runs[runs.protocol == "outage"].groupby(GROUP, sort=True):
+    for group_key, group in runs[_per_outage(runs)].groupby(GROUP, sort=True):
         sid = group_key[0]
         mine_all = outages[outages.scenario_id == sid]
         for length in sorted(set(lengths[sid])):
@@ -539,7 +546,7 @@ def write_tables(out_dir, specs, comparisons=None):
     method, ``outage_s`` empty) and the outage protocol's (one per outage length too);
     ``comparisons`` (insbench.harness.config.Comparisons): the suite's primary rows and bars."""
     runs, outages = collect_runs(out_dir, specs)
-    paper = runs[runs.protocol != "outage"]
+    paper = runs[~_per_outage(runs)]
     lengths = {s.scenario_id: s.scenario.outage_s for s in specs}
     stated = {}
     if comparisons is not None:
@@ -564,13 +571,14 @@ def format_board(board):
     for _, group in board.groupby("scenario_id", sort=True):
         first = group.iloc[0]
         tag = "  LEAKY: not ranked" if first.leaky else ""
-        outage = first.protocol == "outage"
+        rules = get_protocol(first.protocol)
+        outage = rules.per_outage
         blocks = group.groupby("outage_s", sort=True) if outage else [(None, group)]
         for length, block in blocks:
             what = f"{length:g} s outages in " if outage else ""
             where = f"{first.family}/{first.grade}{scenario_tag(first)}/{first.split}"
             lines.append(f"\n{what}{where}, {first.duration_s:g} s{tag}")
-            metric = "end_h" if outage else "rmse_3d"
+            metric = rules.rank_metric
             bar = "vs ekf %" if outage else "vs raw %"
             lines.append(
                 f"  {'rank':>4}  {'method':<27}{metric + ' median [95% CI] (m)':>38}"
@@ -610,14 +618,15 @@ def _board_line(r, metric, improvement):
 
 def scenario_tag(row):
     """' + unmodelled (...)' where a scenario group has unmodelled errors on, and ' + ideal
-    (...)' where the outage protocol keeps realism terms ideal (the paper protocol's own
-    simulation is ideal: not tagged)."""
+    (...)' where a protocol realistic by default (the outage protocol) keeps realism terms ideal
+    (the paper protocol's own simulation is ideal: not tagged)."""
     tag = ""
     on = row.get("unmodelled", "none")
     if not (pd.isna(on) or on == "none"):
         tag += f" + unmodelled ({on.replace('+', ', ')})"
     ideal = row.get("ideal", "none")
-    if row.get("protocol") == "outage" and not (pd.isna(ideal) or ideal == "none"):
+    realistic = not get_protocol(row.get("protocol")).default_ideal
+    if realistic and not (pd.isna(ideal) or ideal == "none"):
         tag += f" + ideal ({ideal.replace('+', ', ')})"
     return tag
 

@@ -132,7 +132,7 @@ def _send_positions(cols, run, results):
     train = run.train_idx[run.fixes.available[run.train_idx]]
     cols.points("world/gnss", t[train], run.fixes.enu[train], _rgba(GNSS_COLOR), 2.5)
     ok = {m: r.enu for m, r in results.items() if r.status == "ok"}
-    outage = run.scenario.protocol == "outage"
+    outage = run.scenario.rules.per_outage
     estimates = drawn_estimates(len(t), run.test_idx, run.ins.enu, ok, raw_is_free_ins=not outage)
     for name, (idx, enu) in estimates.items():
         color = _rgba(method_style(name)[0])
@@ -166,7 +166,7 @@ def _send_split(cols, run):
     cols.series(
         "split/scored", t[keep], scored[keep], ["scored epoch"], [_rgba("#444444")], step=True
     )
-    if run.scenario.protocol == "outage":
+    if run.scenario.rules.per_outage:
         # The epoch before each outage's first: the last fix, where the coasting starts.
         first = run.test_idx[np.r_[True, np.diff(run.test_idx) > 1]]
         starts = first - 1

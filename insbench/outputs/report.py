@@ -25,6 +25,7 @@ from matplotlib.ticker import FuncFormatter
 
 from ..learned.architectures import ARCHITECTURES
 from ..protocol.metrics import rmse_3d
+from ..protocol.protocols import get_protocol
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
@@ -503,7 +504,7 @@ def _md_table(header, rows):
 
 def _flags(r):
     """The flags of a leaderboard row, of either protocol."""
-    outage = r.protocol == "outage"
+    outage = get_protocol(r.protocol).per_outage
     flags = []
     if r.reference:
         flags.append("reference (not ranked)")
@@ -675,14 +676,11 @@ def _figures(out_dir, sid, group, runs, leaky):
 def group_title(first):
     """The heading of a scenario group, from its first leaderboard row."""
     grade = f"{first.grade}{scenario_tag(first)}"
-    if first.protocol == "outage":
-        title = (
-            f"outages: {first.family} / {grade} / {first.split} training, "
-            f"{first.duration_s:g} s runs"
-        )
-        return title + (" - LEAKY training reading, not ranked" if first.leaky else "")
-    title = f"{first.family} / {grade} / {first.split}, {first.duration_s:g} s"
-    return title + (" - LEAKY split, not ranked" if first.leaky else "")
+    rules = get_protocol(first.protocol)
+    title = rules.report_title.format(
+        family=first.family, grade=grade, split=first.split, duration_s=first.duration_s
+    )
+    return title + (rules.report_leaky if first.leaky else "")
 
 
 def _scenario_section(out_dir, sid, group, runs):
@@ -1090,7 +1088,7 @@ def write_report(out_dir):
     if runs is None:
         parts.append("No runs.csv in this folder: per-seed distributions skipped.")
     for sid, group in board.groupby("scenario_id", sort=True):
-        if group.protocol.iloc[0] == "outage":
+        if get_protocol(group.protocol.iloc[0]).per_outage:
             parts.append(_outage_section(out_dir, sid, group, runs))
         else:
             parts.append(_scenario_section(out_dir, sid, group, runs))

@@ -27,9 +27,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..protocol.protocols import get_protocol
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
-from .leaderboard import OUTAGE_RANK_METRIC, ROLES, precisions
+from .leaderboard import ROLES, precisions
 from .report import (
     BOARD_COLUMNS,
     RUNS_COLUMNS,
@@ -39,12 +40,6 @@ from .report import (
     _read_table,
     group_title,
 )
-
-# The metric each protocol ranks by (insbench.outputs.leaderboard), and its column's label.
-RANK_METRICS = {
-    "paper": ("rmse_3d", "rmse_3d median [95 % CI] (m)"),
-    "outage": (OUTAGE_RANK_METRIC, "end horizontal error median [95 % CI] (m)"),
-}
 
 # A leaderboard column: its leaderboard.csv name ("{metric}": the protocol's rank metric), its
 # header, how its values are written ("text", "method", "flag", "m" for metres as the report
@@ -124,7 +119,8 @@ def _length(value):
 def _columns(protocol, table):
     """The COLUMNS a table shows: its protocol's metric filled in; those the CSV lacks or that
     no row has a value in left out."""
-    metric, metric_label = RANK_METRICS[protocol]
+    rules = get_protocol(protocol)  # the metric it ranks by, and its column's label
+    metric, metric_label = rules.rank_metric, rules.rank_label
     shown = []
     for col in COLUMNS:
         key = col.key.format(metric=metric)
@@ -176,8 +172,9 @@ def _row(row, columns, method_href):
 def _table(protocol, rows, method_href):
     """{protocol, title, columns, rows} of the leaderboard rows of one protocol."""
     columns = _columns(protocol, rows)
-    metric = RANK_METRICS[protocol][0]
-    per = "scenario group, outage length" if protocol == "outage" else "scenario group"
+    rules = get_protocol(protocol)
+    metric = rules.rank_metric
+    per = "scenario group, outage length" if rules.per_outage else "scenario group"
     return {
         "protocol": protocol,
         "title": f"{protocol} protocol: one row per {per} and method, ranked by median {metric}",

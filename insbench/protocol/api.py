@@ -57,8 +57,7 @@ def keeps_model(method, scenario):
     """Whether method (a class or an instance) trains once per scenario and its model is kept
     for every scored seed (insbench.store.models): a learned method with a model state, in the
     outage protocol's cross reading."""
-    cross = scenario.protocol == "outage" and scenario.train == "cross"
-    return cross and bool(method.learns) and hasattr(method, "model_state")
+    return scenario.cross_trained and bool(method.learns) and hasattr(method, "model_state")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 In the outage protocol a method must be causal: its estimate inside an outage may use the
 fixes before the outage and the IMU up to the estimated epoch, nothing later (a bridging
 method runs in real time). Every honest method is audited on the run's first outage: it
-predicts again from the episode as it stood at that outage's end (``Run.causal_view``), and
+predicts again from the episode as it stood at that outage's end (its protocol's
+``audit_view``, insbench.protocol.outage.causal_view), and
 ``causal_change_m``, the largest change of its estimates there, goes into its metrics; the
 leaderboard does not rank a method whose estimates changed (CAUSAL_TOLERANCE_M).
 
@@ -99,15 +100,10 @@ def evaluate(
         {name: MethodResult}; a method that raises, dies or runs out of time is recorded as
         failed with the cause, one that raises NotApplicable as skipped with its message.
     """
-    from .metrics import rmse_3d
-
     params, timeouts = params or {}, timeouts or {}
-    outage = run.scenario.protocol == "outage"
-    # Improvement over the free INS from t = 0 is the paper's reading; in the outage protocol
-    # the leaderboard compares with pure INS per outage instead.
-    raw_rmse = None if outage else rmse_3d(run.ins.enu[run.test_idx] - run.truth_enu)
-    distance = run.outage_distance() if outage else None
-    cross = outage and run.scenario.train == "cross"
+    rules = run.scenario.rules
+    score = rules.scorer(run)
+    cross = run.scenario.cross_trained
     episodes = {}  # one set serves every method of its kind: each gets a pickled copy
 
     def episodes_of(reference, training, draw=0):
@@ -145,10 +141,10 @@ def evaluate(
                     train = None if value["stored"] else episodes_of(reference, True, draw)[0]
                 else:
                     train, test = episodes_of(reference, value["learns"], draw)
-                causal = run.causal_view(test, 0) if outage and not reference else None
+                causal = None if reference else rules.audit_view(run, test)
                 kind, value = proc.run(train, test, causal)
             if kind == "ok":
-                result = _scored(name, value, reference, run, raw_rmse, distance, test)
+                result = _scored(name, value, reference, score, test)
             elif kind == "skipped":
                 result = MethodResult(name, "skipped", error=value)
             else:
@@ -174,29 +170,12 @@ def _failed(name, t0, error, status="failed"):
     return MethodResult(name, status, timing={"fit_s": time.perf_counter() - t0}, error=error)
 
 
-def _scored(name, out, reference, run, raw_rmse, distance, test):
+def _scored(name, out, reference, score, test):
     """The MethodResult of a method's answer (insbench.protocol.sandbox): its metrics against
-    the truth, per outage in the outage protocol, with the causality audit's change."""
-    from .metrics import score, score_outages
-
+    the truth by its protocol's ``score`` (per outage in the outage protocol, with the
+    causality audit's change)."""
     enu = np.asarray(out["enu"], dtype=float)
-    truth, origin = run.truth_enu, run.traj.origin_lla
-    metrics = score(enu, truth, raw_rmse, origin_lla=origin, cov=out["cov"])
-    per_outage = []
-    if run.scenario.protocol == "outage":
-        scores = score_outages(
-            enu, truth, run.outage_of, distance, origin_lla=origin, cov=out["cov"]
-        )
-        per_outage = [
-            {"start_s": float(t_s), "length_s": float(length), **m}
-            for (t_s, _), length, m in zip(run.outages, run.outage_lengths, scores, strict=True)
-        ]
-        # Across the aided gaps these two compare unrelated outages: per outage only.
-        metrics |= {"drift_pct": float("nan"), "final_error": float("nan")}
-        if not reference:
-            first = test.outage_index == 0
-            again = np.asarray(out["again"], dtype=float)
-            metrics["causal_change_m"] = float(np.max(np.abs(again - enu[first])))
+    metrics, per_outage = score(enu, out, reference, test)
     return MethodResult(
         name, "ok", metrics, per_outage, out["timing"], out["n_params"], reference, out["info"], enu
     )

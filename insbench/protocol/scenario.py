@@ -1,21 +1,11 @@
-"""Scenarios and protocols: from a scenario spec and a seed to the episodes methods see.
+"""Scenarios and runs: from a scenario spec and a seed to the episodes methods see.
 
-Protocol ``paper`` (the seed paper's): one trajectory; free INS from the true initial state;
-positions at ``position_rate_hz`` (1 Hz: 3000 epochs for 3000 s); the first
-``train_fraction`` of the epochs train, the rest are scored (``split = 'temporal'``), or
-every other epoch trains (``split = 'interleaved'``: the leaky reading, flagged). The GNSS
-fixes of the training epochs are every method's aiding and training targets alike; with
-``gnss_sigma_h_m = gnss_sigma_v_m = 0`` they are the paper's noise-free reference positions.
-
-Protocol ``outage`` (the field's): one GNSS-aided run (3600 s); after ``convergence_s``,
-outages of the lengths ``outage_s`` in a random order (each length once per round, the
-rounds' permutations from the run's 'outage_order' stream), each followed by at least
-``aided_gap_s`` of aiding, every start delayed by a draw from [0, ``outage_jitter_s``] of the
-run's 'outages' stream. An outage (t_s, t_s + L] withholds the fixes of its epochs; those
-epochs are scored.
-Learned methods train on ``n_train_runs`` other runs of the same family and grade with their
-reference trajectories (``train = 'cross'``) or on the scored run's own aided spans
-(``train = 'within'``: leaky, flagged). docs/protocol.md has the whole protocol.
+A scenario names its protocol (``protocol``); the protocol object (``Scenario.rules``, from
+insbench.protocol.protocols: insbench.protocol.paper, insbench.protocol.outage) says which
+fields it reads, their defaults and checks, where the scored epochs of a run lie and what each
+method sees. What both protocols share is here: the scenario and its checks, the simulation
+of a run (or its recorded log), and the cross-training runs. docs/protocol.md has the whole
+protocol.
 
 What the simulator gives away is switched by ``ideal`` (REALISM): a realistic "vehicle" (a
 car's lever arm, mounting, suspension and tyre slip; an aircraft's angle of attack, sideslip,
@@ -28,7 +18,6 @@ without it: the command line builds its options and refuses bad values from them
 """
 
 import functools
-import itertools
 import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -47,19 +36,16 @@ from ..sim.vehicle import Mounting, draw_car, measured_mounting
 from ..validation import (
     InputError,
     require_choice,
-    require_count,
     require_memory,
     require_positive,
     require_range,
     run_memory_bytes,
 )
-from .api import Episode, NotApplicable, Privileged, in_outage, outage_index
+from .api import Episode, NotApplicable, outage_index
+from .outage import MAX_TRAIN_RUNS, TRAIN_READINGS
+from .paper import PAPER, SPLITS
+from .protocols import PROTOCOLS, get_protocol
 
-PROTOCOLS = ("paper", "outage")
-SPLITS = ("temporal", "interleaved")
-TRAIN_READINGS = ("cross", "within")
-DEFAULT_DURATION_S = {"paper": 3000.0, "outage": 3600.0}
-MAX_TRAIN_RUNS = 64
 # What `ideal` switches off, and the fields each realistic term reads (left out of the records
 # and keys where the term is ideal, so the paper protocol's keys are unchanged by them).
 REALISM = ("vehicle", "gnss", "start")
@@ -68,7 +54,6 @@ REALISM_FIELDS = {
     "gnss": ("gnss_corr_share", "gnss_corr_tau_s", "gnss_outlier_rate", "gnss_outlier_m"),
     "start": ("initial_heading_sigma_deg",),
 }
-DEFAULT_IDEAL = {"paper": REALISM, "outage": ()}
 # The ideal start is the true state: its sigmas (m, m/s, rad) only keep P positive definite.
 IDEAL_START_SIGMA = np.repeat([1e-3, 1e-4, 1e-6], 3)
 LEVEL_S = 1.0  # s of accelerometer data levelled when the vehicle does not start at rest
@@ -76,19 +61,6 @@ LEVEL_SPREAD_S = 10.0  # s over which a moving start's acceleration is measured 
 REST_VELOCITY_SIGMA_MPS = 0.01  # a vehicle known to stand still
 GNSS_VELOCITY_SIGMA_MPS = 0.1  # a receiver's Doppler velocity, per axis
 PARKED_MPS = 0.05  # a route's reference slower than this at its start: the car is parked
-# Fields only one protocol reads: left out of the other's records and keys, so a change to one
-# protocol's defaults re-keys none of the other's results.
-PROTOCOL_FIELDS = {
-    "paper": ("train_fraction", "split"),
-    "outage": (
-        "convergence_s",
-        "outage_s",
-        "aided_gap_s",
-        "outage_jitter_s",
-        "train",
-        "n_train_runs",
-    ),
-}
 
 
 @dataclass(frozen=True)
@@ -133,7 +105,7 @@ class Scenario:
     initial_heading_sigma_deg: float = 2.0  # an external heading at the start (magnetometer)
 
     def __post_init__(self):
-        require_choice("protocol", self.protocol, PROTOCOLS)
+        get_protocol(self.protocol)
         require_choice("split", self.split, SPLITS)
         require_choice("train", self.train, TRAIN_READINGS)
         _resolve_logs(self)
@@ -175,14 +147,18 @@ class Scenario:
         if self.duration_s is None and self._route is not None:
             object.__setattr__(self, "duration_s", self._whole_epochs(self._route.duration_s))
         if self.duration_s is None and not self.data:
-            object.__setattr__(self, "duration_s", DEFAULT_DURATION_S[self.protocol])
+            object.__setattr__(self, "duration_s", self.rules.default_duration_s)
         if self.duration_s is not None:
             self._check_duration()
-        elif self.protocol == "outage":  # each log's own length: checked run by run
-            self._check_outage_lengths()
+        self.rules.check(self)
+
+    @property
+    def rules(self):
+        """The protocol object of ``protocol`` (insbench.protocol.protocols)."""
+        return get_protocol(self.protocol)
 
     def _check_realism(self):
-        ideal = DEFAULT_IDEAL[self.protocol] if self.ideal is None else self.ideal
+        ideal = self.rules.default_ideal if self.ideal is None else self.ideal
         if isinstance(ideal, bool):
             ideal = REALISM if ideal else ()
         elif isinstance(ideal, str) or not all(isinstance(term, str) for term in ideal):
@@ -248,17 +224,6 @@ class Scenario:
             f"({self.n_samples:.3g} IMU samples)",
             run_memory_bytes(self.n_samples),
         )
-        if self.protocol == "outage":
-            self._check_outages()
-            return
-        n = self.n_epochs
-        n_train = len(self.split_indices()[0])
-        if n < 4 or not 1 <= n_train < n:
-            raise InputError(
-                f"duration_s = {self.duration_s}: gives {n} position epochs at "
-                f"{self.position_rate_hz} Hz, {n_train} of them training with train_fraction = "
-                f"{self.train_fraction}; at least 4 epochs and one each side of the split needed"
-            )
 
     @property
     def vehicle(self):
@@ -315,81 +280,6 @@ class Scenario:
         """A log's span, s, floored to whole position epochs."""
         return np.floor(span_s * self.position_rate_hz + 1e-9) / self.position_rate_hz
 
-    def _check_outage_lengths(self):
-        epoch = 1.0 / self.position_rate_hz
-        lengths = self.outage_s
-        if isinstance(lengths, (int, float)) or not lengths:
-            raise InputError(f"outage_s = {lengths!r}: must be a non-empty list of lengths, s")
-        for length in lengths:
-            require_positive("outage_s", length)
-            if abs(length / epoch - round(length / epoch)) > 1e-9:
-                raise InputError(
-                    f"outage_s = {length!r}: must be a whole number of position epochs "
-                    f"({epoch:g} s at {self.position_rate_hz:g} Hz)"
-                )
-        object.__setattr__(self, "outage_s", tuple(float(x) for x in lengths))
-        require_range("aided_gap_s", self.aided_gap_s, epoch, np.inf)
-        require_range("outage_jitter_s", self.outage_jitter_s, 0.0, np.inf)
-        object.__setattr__(
-            self,
-            "n_train_runs",
-            require_count(
-                "n_train_runs",
-                self.n_train_runs,
-                1,
-                "training runs held in memory",
-                maximum=MAX_TRAIN_RUNS,
-            ),
-        )
-
-    def _check_outages(self):
-        self._check_outage_lengths()
-        epoch = 1.0 / self.position_rate_hz
-        convergence = require_range("convergence_s", self.convergence_s, 0.0, np.inf)
-        if convergence >= self.duration_s:
-            raise InputError(
-                f"convergence_s = {convergence:g}: must be shorter than duration_s "
-                f"= {self.duration_s:g}"
-            )
-        # The latest the first outage can end: its start may be delayed by the whole jitter,
-        # and it may be the longest.
-        latest_end = self.convergence_s + self.outage_jitter_s + epoch + max(self.outage_s)
-        if latest_end > self.duration_s:
-            raise InputError(
-                f"duration_s = {self.duration_s:g}: too short to hold one outage; convergence_s "
-                f"+ outage_jitter_s + one epoch + the longest outage_s = {latest_end:g} s"
-            )
-
-    def outage_intervals(self, root):
-        """Outages (n, 2) of a run as (start, end) times, s: the fixes of the epochs in
-        (start, end] are withheld. Starts are on the epoch grid, drawn from the 'outages'
-        stream of the run's seed tree; the first after ``convergence_s``, each next one at
-        least ``aided_gap_s`` after the previous end, the lengths ``outage_s`` in rounds of a
-        random order each (the 'outage_order' stream) until the next one no longer fits."""
-        epoch = 1.0 / self.position_rate_hz
-        gen, order = rng(root, "outages"), rng(root, "outage_order")
-        lengths = itertools.chain.from_iterable(
-            order.permutation(self.outage_s) for _ in itertools.count()
-        )
-        out, earliest = [], self.convergence_s
-        for length in lengths:
-            start = np.ceil((earliest + gen.uniform(0.0, self.outage_jitter_s)) / epoch - 1e-9)
-            start = max(start, 1.0) * epoch  # the fix at the start epoch is the last one given
-            if start + length > self.duration_s + 1e-9:
-                break
-            out.append((start, start + length))
-            earliest = start + length + self.aided_gap_s
-        return np.array(out, dtype=float).reshape(-1, 2)
-
-    def split_indices(self):
-        """(train, scored) positions in the epoch list: the first round(train_fraction * K)
-        epochs and the rest (temporal), or the even and the odd epochs (interleaved)."""
-        n = self.n_epochs
-        if self.split == "temporal":
-            n_train = int(round(self.train_fraction * n))
-            return np.arange(n_train), np.arange(n_train, n)
-        return np.arange(0, n, 2), np.arange(1, n, 2)
-
     @property
     def n_samples(self):
         """IMU samples of a run (a float: it is checked against memory before it is used)."""
@@ -409,19 +299,26 @@ class Scenario:
     def reading(self):
         """How the training data relate to the scored epochs: the paper protocol's split, or
         the outage protocol's training reading ('cross' or 'within')."""
-        return self.train if self.protocol == "outage" else self.split
+        return self.rules.reading(self)
 
     @property
     def leaky(self):
         """True where training data interleave with the scored epochs: the paper protocol's
         interleaved split, the outage protocol's 'within' reading."""
-        if self.protocol == "outage":
-            return self.train == "within"
-        return self.split == "interleaved"
+        return self.rules.leaky(self)
+
+    @property
+    def cross_trained(self):
+        """True where learned methods train on runs other than the scored one, once per
+        scenario: the outage protocol's 'cross' reading."""
+        return self.rules.cross_trained(self)
 
     def to_dict(self):
         """The fields its protocol reads, as JSON-ready values (lists for tuples)."""
-        other = {f for p, names in PROTOCOL_FIELDS.items() if p != self.protocol for f in names}
+        # Fields only another protocol reads: left out of the records and keys, so a change to
+        # one protocol's defaults re-keys none of the other's results.
+        other = {f for p in PROTOCOLS.values() if p is not self.rules for f in p.fields}
+        other -= set(self.rules.fields)
         # Without unmodelled terms the field is left out, so the ids of results from before it
         # existed stay unchanged.
         other |= set() if self.unmodelled else {"unmodelled"}
@@ -547,82 +444,17 @@ class Run:
         """(train, test): the training Episode (paper protocol) or training set, a tuple of
         Episodes (outage protocol; empty unless ``training``, as simulating the cross-training
         runs costs time only learned methods need; ``draw``: the training draw whose set it
-        is), and the test Episode; the privileged block only for reference methods."""
+        is), and the test Episode; the privileged block only for reference methods. Its
+        protocol places them (``rules.episodes``)."""
         sc = self.scenario
         # The drawn error constants stay with the harness (and the privileged block).
         imu = replace(self.meas, errors=None)
-        common = _known(sc, self.traj, self.start, leaky=sc.leaky)
-        t = self.epoch_t
-        aided_fixes = self.fixes.subset(self.train_idx)
-        privileged = None
-        if sc.protocol == "outage":
-            if reference:
-                starts = tuple(self.traj.state_at(self._sample(t_s)) for t_s in self.outages[:, 0])
-                privileged = Privileged(starts[0], self.meas.errors, starts)
-            test = Episode(
-                t[self.test_idx],
-                self.ins,
-                imu,
-                fixes=aided_fixes,
-                outages=self.outages,
-                privileged=privileged,
-                **common,
-            )
-            if not training:
-                return (), test
-            if sc.train == "cross":
-                return training_runs(sc, self.salt, draw), test
-            aided = ~in_outage(self.traj.t, self.outages)
-            within = Episode(
-                t[self.train_idx],
-                self.ins,
-                imu,
-                fixes=aided_fixes,
-                reference_traj=self.traj.select(aided),
-                **common,
-            )
-            return (within,), test
+        known = _known(sc, self.traj, self.start, leaky=sc.leaky)
+        return sc.rules.episodes(self, imu, known, reference, training, draw)
 
-        t_train_end = t[self.train_idx[-1]]
-        n_seen = self.train_idx[-1] + 1
-        train = Episode(
-            t=t[self.train_idx],
-            ins=self.ins.select(slice(0, n_seen)),
-            imu=imu if sc.leaky else imu.span(-np.inf, t_train_end),
-            fixes=aided_fixes,
-            **common,
-        )
-        if reference:
-            k0 = self.epochs[self.test_idx[0]]
-            privileged = Privileged(self.traj.state_at(k0), self.meas.errors)
-        # The test span may be aided by every fix of the training span (the paper's EKF is).
-        test = Episode(
-            t[self.test_idx], self.ins, imu, fixes=aided_fixes, privileged=privileged, **common
-        )
-        return train, test
-
-    def causal_view(self, test, k):
-        """The test episode of the outage protocol as it stood at the end of outage k: fixes up
-        to its start, IMU and free INS up to its end, its epochs, the outages up to it. A
-        causal method estimates those epochs exactly as it did from the whole episode."""
-        t_s, t_e = self.outages[k]
-        fixes = test.fixes.subset(test.fixes.t <= t_s + 1e-9)
-        ins = test.ins.select(test.ins.t <= t_e + 1e-9)
-        privileged = test.privileged and replace(
-            test.privileged, outage_states=test.privileged.outage_states[: k + 1]
-        )
-        return replace(
-            test,
-            t=test.t[test.outage_index == k],
-            ins=ins,
-            fixes=fixes,
-            imu=test.imu.span(-np.inf, t_e),
-            outages=self.outages[: k + 1],
-            privileged=privileged,
-        )
-
-    def _sample(self, t):
-        return int(np.searchsorted(self.traj.t, t - 1e-9))
+    def training_set(self, draw=0):
+        """The scenario's cross-training set of training draw ``draw`` (training_runs)."""
+        return training_runs(self.scenario, self.salt, draw)
 
 
 def _resolve_logs(sc):
@@ -674,7 +506,7 @@ def _resolve_logs(sc):
                 f"train_data: {folder} is the log {scored[info.digest]} that is "
                 "scored; a method must be judged on logs it never saw"
             )
-    if train and not (sc.protocol == "outage" and sc.train == "cross"):
+    if train and not sc.cross_trained:
         raise InputError(
             f"train_data = {list(sc.train_data)}: the cross-training logs of the "
             "outage protocol (protocol = 'outage', train = 'cross') only"
@@ -866,15 +698,8 @@ def build_run(scenario, seed, salt=None):
         inputs = _recorded(sc.data[0], sc)
     else:
         inputs = _simulate(sc, root)
-    traj, epochs, fixes = inputs.traj, inputs.epochs, inputs.fixes
-    if sc.protocol == "outage":
-        outages = sc.outage_intervals(root)
-        scored = in_outage(traj.t[epochs], outages)
-        train_idx, test_idx = np.flatnonzero(~scored), np.flatnonzero(scored)
-        fixes = replace(fixes, available=fixes.available & ~scored)
-    else:
-        outages = np.zeros((0, 2))
-        train_idx, test_idx = sc.split_indices()
+    traj, epochs = inputs.traj, inputs.epochs
+    outages, train_idx, test_idx, fixes = sc.rules.place(sc, root, traj.t[epochs], inputs.fixes)
     return Run(
         sc,
         int(seed),
@@ -923,7 +748,7 @@ def training_runs(scenario, salt=None, draw=0):
             # Trained on whole routes: no outage is placed, so the paper protocol's checks.
             route = sc.train_data[k % len(sc.train_data)]
             train_sc = replace(
-                sc, protocol="paper", family=f"log:{route}", train_data=(), duration_s=None
+                sc, protocol=PAPER.name, family=f"log:{route}", train_data=(), duration_s=None
             )
         traj, meas, epochs, fixes, ins, start, _ = _simulate(train_sc, training_root(k, salt, draw))
         known = _known(sc, traj, start, leaky=False)

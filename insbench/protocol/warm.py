@@ -16,6 +16,9 @@ thrown away.
 import json
 import os
 
+from .outage import OUTAGE
+from .paper import PAPER
+from .protocols import PROTOCOLS
 from .registry import make_method, method_module
 from .sandbox import WARM_ENV
 from .scenario import Scenario, build_run
@@ -23,31 +26,16 @@ from .scenario import Scenario, build_run
 # The built-in methods whose kernels differ: the free INS, the filters, the learned-velocity
 # filter (ridge: no torch training) and a paper ConvNet (torch's set-up).
 WARM = {
-    "paper": ["raw-ins", "ekf", "ekf-sf", "convnet-shallow"],
-    "outage": ["raw-ins", "ekf-nhc", "ridge-ekf"],
+    PAPER.name: ["raw-ins", "ekf", "ekf-sf", "convnet-shallow"],
+    OUTAGE.name: ["raw-ins", "ekf-nhc", "ridge-ekf"],
 }
-_SCENARIOS = {
-    "paper": Scenario(duration_s=200.0),
-    "outage": Scenario(
-        protocol="outage",
-        family="land",
-        grade="industrial",
-        duration_s=200.0,
-        convergence_s=60.0,
-        outage_s=(20.0,),
-        aided_gap_s=40.0,
-        outage_jitter_s=0.0,
-        n_train_runs=1,
-    ),
-}
-_SHORT = {"max_epochs": 1}  # a learned method trains one epoch
-_SHORT_WINDOW = {"max_epochs": 1, "window": 32}  # the paper ConvNets' windows fit 200 s
+# Each protocol's short run (its ``warm_scenario``).
+_SCENARIOS = {name: Scenario(protocol=name, **p.warm_scenario) for name, p in PROTOCOLS.items()}
 
 
 def _params(name, protocol):
-    if not name.startswith("convnet"):
-        return {}
-    return _SHORT_WINDOW if protocol == "paper" else _SHORT
+    """A learned method trains one epoch (the protocol's ``warm_learned``)."""
+    return PROTOCOLS[protocol].warm_learned if name.startswith("convnet") else {}
 
 
 def _stand_ins(name, protocol):
@@ -57,13 +45,14 @@ def _stand_ins(name, protocol):
     since what costs is a library's first use, not each method's."""
     if not name.startswith(("convnet", "ridge-")):
         return {(protocol, name)}
-    pairs = {("paper", "convnet-shallow")} if name.startswith("convnet") else set()
+    pairs = {(PAPER.name, "convnet-shallow")} if name.startswith("convnet") else set()
+    stand_in = PROTOCOLS[protocol].learned_stand_in
     if name.endswith("-coast"):
-        pairs.add(("outage", "ekf"))
+        pairs.add((OUTAGE.name, "ekf"))
     elif name.endswith("-nhc"):
-        pairs.add(("outage", "ekf-nhc"))
-    elif protocol == "outage":
-        pairs.add(("outage", "ridge-ekf"))
+        pairs.add((OUTAGE.name, "ekf-nhc"))
+    elif stand_in is not None:
+        pairs.add((protocol, stand_in))
     return pairs
 
 
