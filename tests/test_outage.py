@@ -92,7 +92,7 @@ def test_outages_fall_on_turns_straights_and_stops():
         yaw_rate = np.gradient(np.unwrap(run.traj.euler[:, 2]), run.traj.t)
         speed = np.linalg.norm(run.traj.vel_enu, axis=1)
         for t_s, _ in run.outages:
-            k = run._sample(t_s)
+            k = run.sample_index(t_s)
             seen.add(
                 "stop" if speed[k] < 0.5 else "turn" if abs(yaw_rate[k]) > 0.02 else "straight"
             )

@@ -143,7 +143,7 @@ class Outage:
         aided_fixes = run.fixes.subset(run.train_idx)
         privileged = None
         if reference:
-            starts = tuple(run.traj.state_at(_sample(run.traj, t_s)) for t_s in run.outages[:, 0])
+            starts = tuple(run.traj.state_at(run.sample_index(t_s)) for t_s in run.outages[:, 0])
             privileged = Privileged(starts[0], run.meas.errors, starts)
         test = Episode(
             t[run.test_idx],
@@ -263,8 +263,3 @@ def causal_view(run, test, k):
         outages=run.outages[: k + 1],
         privileged=privileged,
     )
-
-
-def _sample(traj, t):
-    """The index of the first sample of ``traj`` at or after time ``t``."""
-    return int(np.searchsorted(traj.t, t - 1e-9))

@@ -456,6 +456,10 @@ class Run:
         """The scenario's cross-training set of training draw ``draw`` (training_runs)."""
         return training_runs(self.scenario, self.salt, draw)
 
+    def sample_index(self, t):
+        """Index into ``traj`` of its first sample at or after time ``t``, s."""
+        return int(np.searchsorted(self.traj.t, t - 1e-9))
+
 
 def _resolve_logs(sc):
     """Make a scenario's log folders absolute and read their run.toml (cheap): the recorded
