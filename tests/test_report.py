@@ -12,7 +12,7 @@ import pytest
 import insbench as ib
 from insbench.harness.config import parse_suite
 from insbench.harness.runner import run_suite
-from insbench.outputs import report
+from insbench.outputs import figures, folder, report
 from insbench.outputs import style as palette
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -150,9 +150,9 @@ def test_report_needs_a_leaderboard(tmp_path):
 
 def test_component_figure_uses_the_paper_colours_units_and_a_zoom(out_dir):
     sid = sorted(pd.read_csv(out_dir / "leaderboard.csv").scenario_id)[0]
-    track = report._load_tracks(out_dir, sid)[0]
+    track = folder._load_tracks(out_dir, sid)[0]
     assert "broken" not in track.estimates and "raw-ins" in track.estimates
-    fig = report.component_figure(track, 2)
+    fig = figures.component_figure(track, 2)
     full, zoom = fig.axes
     colours = {line.get_label(): line.get_color() for line in full.get_lines()}
     assert colours["reference"] == "red"
@@ -166,8 +166,8 @@ def test_component_figure_uses_the_paper_colours_units_and_a_zoom(out_dir):
 
 def test_error_growth_is_log_scaled_over_the_scored_span(out_dir):
     sid = sorted(pd.read_csv(out_dir / "leaderboard.csv").scenario_id)[0]
-    tracks = report._load_tracks(out_dir, sid)
-    ax = report.error_growth_figure(tracks).axes[0]
+    tracks = folder._load_tracks(out_dir, sid)
+    ax = figures.error_growth_figure(tracks).axes[0]
     assert ax.get_yscale() == "log" and ax.get_ylabel() == "3-D position error (m)"
     raw = next(line for line in ax.get_lines() if line.get_label().startswith("raw-ins"))
     expected = np.median([tr.scored_error("raw-ins") for tr in tracks], axis=0)

@@ -29,16 +29,10 @@ import pandas as pd
 
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
+from .folder import BOARD_COLUMNS, RUNS_COLUMNS, _read_manifest, _read_table
 from .leaderboard import OUTAGE_RANK_METRIC, ROLES, precisions
-from .report import (
-    BOARD_COLUMNS,
-    RUNS_COLUMNS,
-    _fmt,
-    _fmt_m,
-    _read_manifest,
-    _read_table,
-    group_title,
-)
+from .report import group_title
+from .tables import _fmt, _fmt_m
 
 # The metric each protocol ranks by (insbench.outputs.leaderboard), and its column's label.
 RANK_METRICS = {
