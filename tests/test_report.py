@@ -45,11 +45,18 @@ class Broken(ib.Method):
         raise RuntimeError("broken on purpose")
 
 
+def _stand_in(depth, size):
+    """NearestFix declared as the paper's ConvNet of a Table 2 depth."""
+    factory = partial(NearestFix, size=size)
+    factory.role, factory.family, factory.regressor = "learned", "window", depth
+    return factory
+
+
 @pytest.fixture(scope="module")
 def out_dir(tmp_path_factory):
     """Results of raw-ins, oracle, three stand-in depths and a failing method: 5 seeds, both
     splits, written by the runner (which ends with write_report)."""
-    stand_ins = {m: partial(NearestFix, size=n) for m, n in DEPTH_PARAMS.items()}
+    stand_ins = {m: _stand_in(m.removeprefix("convnet-"), n) for m, n in DEPTH_PARAMS.items()}
     with pytest.MonkeyPatch.context() as mp:
         for name, factory in {**stand_ins, "broken": Broken}.items():
             mp.setitem(ib.protocol.registry._registered, name, factory)
@@ -148,11 +155,19 @@ def test_report_needs_a_leaderboard(tmp_path):
         report.write_report(tmp_path)
 
 
+def _look():
+    """The look of the stand-in depths, as they declare themselves."""
+    stand_ins = {"role": "learned", "method_family": "window"}
+    return palette.Look(
+        {m: {**stand_ins, "regressor": m.removeprefix("convnet-")} for m in DEPTH_PARAMS}
+    )
+
+
 def test_component_figure_uses_the_paper_colours_units_and_a_zoom(out_dir):
     sid = sorted(pd.read_csv(out_dir / "leaderboard.csv").scenario_id)[0]
     track = folder._load_tracks(out_dir, sid)[0]
     assert "broken" not in track.estimates and "raw-ins" in track.estimates
-    fig = figures.component_figure(track, 2)
+    fig = figures.component_figure(track, 2, _look())
     full, zoom = fig.axes
     colours = {line.get_label(): line.get_color() for line in full.get_lines()}
     assert colours["reference"] == "red"
@@ -167,7 +182,7 @@ def test_component_figure_uses_the_paper_colours_units_and_a_zoom(out_dir):
 def test_error_growth_is_log_scaled_over_the_scored_span(out_dir):
     sid = sorted(pd.read_csv(out_dir / "leaderboard.csv").scenario_id)[0]
     tracks = folder._load_tracks(out_dir, sid)
-    ax = figures.error_growth_figure(tracks).axes[0]
+    ax = figures.error_growth_figure(tracks, _look()).axes[0]
     assert ax.get_yscale() == "log" and ax.get_ylabel() == "3-D position error (m)"
     raw = next(line for line in ax.get_lines() if line.get_label().startswith("raw-ins"))
     expected = np.median([tr.scored_error("raw-ins") for tr in tracks], axis=0)
@@ -185,6 +200,7 @@ def test_raw_ins_is_drawn_from_the_free_ins_over_the_whole_run():
 
 
 def test_unknown_methods_get_a_stable_neutral_style():
-    style = palette.method_style("my-method")
-    assert style == palette.method_style("my-method")
+    look = palette.Look({})
+    style = look.style("my-method")
+    assert style == palette.Look({"my-method": {"role": "unknown"}}).style("my-method")
     assert style[0] not in ("red", "blue", "green", "magenta")

@@ -7,6 +7,7 @@ import pytest
 
 from insbench.harness.config import ConfigError, parse_suite
 from insbench.harness.runner import run_suite
+from insbench.outputs.declared import Comparisons
 from insbench.outputs.leaderboard import outage_leaderboard
 from insbench.outputs.stats import (
     benjamini_hochberg,
@@ -112,7 +113,7 @@ def test_holm_counts_a_stated_comparison_without_a_p_value():
         }
     )
     runs = pd.concat([runs, runs[runs.method == "good"].assign(method="gone", status="failed")])
-    board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "gone"))
+    board = outage_leaderboard(runs, outages, {"o": (60.0,)}, Comparisons(primary=("good", "gone")))
     good = board.set_index("method").loc["good"]
     assert good.p_holm == pytest.approx(min(1.0, 2 * good.p_value_vs_bar))  # a family of 2
     assert np.isnan(board.set_index("method").loc["gone", "p_holm"])
@@ -208,7 +209,9 @@ def test_leaderboard_effects_over_draws_and_holm_on_the_primary_rows():
             },
         }
     )
-    board = outage_leaderboard(runs, outages, {"o": (60.0,)}, primary=("good", "noise"))
+    board = outage_leaderboard(
+        runs, outages, {"o": (60.0,)}, Comparisons(primary=("good", "noise"))
+    )
     board = board.set_index("method")
     good, noise = board.loc["good"], board.loc["noise"]
     assert good.bar == "ekf" and good.n_draws == 3 and good.n_runs == 36

@@ -22,8 +22,12 @@ A suite::
     [comparisons]               # optional, stated before the run: what the answer reads
     primary = ["convnet-deep-ekf"]   # rows held against their cell's bar, each on its own
     bars = ["ekf", "ekf-nhc"]   # the bar: the strongest of these in the cell (default:
-                                # insbench.outputs.leaderboard.CLASSICAL_BARS)
+                                # insbench.outputs.declared.CLASSICAL_BARS)
     draws = "primary"           # which rows train training_draws times: "primary" or "all"
+    baseline = "ekf"            # the reference rows (defaults as shown): the filter every row
+    constrained = "ekf-nhc"     # is paired with, the motion-constrained filter, the pure INS
+    pure_ins = "raw-ins"        # and the inertial floor (a reference row); each a method the
+    floor = "oracle"            # suite runs
 
 Every error is one ConfigError naming the key, the value and what is allowed.
 """
@@ -38,6 +42,7 @@ from typing import get_args
 
 from .. import __version__
 from ..learned.precision import check_precision
+from ..outputs.declared import REFERENCE_PARTS, Comparisons
 from ..protocol.api import LEARNED_ROLES, keeps_model
 from ..protocol.registry import (
     available_methods,
@@ -90,7 +95,14 @@ _SUITE_KEYS = {
     "method_timeout_s": float,
     "training_draws": int,
 }
-_COMPARISON_KEYS = {"primary", "bars", "draws"}
+_COMPARISON_KEYS = {"primary", "bars", "draws", *REFERENCE_PARTS}
+# The role a reference row of [comparisons] must have (insbench.outputs.declared).
+_REFERENCE_ROLES = {
+    "baseline": "classical",
+    "constrained": "classical",
+    "pure_ins": "classical",
+    "floor": "reference",
+}
 DRAWN = ("primary", "all")  # [comparisons].draws
 MAX_TRAINING_DRAWS = 20
 # Bounds that keep a suite expandable: the grid of runs is built in memory before any runs.
@@ -112,23 +124,6 @@ class RunSpec:
     @property
     def scenario_id(self):
         return scenario_id(self.scenario)
-
-
-@dataclass(frozen=True)
-class Comparisons:
-    """A suite's pre-stated comparisons: the ``primary`` rows, each held against its cell's
-    bar (the strongest of ``bars``) per outage length; the p-values of one scenario group's
-    primary comparisons are one family of the multiple-comparison correction."""
-
-    primary: tuple = ()
-    bars: tuple = ()  # empty: insbench.outputs.leaderboard.CLASSICAL_BARS
-    draws: str = "all"  # which cross-trained rows train training_draws times (DRAWN)
-
-    def drawn(self, method):
-        return self.draws == "all" or method in self.primary
-
-    def to_dict(self):
-        return {"primary": list(self.primary), "bars": list(self.bars), "draws": self.draws}
 
 
 @dataclass(frozen=True)
@@ -519,7 +514,8 @@ def parse_suite(data, source="<dict>", precision=None):
 
 def _comparisons(table, scenarios):
     """The [comparisons] table: primary rows are learned or ablation rows the suite runs,
-    bars classical filters, draws one of DRAWN."""
+    bars classical filters, draws one of DRAWN, each reference row (REFERENCE_PARTS) a row
+    the suite runs of its part's role."""
     _check_keys("comparisons", table, _COMPARISON_KEYS)
     listed = {m for _, ms in scenarios for m in ms}
     out = {}
@@ -547,6 +543,9 @@ def _comparisons(table, scenarios):
                     f"is a {method_class(m).role} row; {key} must be {' or '.join(roles)} rows",
                 )
         out[key] = tuple(names)
+    for key in REFERENCE_PARTS:
+        if key in table:
+            out[key] = _reference_row(key, table[key], listed)
     if "bars" in out and not out["bars"]:
         _fail("comparisons.bars", [], "must name at least one classical filter")
     draws = table.get("draws", "primary" if "primary" in out else "all")
@@ -559,6 +558,25 @@ def _comparisons(table, scenarios):
             "draws the primary rows, and none is named: add comparisons.primary or use 'all'",
         )
     return Comparisons(**out, draws=draws)
+
+
+def _reference_row(key, name, listed):
+    """A reference row of [comparisons]: a method the suite runs, of the role its part needs
+    (a classical filter; the floor a reference row)."""
+    role = _REFERENCE_ROLES[key]
+    if not isinstance(name, str) or name not in listed:
+        _fail(
+            f"comparisons.{key}",
+            name,
+            f"must be a {role} method the suite runs; it runs {', '.join(sorted(listed))}",
+        )
+    if method_class(name).role != role:
+        _fail(
+            f"comparisons.{key}",
+            name,
+            f"is a {method_class(name).role} row; {key} must be a {role} row",
+        )
+    return name
 
 
 def _instance(method, overrides):

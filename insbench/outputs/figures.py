@@ -21,8 +21,8 @@ from matplotlib.ticker import FuncFormatter
 from ..learned.architectures import ARCHITECTURES
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path
-from .style import REFERENCE_COLOR, drawing_order, method_style
-from .tables import CONVNETS, PAPER_TABLE5, _fmt_m, _seeds
+from .style import REFERENCE_COLOR
+from .tables import PAPER_TABLE5, _fmt_m, _seeds, convnets
 
 AXES = ("east", "north", "up")
 _DPI = 110
@@ -30,8 +30,8 @@ _ZOOM_FRACTION = 0.1  # of the scored span, from its start: where the methods pa
 _MIN_ZOOM_EPOCHS = 20
 
 
-def _line(ax, x, y, name, label=None):
-    color, style = method_style(name)
+def _line(ax, x, y, name, look, label=None):
+    color, style = look.style(name)
     ax.plot(x, y, color=color, linestyle=style, linewidth=1.2, label=label or name)
 
 
@@ -66,14 +66,16 @@ def _zoom_window(track):
     return max(scored[0] - 0.25 * span, track.t[0]), min(scored[0] + span, track.t[-1])
 
 
-def component_figure(track, axis):
+def component_figure(track, axis, look):
     """Figures 8-10: one ENU component against time, the whole run and a zoom.
 
     Parameters
     ----------
-    track : _Track
+    track : insbench.outputs.folder._Track
     axis : int
         0 east, 1 north, 2 up.
+    look : insbench.outputs.style.Look
+        The methods' colours, line styles and drawing order.
     """
     fig = _new_figure(11, 7.5)
     full, zoom = fig.subplots(2, 1)
@@ -82,9 +84,9 @@ def component_figure(track, axis):
     for ax in (full, zoom):
         note = _mark_split(ax, track)
         _reference_line(ax, track.t, track.truth[:, axis])
-        for m in drawing_order(track.estimates):
+        for m in look.order(track.estimates):
             idx, enu = track.estimates[m]
-            _line(ax, track.t[idx], enu[:, axis], m)
+            _line(ax, track.t[idx], enu[:, axis], m, look)
         ax.set_xlabel("time since start (s)")
         ax.set_ylabel(f"{name} (m)")
         ax.grid(alpha=0.3)
@@ -110,7 +112,7 @@ _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*")
 _MARKS_PER_LINE = 12
 
 
-def trajectory_figure(track):
+def trajectory_figure(track, look):
     """Figure 11: (a) the 2-D (east, north) and (b) the 3-D trajectories, framed on the truth.
 
     Each method's line carries its own marker, and lines drawn first are wider, so a line that
@@ -131,7 +133,7 @@ def trajectory_figure(track):
     legend_ax = fig.add_subplot(grid[2])
     legend_ax.axis("off")
     curves = [("reference", track.truth, REFERENCE_COLOR, "-", 3.0, None)]
-    names = drawing_order(track.estimates)
+    names = look.order(track.estimates)
     for k, m in enumerate(names):
         label = f"{m} ({_fmt_m(track.rmse_3d(m))} m)"
         width = max(2.4 - 0.18 * k, 0.9)
@@ -139,7 +141,7 @@ def trajectory_figure(track):
             (
                 label,
                 _framed(track.estimates[m][1], lo, hi),
-                *method_style(m),
+                *look.style(m),
                 width,
                 _MARKERS[k % len(_MARKERS)],
             )
@@ -178,18 +180,18 @@ def trajectory_figure(track):
     return fig
 
 
-def error_growth_figure(tracks):
+def error_growth_figure(tracks, look):
     """3-D position error over the scored span: median and 10-90 % band over seeds, log scale."""
     fig = _new_figure(11, 6)
     ax = fig.subplots()
     ref = tracks[0]
     t = ref.t[ref.test_idx]
-    names = drawing_order({m for tr in tracks for m in tr.estimates})
+    names = look.order({m for tr in tracks for m in tr.estimates})
     for m in names:
         errs = np.array([e for tr in tracks if (e := tr.scored_error(m)) is not None])
         lo, med, hi = np.percentile(errs, [10, 50, 90], axis=0)
-        color, _ = method_style(m)
-        _line(ax, t, med, m, label=f"{m} (median of {_seeds(len(errs))})")
+        color, _ = look.style(m)
+        _line(ax, t, med, m, look, label=f"{m} (median of {_seeds(len(errs))})")
         ax.fill_between(t, lo, hi, color=color, alpha=0.15, linewidth=0)
     ax.set_yscale("log")
     ax.set_xlabel("time since start of the run (s)")
@@ -200,12 +202,12 @@ def error_growth_figure(tracks):
     return fig
 
 
-def outage_error_figure(tracks, lengths):
+def outage_error_figure(tracks, lengths, look):
     """Horizontal error against time into the outage, one panel per outage length: median and
     10-90 % band over every outage of that length of every seed, per method, log scale."""
     fig = _new_figure(4.2 * len(lengths) + 2.5, 4.6)
     axes = np.atleast_1d(fig.subplots(1, len(lengths), squeeze=False)[0])
-    names = drawing_order({split_draw(m)[0] for tr in tracks for m in tr.estimates})
+    names = look.order({split_draw(m)[0] for tr in tracks for m in tr.estimates})
     for ax, length in zip(axes, lengths, strict=True):
         for m in names:
             curves = [c for tr in tracks for c in tr.outage_errors(m, length)]
@@ -213,8 +215,8 @@ def outage_error_figure(tracks, lengths):
                 continue
             lo, med, hi = np.percentile(np.array(curves), [10, 50, 90], axis=0)
             into = np.arange(1, len(med) + 1) * (length / len(med))
-            color, _ = method_style(m)
-            _line(ax, into, med, m, label=f"{m} ({len(curves)} outages)")
+            color, _ = look.style(m)
+            _line(ax, into, med, m, look, label=f"{m} ({len(curves)} outages)")
             ax.fill_between(into, lo, hi, color=color, alpha=0.12, linewidth=0)
         ax.set_yscale("log")
         ax.set_title(f"{length:g} s outages")
@@ -232,7 +234,7 @@ def outage_error_figure(tracks, lengths):
     return fig
 
 
-def rmse_distribution_figure(runs, leaky):
+def rmse_distribution_figure(runs, leaky, look):
     """rmse_3d over seeds per method: box plot with the seeds as points, log scale."""
     ok = runs[runs.status == "ok"]
     medians = ok.groupby("method").rmse_3d.median().sort_values(ascending=False)
@@ -245,7 +247,7 @@ def rmse_distribution_figure(runs, leaky):
     )
     gen = np.random.default_rng(0)  # fixed jitter: the same results draw the same figure
     for i, (m, x) in enumerate(zip(names, data, strict=True), start=1):
-        color, _ = method_style(m)
+        color, _ = look.style(m)
         ax.scatter(x, i + gen.uniform(-0.18, 0.18, len(x)), s=14, color=color, alpha=0.8, zorder=3)
     reference = set(ok[ok.reference.astype(bool)].method)
     ax.set_yticks(
@@ -262,14 +264,16 @@ def rmse_distribution_figure(runs, leaky):
     return fig
 
 
-def depth_figure(board):
-    """Table 5 analogue: training time, parameters and rmse_avg3 per ConvNet depth."""
+def depth_figure(board, look):
+    """Table 5 analogue: training time, parameters and rmse_avg3 per ConvNet depth, beside the
+    pure INS and the baseline (the comparisons' of ``look``)."""
     rows = board.set_index("method")
-    depths = [m for m in CONVNETS if m in rows.index]
+    by_depth = convnets(board)
+    depths = list(by_depth.values())
     fig = _new_figure(12, 4.2)
     axes = fig.subplots(1, 3)
-    colors = [method_style(m)[0] for m in depths]
-    labels = [m.removeprefix("convnet-") for m in depths]
+    colors = [look.style(m)[0] for m in depths]
+    labels = list(by_depth)
     panels = (  # parameters and errors span decades, training times do not
         ("train_s_median", "training time, median (s)", "linear"),
         ("params", "learned parameters", "log"),
@@ -282,50 +286,51 @@ def depth_figure(board):
         ax.set_yscale(scale)
         ax.grid(alpha=0.3, axis="y", which="both")
     rmse_ax = axes[2]
-    rmse_ax.plot(labels, [PAPER_TABLE5[m] for m in depths], "kD", label="paper, Table 5")
-    for m in ("raw-ins", "ekf"):
+    rmse_ax.plot(labels, [PAPER_TABLE5[d] for d in by_depth], "kD", label="paper, Table 5")
+    for m in (look.comparisons.pure_ins, look.comparisons.baseline):
         if m in rows.index and np.isfinite(rows.loc[m, "rmse_avg3"]):
-            color, style = method_style(m)
+            color, style = look.style(m)
             rmse_ax.axhline(rows.loc[m, "rmse_avg3"], color=color, linestyle=style, label=m)
     rmse_ax.legend(fontsize="small")
     fig.suptitle("ConvNet depth: cost and accuracy (Table 5 analogue)")
     return fig
 
 
-LEARNED_FAMILIES = {
-    "-ekf": "learned velocity in the EKF",
-    "-coast": "learned coasting error",
-    "-nhc": "learned constraint covariance (AI-IMU)",
+LEARNED_FAMILIES = {  # the families a learned row declares, drawn against the depth
+    "velocity-ekf": "learned velocity in the EKF",
+    "coast": "learned coasting error",
+    "nhc-covariance": "learned constraint covariance (AI-IMU)",
 }
 FAMILY_COLORS = ("#1f77b4", "#9467bd", "#8c564b")
 DEPTH_COLORS = ("#2ca02c", "#ff7f0e", "#d62728")  # shallow, medium, deep
 DEPTH_AXIS = ("ridge", *ARCHITECTURES)  # the linear control, then the Table 2 depths
-BARS = ("ekf", "ekf-nhc", "const-vel", "oracle")
 
 
-def outage_depth_figure(group):
+def outage_depth_figure(group, look):
     """End-of-outage horizontal error (median, 95 % interval) against the regressor (ridge,
     shallow, medium, deep) of each learned family, one panel per outage length, with the
-    bars (ekf, ekf-nhc, const-vel) and the oracle as horizontal lines. None without learned
-    rows."""
+    comparisons' baseline, constrained filter and floor (of ``look``) as horizontal lines.
+    None without learned rows."""
     rows = group.set_index(["method", "outage_s"])
-    names = set(group.method)
+    learned = group[group.role == "learned"]
+    name_of = {(r.method_family, r.regressor): r.method for r in learned.itertuples(index=False)}
     families = {
-        suffix: label
-        for suffix, label in LEARNED_FAMILIES.items()
-        if any(_learned_name(d, suffix) in names for d in DEPTH_AXIS)
+        family: label
+        for family, label in LEARNED_FAMILIES.items()
+        if any((family, d) in name_of for d in DEPTH_AXIS)
     }
     if not families:
         return None
+    c = look.comparisons
     lengths = sorted(group.outage_s.unique())
     fig = _new_figure(3.6 * len(lengths) + 2.5, 4.2)
     axes = np.atleast_1d(fig.subplots(1, len(lengths), squeeze=False)[0])
     x = np.arange(len(DEPTH_AXIS))
     for ax, length in zip(axes, lengths, strict=True):
-        for k, (suffix, label) in enumerate(families.items()):
+        for k, (family, label) in enumerate(families.items()):
             cells = [
-                rows.loc[(_learned_name(d, suffix), length)]
-                if (_learned_name(d, suffix), length) in rows.index
+                rows.loc[(name_of[family, d], length)]
+                if (name_of.get((family, d)), length) in rows.index
                 else None
                 for d in DEPTH_AXIS
             ]
@@ -342,9 +347,9 @@ def outage_depth_figure(group):
                 label=label,
                 color=FAMILY_COLORS[k % len(FAMILY_COLORS)],
             )
-        for m in BARS:
+        for m in (c.baseline, c.constrained, c.floor):
             if (m, length) in rows.index and np.isfinite(rows.loc[(m, length)].end_h_median):
-                color, style = method_style(m)
+                color, style = look.style(m)
                 ax.axhline(
                     rows.loc[(m, length)].end_h_median, color=color, linestyle=style, label=m
                 )
@@ -359,7 +364,7 @@ def outage_depth_figure(group):
     return fig
 
 
-def effect_figure(group):
+def effect_figure(group, look):
     """The pre-stated comparisons of one scenario group: each primary row's end error over
     its bar's (the effect as a ratio, log scale: 0.5 halves the error, 2 doubles it, with its
     95 % interval over seeds and training draws) against the outage length, a star where
@@ -369,7 +374,8 @@ def effect_figure(group):
         return None
     fig = _new_figure(7.5, 4.4)
     ax = fig.subplots()
-    names = drawing_order(set(primary.method))
+    names = look.order(primary.method)
+    declared = primary.drop_duplicates("method").set_index("method")
     lengths = sorted(group.outage_s.unique())
     for k, m in enumerate(names):
         rows = primary[primary.method == m].set_index("outage_s").reindex(lengths)
@@ -380,9 +386,11 @@ def effect_figure(group):
             1.0 - rows[c].to_numpy() / 100.0 for c in ("effect_ci95_hi_pct", "effect_ci95_lo_pct")
         )
         # Colour by depth, line and marker by family (the learned velocity or constraint).
-        depth = next((d for d in ARCHITECTURES if f"-{d}" in m), None)
-        color = DEPTH_COLORS[list(ARCHITECTURES).index(depth) % 3] if depth else "0.4"
-        hybrid = m.endswith("-ekf")
+        depth = declared.regressor[m]
+        color = (
+            DEPTH_COLORS[list(ARCHITECTURES).index(depth) % 3] if depth in ARCHITECTURES else "0.4"
+        )
+        hybrid = declared.method_family[m] == "velocity-ekf"
         ax.errorbar(
             x,
             ratio,
@@ -407,7 +415,3 @@ def effect_figure(group):
     fig.legend(loc="outside right center", fontsize="small")
     fig.suptitle("pre-stated comparisons: error ratio and 95 % interval (star: Holm p < 0.05)")
     return fig
-
-
-def _learned_name(depth, suffix):
-    return f"ridge{suffix}" if depth == "ridge" else f"convnet-{depth}{suffix}"

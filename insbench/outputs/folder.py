@@ -10,13 +10,15 @@ import pandas as pd
 from ..protocol.metrics import rmse_3d
 from ..protocol.registry import split_draw
 from ..validation import InputError
+from .declared import STATED, Comparisons
 from .style import at_scored, drawn_estimates
 
 
 class _Track:
-    """The positions of one run (tracks/<scenario>/<seed>.npz) and the curves drawn from it."""
+    """The positions of one run (tracks/<scenario>/<seed>.npz) and the curves drawn from it
+    (``pure_ins``: the suite's pure INS row, drawn as the free INS in the paper protocol)."""
 
-    def __init__(self, path):
+    def __init__(self, path, pure_ins=STATED.pure_ins):
         with np.load(path) as z:
             self.seed = int(path.stem)
             self.t = z["t"]
@@ -31,6 +33,7 @@ class _Track:
                 z["ins_enu"],
                 methods,
                 raw_is_free_ins=not len(self.outages),
+                pure_ins=pure_ins,
             )
 
     @property
@@ -63,9 +66,14 @@ class _Track:
         return rmse_3d(est - self.truth[self.test_idx])
 
 
-def _load_tracks(out_dir, sid):
+def _load_tracks(out_dir, sid, pure_ins=STATED.pure_ins):
     paths = sorted((out_dir / "tracks" / sid).glob("*.npz"), key=lambda p: int(p.stem))
-    return [_Track(p) for p in paths]
+    return [_Track(p, pure_ins) for p in paths]
+
+
+def read_comparisons(manifest):
+    """The suite's comparisons a manifest records (the defaults without one)."""
+    return Comparisons.from_dict(manifest["suite"].get("comparisons")) if manifest else STATED
 
 
 LATER_COLUMNS = {

@@ -2,15 +2,20 @@
 leaderboard.csv (one row per scenario group x method, ranked inside each honest group).
 
 Statistics over seeds: medians with bootstrap 95 % intervals of the median of rmse_3d,
-paired comparisons with the EKF on the same seeds (win rate, Wilcoxon signed-rank p-value),
-``below_floor``, the runs a method scored under the oracle (the inertial floor) of the same
-run, and ``below_floor_p``, the one-sided paired test over seeds that flags a method under
-the floor: a fact to read (the method uses a motion prior or information beyond the IMU), not
-an accusation. The medians of the position NEES and of its share in the 95 % band score the
-consistency of the methods that return a covariance.
+paired comparisons with the suite's baseline filter on the same seeds (win rate, Wilcoxon
+signed-rank p-value), ``below_floor``, the runs a method scored under the floor (the oracle)
+of the same run, and ``below_floor_p``, the one-sided paired test over seeds that flags a
+method under the floor: a fact to read (the method uses a motion prior or information beyond
+the IMU), not an accusation. The medians of the position NEES and of its share in the 95 %
+band score the consistency of the methods that return a covariance.
 Leaky (interleaved-split) rows, reference rows and diagnostic rows are reported but never
 ranked. Every row carries its method's role (classical, learned, ablation, diagnostic,
-reference).
+reference). The reference rows are the suite's ``[comparisons]``
+(insbench.outputs.declared): the columns keep the default rows' names
+(``win_rate_vs_ekf``, ``improvement_vs_ekf_pct``: against the suite's ``baseline``;
+``p_value_vs_ekf_nhc``: its ``constrained`` filter; ``improvement_vs_raw_pct``: its
+``pure_ins``), and a method's family and regressor (what it declares,
+insbench.protocol.api.Method) come from the runs table.
 
 Outage protocol: outages.csv has one row per (scenario, seed, method, training draw, outage),
 and the leaderboard one row per (scenario group, outage length, method), ranked per outage
@@ -18,10 +23,11 @@ length by the median horizontal error at the outage end over every outage (and e
 draw of a cross-trained row). Its interval is a cluster bootstrap over seeds and draws,
 crossed (a seed's outages share its IMU unit and the filter's state, a draw's its model, so
 neither is independent). The paired statistics (insbench.outputs.stats) are of log-ratios of
-the end errors of the same outages: the tests against ``ekf``, ``ekf-nhc`` and the oracle are
-Wilcoxon signed-rank tests over seeds (in every training draw); the win rate counts outages.
-A learned or ablation row is held against its bar, the strongest classical filter of its cell
-(CLASSICAL_BARS: on the road usually ``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``): the
+the end errors of the same outages: the tests against the baseline, the constrained filter and
+the floor are Wilcoxon signed-rank tests over seeds (in every training draw); the win rate
+counts outages. A learned or ablation row is held against its bar, the strongest classical
+filter of its cell (the suite's bars, by default CLASSICAL_BARS: on the road usually
+``ekf-nhc``, in the air ``ekf-sf`` or ``ekf``): the
 effect (median unit log-ratio as a change of the error, %) with its crossed-bootstrap
 interval over seeds and training draws, the test, and how much of the unit values' spread is
 training and how much seed. The suite's primary
@@ -40,6 +46,7 @@ from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
+from .declared import STATED, method_role, with_declared
 from .stats import (
     BOOTSTRAP_RESAMPLES,
     benjamini_hochberg,
@@ -88,35 +95,10 @@ MEDIANS_SUFFIXED = (
     "nees_in_band95",
 )
 FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
-FLOOR_METHOD = "oracle"
-BASELINE_METHOD = "ekf"
-PURE_INS_METHOD = "raw-ins"  # the outage protocol's pure INS, the literature's bar
-CONSTRAINED_METHOD = "ekf-nhc"  # the motion-constrained bar of ground vehicles
-# The classical filters a learned or ablation row is held against: its bar is the strongest
-# of them in its cell (scenario group and outage length), whichever that is.
-CLASSICAL_BARS = ("ekf", "ekf-sf", "ekf-nhc", "ekf-nhc-fixed")
 ROLES = ("classical", "learned", "ablation", "diagnostic", "reference")  # the report's order
 OUTAGE_RANK_METRIC = "end_h"
 # Statuses that unrank a method; "skipped" does not.
 FAILED = ("failed", "timeout", "missing", "stale")
-
-
-def method_role(name):
-    """A method's role (ROLES; insbench.protocol.api.Method.role), "unknown" for a method that
-    is no longer installed."""
-    from ..protocol.registry import method_class
-
-    try:
-        return method_class(name).role
-    except Exception:
-        return "unknown"
-
-
-def _with_roles(runs):
-    """runs with its ``role`` column (a table made by hand may lack it)."""
-    if "role" in runs:
-        return runs
-    return runs.assign(role=[method_role(m) for m in runs.method])
 
 
 def _group_columns(spec):
@@ -136,9 +118,10 @@ def _group_columns(spec):
     }
 
 
-def collect_runs(out_dir, specs):
+def collect_runs(out_dir, specs, comparisons=STATED):
     """(runs, outages): one row per (scenario, seed, method) of the specs, and one per
-    (scenario, seed, method, outage) of the outage protocol's, from the stored result files."""
+    (scenario, seed, method, outage) of the outage protocol's, from the stored result files;
+    ``below_floor`` against the comparisons' floor."""
     rows, outage_rows = [], []
     for spec in specs:
         for name in spec.methods:
@@ -179,13 +162,14 @@ def collect_runs(out_dir, specs):
                     }
                 )
     runs = pd.DataFrame(rows)
-    floor = runs[(runs.method == FLOOR_METHOD) & (runs.status == "ok")].set_index(
+    floor_method = comparisons.floor
+    floor = runs[(runs.method == floor_method) & (runs.status == "ok")].set_index(
         ["scenario_id", "seed"]
     )["rmse_3d"]
     key = pd.MultiIndex.from_frame(runs[["scenario_id", "seed"]])
     floor_of_run = floor.reindex(key).to_numpy()
     runs["below_floor"] = (
-        (runs.method != FLOOR_METHOD) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
+        (runs.method != floor_method) & (runs.status == "ok") & (runs.rmse_3d < floor_of_run)
     )
     columns = [
         *GROUP,
@@ -216,16 +200,16 @@ def _per_seed(rows, metric="rmse_3d"):
     return rows.set_index("seed")[metric]
 
 
-def _below_floor_p(ok, method_rows):
-    """One-sided Wilcoxon signed-rank p-value of 'rmse_3d below the oracle's', seed by seed.
+def _below_floor_p(ok, method_rows, floor_method):
+    """One-sided Wilcoxon signed-rank p-value of 'rmse_3d below the floor's', seed by seed.
 
     A single run under the oracle proves nothing: the oracle's error is one realisation of a
     noise-driven random walk, and an honest method whose extra error is small lands on
     either side of it. Systematically under it, over seeds, is the signal.
     """
-    if method_rows.method.iloc[0] == FLOOR_METHOD:
+    if method_rows.method.iloc[0] == floor_method:
         return np.nan
-    floor = _per_seed(ok[ok.method == FLOOR_METHOD])
+    floor = _per_seed(ok[ok.method == floor_method])
     return _paired(_per_seed(method_rows), floor, "less")[1]
 
 
@@ -237,11 +221,11 @@ def _bootstrap_median_ci(x, gen):
     return float(lo), float(hi)
 
 
-def _paired_vs_baseline(ok, method_rows):
-    """Win rate and Wilcoxon p-value of a method's rmse_3d against the EKF, seed by seed."""
-    if method_rows.method.iloc[0] == BASELINE_METHOD:
+def _paired_vs_baseline(ok, method_rows, baseline):
+    """Win rate and Wilcoxon p-value of a method's rmse_3d against the baseline, seed by seed."""
+    if method_rows.method.iloc[0] == baseline:
         return np.nan, np.nan
-    return _paired(_per_seed(method_rows), _per_seed(ok[ok.method == BASELINE_METHOD]))
+    return _paired(_per_seed(method_rows), _per_seed(ok[ok.method == baseline]))
 
 
 def precisions(rows):
@@ -252,9 +236,10 @@ def precisions(rows):
     return "+".join(sorted(set(rows.precision.dropna()) - {""}))
 
 
-def leaderboard(runs):
-    """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups."""
-    runs, rows = _with_roles(runs), []
+def leaderboard(runs, comparisons=STATED):
+    """One row per (scenario group, method); rank 1..k by median rmse_3d in honest groups;
+    paired with the comparisons' baseline, flagged under their floor."""
+    runs, rows = with_declared(runs), []
     for group_key, group in runs.groupby(GROUP, sort=True, dropna=False):
         ok = group[group.status == "ok"]
         for method, all_rows in group.groupby("method", sort=False):
@@ -273,8 +258,8 @@ def leaderboard(runs):
                 # One generator per row, so a row's interval does not depend on the others.
                 gen = np.random.default_rng(zlib.crc32(f"{group_key[0]}/{method}".encode()))
                 lo, hi = _bootstrap_median_ci(r3, gen)
-                win, p = _paired_vs_baseline(ok, mrows)
-                p_floor = _below_floor_p(ok, mrows)
+                win, p = _paired_vs_baseline(ok, mrows, comparisons.baseline)
+                p_floor = _below_floor_p(ok, mrows, comparisons.floor)
             else:
                 lo = hi = win = p = p_floor = np.nan
             row.update({m: mrows[m].median() for m in MEDIANS_AS_IS})
@@ -335,7 +320,7 @@ def _generator(*parts):
     return np.random.default_rng(zlib.crc32("/".join(map(str, parts)).encode()))
 
 
-def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
+def outage_leaderboard(runs, outages, lengths, comparisons=STATED):
     """One row per (outage-protocol scenario group, outage length, method).
 
     Parameters
@@ -345,24 +330,24 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
     lengths : dict
         {scenario_id: the outage lengths of the scenario}: a length gets its rows even where
         no method has a finished outage of it.
-    primary : sequence of str
-        The suite's pre-stated comparisons (insbench.harness.config.Comparisons): these rows'
-        p-values against their bar are corrected, Holm and Benjamini-Hochberg, within each
-        scenario group (all its primary rows x outage lengths: one family).
-    bars : sequence of str
-        The classical filters a learned or ablation row's bar is the strongest of.
+    comparisons : insbench.outputs.declared.Comparisons
+        The suite's: the primary rows' p-values against their bar are corrected, Holm and
+        Benjamini-Hochberg, within each scenario group (all its primary rows x outage
+        lengths: one family); a learned or ablation row's bar is the strongest of its bars;
+        the reference rows (baseline, constrained, pure INS, floor) are paired with each row.
 
     Returns
     -------
     DataFrame
         Medians of the per-outage metrics over every outage of the length (and every training
-        draw), the rank metric's cluster-bootstrap interval, paired statistics against
-        ``ekf``, ``ekf-nhc`` and the oracle, the improvement of the median over ``ekf`` (the
-        honest bar) and over pure INS (``raw-ins``, the literature's), a learned row's effect
+        draw), the rank metric's cluster-bootstrap interval, paired statistics against the
+        baseline, the constrained filter and the floor, the improvement of the median over
+        the baseline (the honest bar) and over pure INS (the literature's), a learned row's effect
         against its bar with its interval over seeds and training draws (insbench.outputs.stats),
         the causality audit; ranked per outage length.
     """
-    runs, rows = _with_roles(runs), []
+    runs, rows = with_declared(runs), []
+    c = comparisons
     if "draw" not in outages:
         outages = outages.assign(draw=0)
     metric = OUTAGE_RANK_METRIC
@@ -376,7 +361,7 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
             def series(name, col=metric, table=by_outage):
                 return table[table.method == name][col]
 
-            bar = _strongest_bar(group, series, bars)
+            bar = _strongest_bar(group, series, c.classical_bars)
             for method, all_rows in group.groupby("method", sort=False):
                 mine = series(method)
                 row = dict(zip(GROUP, group_key, strict=True))
@@ -400,13 +385,13 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                     lo, hi = cluster_bootstrap_median_ci(
                         mine, _generator(sid, f"{length:g}", method)
                     )
-                    ekf, floor = series(BASELINE_METHOD), series(FLOOR_METHOD)
-                    if method != BASELINE_METHOD and len(ekf):
-                        win, p = paired_test(mine, ekf)
-                    nhc = series(CONSTRAINED_METHOD)
-                    if method != CONSTRAINED_METHOD and len(nhc):
-                        p_nhc = paired_test(mine, nhc)[1]
-                    if method != FLOOR_METHOD and len(floor):
+                    baseline, floor = series(c.baseline), series(c.floor)
+                    if method != c.baseline and len(baseline):
+                        win, p = paired_test(mine, baseline)
+                    constrained = series(c.constrained)
+                    if method != c.constrained and len(constrained):
+                        p_nhc = paired_test(mine, constrained)[1]
+                    if method != c.floor and len(floor):
                         ratios = log_ratios(mine, floor)
                         n_floor, n_below = len(ratios), int((ratios < 0).sum())
                         units = ratios.groupby(level="seed").mean()
@@ -415,10 +400,10 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                     **{f"{metric}_ci95_lo": lo, f"{metric}_ci95_hi": hi},
                     win_rate_vs_ekf=win,
                     p_value_vs_ekf=p,
-                    improvement_vs_ekf_pct=_improvement(mine, series(BASELINE_METHOD)),
-                    improvement_vs_ekf_nhc_pct=_improvement(mine, series(CONSTRAINED_METHOD)),
+                    improvement_vs_ekf_pct=_improvement(mine, series(c.baseline)),
+                    improvement_vs_ekf_nhc_pct=_improvement(mine, series(c.constrained)),
                     p_value_vs_ekf_nhc=p_nhc,
-                    improvement_vs_raw_pct=_improvement(mine, series(PURE_INS_METHOD)),
+                    improvement_vs_raw_pct=_improvement(mine, series(c.pure_ins)),
                     below_floor=n_below,
                     floor_pairs=n_floor,
                     below_floor_p=p_floor,
@@ -429,7 +414,7 @@ def outage_leaderboard(runs, outages, lengths, primary=(), bars=CLASSICAL_BARS):
                         all_rows.role.iloc[0],
                         _generator(sid, length, method, "bar"),
                     ),
-                    primary=method in primary,
+                    primary=method in c.primary,
                     causal_change_m_max=all_rows.causal_change_m.max(),
                     predict_s_median=all_rows.predict_s.median(),
                     train_s_median=all_rows.get("train_wall_s", pd.Series(np.nan)).median(),
@@ -476,7 +461,7 @@ def _corrected(board):
     return board
 
 
-def _strongest_bar(group, series, bars=CLASSICAL_BARS):
+def _strongest_bar(group, series, bars):
     """The classical filter of ``bars`` with the least median of the rank metric in a cell
     (every run finished), or None where the cell has none."""
     done = {m for m, rows in group.groupby("method") if not rows.status.isin(FAILED).any()}
@@ -533,21 +518,19 @@ def _write_csv(df, path):
         df.to_csv(tmp, index=False, float_format="%.6g")
 
 
-def write_tables(out_dir, specs, comparisons=None):
+def write_tables(out_dir, specs, comparisons=STATED):
     """Write runs.csv, outages.csv (outage protocol) and leaderboard.csv into out_dir; returns
     (runs, board). The leaderboard holds the paper protocol's rows (one per scenario group and
     method, ``outage_s`` empty) and the outage protocol's (one per outage length too);
-    ``comparisons`` (insbench.harness.config.Comparisons): the suite's primary rows and bars."""
-    runs, outages = collect_runs(out_dir, specs)
+    ``comparisons`` (insbench.outputs.declared.Comparisons): the suite's primary rows, bars
+    and reference rows."""
+    runs, outages = collect_runs(out_dir, specs, comparisons)
     paper = runs[runs.protocol != "outage"]
     lengths = {s.scenario_id: s.scenario.outage_s for s in specs}
-    stated = {}
-    if comparisons is not None:
-        stated = {"primary": comparisons.primary, "bars": comparisons.bars or CLASSICAL_BARS}
     # The paper protocol has neither training draws nor pre-stated comparisons.
     boards = [
-        leaderboard(paper).assign(primary=False, n_draws=1) if len(paper) else None,
-        outage_leaderboard(runs, outages, lengths, **stated),
+        leaderboard(paper, comparisons).assign(primary=False, n_draws=1) if len(paper) else None,
+        outage_leaderboard(runs, outages, lengths, comparisons),
     ]
     boards = [b for b in boards if b is not None and len(b)]
     board = pd.concat(boards, ignore_index=True) if boards else pd.DataFrame(columns=GROUP)
@@ -623,5 +606,5 @@ def scenario_tag(row):
 
 
 def below_floor_flag(row):
-    """True when a leaderboard row is under the oracle over seeds (paired test, FLOOR_ALPHA)."""
+    """True when a leaderboard row is under the floor over seeds (paired test, FLOOR_ALPHA)."""
     return bool(pd.notna(row.below_floor_p) and row.below_floor_p < FLOOR_ALPHA)

@@ -40,7 +40,8 @@ from ..sim.imu import ideal_imu
 from ..store.atomic import atomic_path
 from ..store.provenance import package_versions
 from ..validation import InputError
-from .style import GNSS_COLOR, REFERENCE_COLOR, at_scored, drawn_estimates, method_style
+from .declared import method_declarations
+from .style import GNSS_COLOR, REFERENCE_COLOR, Look, at_scored, drawn_estimates
 
 APPLICATION_ID = "insbench"
 TIMELINE = "time"
@@ -134,8 +135,9 @@ def _send_positions(cols, run, results):
     ok = {m: r.enu for m, r in results.items() if r.status == "ok"}
     outage = run.scenario.protocol == "outage"
     estimates = drawn_estimates(len(t), run.test_idx, run.ins.enu, ok, raw_is_free_ins=not outage)
+    look = Look({m: method_declarations(m) for m in estimates})
     for name, (idx, enu) in estimates.items():
-        color = _rgba(method_style(name)[0])
+        color = _rgba(look.style(name)[0])
         cols.path(f"world/methods/{rr.escape_entity_path_part(name)}", t[idx], enu, color, 1.5)
     names = list(estimates)
     if not names:
@@ -150,7 +152,7 @@ def _send_positions(cols, run, results):
         err = np.concatenate([err, np.full((len(after), *err.shape[1:]), np.nan)])
         order = np.argsort(t_err, kind="stable")
         t_err, err = t_err[order], err[order]
-    colors = [_rgba(method_style(m)[0]) for m in names]
+    colors = [_rgba(look.style(m)[0]) for m in names]
     for axis, values in zip(AXES, np.moveaxis(err, 1, 0), strict=True):
         cols.series(f"errors/{axis}", t_err, values, names, colors)
     cols.series("errors/norm", t_err, np.linalg.norm(err, axis=1), names, colors)

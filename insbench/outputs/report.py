@@ -12,6 +12,7 @@ import pandas as pd
 
 from ..store.atomic import write_text
 from ..validation import InputError
+from .declared import Comparisons, with_declared
 from .figures import (
     AXES,
     _save,
@@ -31,13 +32,15 @@ from .folder import (
     _load_tracks,
     _read_manifest,
     _read_table,
+    read_comparisons,
 )
-from .leaderboard import CLASSICAL_BARS, scenario_tag
+from .leaderboard import scenario_tag
+from .style import Look
 from .tables import (
-    CONVNETS,
     _md_table,
     _seeds,
     consistency_lines,
+    convnets,
     leaderboard_table,
     literature_table,
     outage_table,
@@ -46,7 +49,7 @@ from .tables import (
 )
 
 
-def _figures(out_dir, sid, group, runs, leaky):
+def _figures(out_dir, sid, group, runs, leaky, look):
     """Draw and save the figures of one scenario group; yields (caption, relative path) or, for
     what cannot be drawn, (note, None)."""
 
@@ -55,29 +58,32 @@ def _figures(out_dir, sid, group, runs, leaky):
         _save(fig, out_dir / rel)
         return rel.as_posix()
 
-    tracks = _load_tracks(out_dir, sid)
+    tracks = _load_tracks(out_dir, sid, look.comparisons.pure_ins)
     if tracks:
         shown = tracks[0]
         for axis, (num, name) in enumerate(zip((8, 9, 10), AXES, strict=True)):
             yield (
                 f"Figure {num} analogue: {name} against time, seed {shown.seed}",
-                save(f"fig{num:02d}_{name}", component_figure(shown, axis)),
+                save(f"fig{num:02d}_{name}", component_figure(shown, axis, look)),
             )
         yield (
             f"Figure 11 analogue: trajectories, seed {shown.seed}",
-            save("fig11_trajectory", trajectory_figure(shown)),
+            save("fig11_trajectory", trajectory_figure(shown, look)),
         )
         yield (
             f"Error growth over {_seeds(len(tracks))}",
-            save("error_growth", error_growth_figure(tracks)),
+            save("error_growth", error_growth_figure(tracks, look)),
         )
     else:
         yield f"No positions under `tracks/{sid}/`: trajectory figures skipped.", None
     mine = None if runs is None else runs[(runs.scenario_id == sid) & (runs.status == "ok")]
     if mine is not None and len(mine):
-        yield "rmse_3d per seed", save("rmse_distribution", rmse_distribution_figure(mine, leaky))
-    if any(m in set(group.method) for m in CONVNETS):
-        yield "Table 5 analogue", save("table5_depth", depth_figure(group))
+        yield (
+            "rmse_3d per seed",
+            save("rmse_distribution", rmse_distribution_figure(mine, leaky, look)),
+        )
+    if convnets(group):
+        yield "Table 5 analogue", save("table5_depth", depth_figure(group, look))
 
 
 def group_title(first):
@@ -93,19 +99,19 @@ def group_title(first):
     return title + (" - LEAKY split, not ranked" if first.leaky else "")
 
 
-def _scenario_section(out_dir, sid, group, runs):
+def _scenario_section(out_dir, sid, group, runs, look):
     """Markdown of one scenario group; writes its figures."""
     first = group.iloc[0]
     leaky = bool(first.leaky)
     parts = [f"## {group_title(first)}", f"Scenario `{sid}`.{truth_note(first)}"]
-    parts += ["### Leaderboard", leaderboard_table(group)]
+    parts += ["### Leaderboard", leaderboard_table(group, look.comparisons)]
     consistency = consistency_lines(group)
     if consistency:
         parts += ["### Consistency of the returned covariances", consistency]
-    if any(m in set(group.method) for m in CONVNETS):
+    if convnets(group):
         parts += ["### The paper's tables", paper_tables(group)]
     parts.append("### Figures")
-    for caption, rel in _figures(out_dir, sid, group, runs, leaky):
+    for caption, rel in _figures(out_dir, sid, group, runs, leaky, look):
         parts.append(caption if rel is None else f"![{caption}]({rel})\n\n*{caption}.*")
     recs = sorted((out_dir / "recordings" / sid).glob("*.rrd"), key=lambda p: int(p.stem))
     if recs:
@@ -137,7 +143,7 @@ def truth_note(row):
     )
 
 
-def _outage_section(out_dir, sid, group, runs):
+def _outage_section(out_dir, sid, group, runs, look):
     """Markdown of one outage-protocol scenario group; writes its figure."""
     first = group.iloc[0]
     parts = [f"## {group_title(first)}", f"Scenario `{sid}`.{truth_note(first)}"]
@@ -157,16 +163,16 @@ def _outage_section(out_dir, sid, group, runs):
             "rather than the seeds'.",
             primary_table(group),
         ]
-        effects = effect_figure(group)
+        effects = effect_figure(group, look)
         if effects is not None:
             caption = "The pre-stated comparisons: effect against the bar per outage length"
             parts.append(_figure_part(out_dir, f"{sid}__effects", effects, caption))
     for length, by_length in group.groupby("outage_s", sort=True):
-        parts += [f"### {length:g} s outages", outage_table(by_length)]
-    parts += ["### In the literature's form", literature_table(group)]
-    tracks = _load_tracks(out_dir, sid)
+        parts += [f"### {length:g} s outages", outage_table(by_length, look.comparisons)]
+    parts += ["### In the literature's form", literature_table(group, look)]
+    tracks = _load_tracks(out_dir, sid, look.comparisons.pure_ins)
     if tracks:
-        errors = outage_error_figure(tracks, sorted(group.outage_s.unique()))
+        errors = outage_error_figure(tracks, sorted(group.outage_s.unique()), look)
         parts += [
             "### Figures",
             _figure_part(
@@ -176,7 +182,7 @@ def _outage_section(out_dir, sid, group, runs):
                 f"Error inside the outages over {_seeds(len(tracks))}",
             ),
         ]
-        depth = outage_depth_figure(group)
+        depth = outage_depth_figure(group, look)
         if depth is not None:
             caption = "End-of-outage error against the regressor's depth, beside the bars"
             parts.append(_figure_part(out_dir, f"{sid}__outage_depth", depth, caption))
@@ -241,7 +247,7 @@ def _header(out_dir, manifest):
         lines.append(
             f"- pre-stated comparisons: {', '.join(f'`{m}`' for m in stated['primary'])}"
             f" against the strongest of "
-            f"{', '.join(f'`{m}`' for m in stated['bars'] or CLASSICAL_BARS)}, "
+            f"{', '.join(f'`{m}`' for m in Comparisons.from_dict(stated).classical_bars)}, "
             "Holm-corrected within each scenario group"
         )
     if suite.get("training_draws", 1) > 1:
@@ -355,14 +361,17 @@ def write_report(out_dir):
     runs_path = out_dir / "runs.csv"
     runs = _read_table(runs_path, RUNS_COLUMNS) if runs_path.is_file() else None
     manifest = _read_manifest(out_dir / "manifest.json")
+    # What each method declares, from runs.csv where it has it (insbench.outputs.declared).
+    board = with_declared(board, runs)
+    look = Look.of(board, read_comparisons(manifest))
     parts = [_header(out_dir, manifest), _READING]
     if runs is None:
         parts.append("No runs.csv in this folder: per-seed distributions skipped.")
     for sid, group in board.groupby("scenario_id", sort=True):
         if group.protocol.iloc[0] == "outage":
-            parts.append(_outage_section(out_dir, sid, group, runs))
+            parts.append(_outage_section(out_dir, sid, group, runs, look))
         else:
-            parts.append(_scenario_section(out_dir, sid, group, runs))
+            parts.append(_scenario_section(out_dir, sid, group, runs, look))
     if runs is not None:
         parts.append(_failures(runs))
     report = out_dir / "report.md"

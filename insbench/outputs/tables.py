@@ -6,18 +6,25 @@ import numpy as np
 import pandas as pd
 
 from ..learned.architectures import ARCHITECTURES
+from .declared import STATED
 from .leaderboard import ROLES, below_floor_flag
-from .style import drawing_order
 
-CONVNETS = tuple(f"convnet-{depth}" for depth in ARCHITECTURES)
-
-# The seed paper's numbers (one 3000 s run of its Table 3 IMU), shown beside ours.
+# The seed paper's numbers (one 3000 s run of its Table 3 IMU) by Table 2 depth, shown beside
+# ours.
 PAPER_TABLE4 = {  # RMSE east, north, up, m
-    "convnet-shallow": (23.63, 22.10, 81.50),
-    "convnet-medium": (5.08, 6.93, 66.47),
-    "convnet-deep": (2.39, 6.31, 14.10),
+    "shallow": (23.63, 22.10, 81.50),
+    "medium": (5.08, 6.93, 66.47),
+    "deep": (2.39, 6.31, 14.10),
 }
-PAPER_TABLE5 = {"convnet-shallow": 42.41, "convnet-medium": 26.16, "convnet-deep": 7.60}
+PAPER_TABLE5 = {"shallow": 42.41, "medium": 26.16, "deep": 7.60}
+
+
+def convnets(group):
+    """{Table 2 depth: method} of the paper's ConvNets in a leaderboard group (its learned rows
+    of the window family with a Table 2 depth, as they declare), in Table 2's order."""
+    mine = group[(group.role == "learned") & (group.method_family == "window")]
+    by_depth = dict(zip(mine.regressor, mine.method, strict=True))
+    return {d: by_depth[d] for d in ARCHITECTURES if d in by_depth}
 
 
 def _seeds(n):
@@ -73,8 +80,9 @@ def _flags(r):
     return ", ".join(flags)
 
 
-def leaderboard_table(group):
-    """The markdown leaderboard of one scenario group (rows as in leaderboard.csv)."""
+def leaderboard_table(group, comparisons=STATED):
+    """The markdown leaderboard of one scenario group (rows as in leaderboard.csv; the paired
+    columns against the comparisons' baseline)."""
     header = [
         "rank",
         "method",
@@ -82,8 +90,8 @@ def leaderboard_table(group):
         "rmse_avg3 (m)",
         "E / N / U (m)",
         "vs raw-ins %",
-        "win vs ekf",
-        "p vs ekf",
+        f"win vs {comparisons.baseline}",
+        f"p vs {comparisons.baseline}",
         "params",
         "train s",
         "flags",
@@ -129,29 +137,29 @@ def consistency_lines(group):
 def paper_tables(group):
     """Tables 4 and 5 of the paper beside ours, for the ConvNet depths present in the group."""
     rows = group.set_index("method")
-    depths = [m for m in CONVNETS if m in rows.index]
+    depths = convnets(group)
     t4 = [
         [
             f"`{m}`",
             *(
                 f"{_fmt_m(rows.loc[m, f'rmse_{a}'])} ({p:g})"
-                for a, p in zip("enu", PAPER_TABLE4[m], strict=True)
+                for a, p in zip("enu", PAPER_TABLE4[d], strict=True)
             ),
         ]
-        for m in depths
+        for d, m in depths.items()
     ]
     t5 = [
         [
             f"`{m}`",
-            ARCHITECTURES[m.removeprefix("convnet-")].summary,
+            ARCHITECTURES[d].summary,
             f"{int(rows.loc[m, 'params']):,}",
             _fmt(rows.loc[m, "train_s_median"], ".2f"),
             _fmt(rows.loc[m, "train_cpu_s_median"], ".1f"),
             _fmt(rows.loc[m, "epochs_run_median"], ".0f"),
             _fmt_m(rows.loc[m, "rmse_avg3"]),
-            f"{PAPER_TABLE5[m]:g}",
+            f"{PAPER_TABLE5[d]:g}",
         ]
-        for m in depths
+        for d, m in depths.items()
     ]
     return (
         "Table 4 analogue: median RMSE over seeds, paper's value in brackets.\n\n"
@@ -174,10 +182,12 @@ def paper_tables(group):
     )
 
 
-def outage_table(group):
+def outage_table(group, comparisons=STATED):
     """The markdown leaderboard of one outage length (rows as in leaderboard.csv), grouped
     by role (classical, learned, ablation, diagnostic, reference), ranked inside each; a
-    learned or ablation row beside the strongest classical filter of its cell."""
+    learned or ablation row beside the strongest classical filter of its cell; the paired
+    columns against the comparisons' baseline and constrained filter."""
+    baseline, constrained = comparisons.baseline, comparisons.constrained
     header = [
         "role",
         "rank",
@@ -187,16 +197,16 @@ def outage_table(group):
         "RMS horiz. (m)",
         "end 3-D (m)",
         "drift % of distance",
-        "vs ekf %",
-        "vs ekf-nhc %",
+        f"vs {baseline} %",
+        f"vs {constrained} %",
         "vs pure INS %",
         "bar",
         "effect vs bar % [95 % CI]",
         "p vs bar",
         "p Holm",
-        "win vs ekf",
-        "p vs ekf",
-        "p vs ekf-nhc",
+        f"win vs {baseline}",
+        f"p vs {baseline}",
+        f"p vs {constrained}",
         "NEES",
         "outages",
         "draws",
@@ -281,11 +291,12 @@ def primary_table(group):
     return _md_table(header, rows)
 
 
-def literature_table(group):
+def literature_table(group, look):
     """The bridging papers' form: max and end-of-outage horizontal error (medians, m) per
-    outage length (columns) and method (rows)."""
+    outage length (columns) and method (rows, in the figures' order: ``look``, a
+    insbench.outputs.style.Look)."""
     lengths = sorted(group.outage_s.unique())
-    names = drawing_order(set(group.method))
+    names = look.order(group.method)
     cells = group.set_index(["method", "outage_s"])
     rows = []
     for m in names:
