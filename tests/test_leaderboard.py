@@ -2,6 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from insbench.outputs.declared import Comparisons
 from insbench.outputs.leaderboard import leaderboard
 from insbench.protocol.metrics import METRICS
 
@@ -80,4 +81,17 @@ def test_failed_runs_unrank_a_method_and_intervals_do_not_depend_on_other_rows()
     cols = ["rmse_3d_ci95_lo", "rmse_3d_ci95_hi"]
     np.testing.assert_array_equal(
         board.set_index("method").loc["ekf", cols], alone.loc["ekf", cols]
+    )
+
+
+def test_the_paper_leaderboard_pairs_with_the_comparisons_baseline():
+    values = {"oracle": [5, 5, 5, 5], "mine": [8, 9, 10, 11]}
+    today = leaderboard(_runs({**values, "ekf": [10, 11, 12, 13]})).set_index("method")
+    theirs = leaderboard(
+        _runs({**values, "filter-a": [10, 11, 12, 13]}), Comparisons(baseline="filter-a")
+    ).set_index("method")
+    for column in ("win_rate_vs_ekf", "p_value_vs_ekf", "rank"):
+        assert theirs.loc["mine", column] == today.loc["mine", column]
+    assert today.loc["mine", "win_rate_vs_ekf"] == 1.0 and pd.isna(
+        theirs.loc["filter-a", "p_value_vs_ekf"]
     )

@@ -308,3 +308,144 @@ def test_a_suite_trains_each_draw_on_its_own_set_and_pools_them(tmp_path):
     assert np.isfinite(row.p_holm) and not board[board.method == "ridge-nhc"].primary.any()
     report = (outcome.out_dir / "report.md").read_text()
     assert "### The pre-stated comparisons" in report and "ridge-ekf" in report
+
+
+# The default reference rows and learned rows, and unfamiliar names for the same rows.
+RENAMED = {
+    "ekf": "filter-a",
+    "ekf-nhc": "filter-b",
+    "raw-ins": "plain-ins",
+    "oracle": "floor-row",
+    "convnet-shallow-ekf": "tiny-hybrid",
+    "convnet-deep-ekf": "huge-hybrid",
+    "ridge-coast": "linear-coaster",
+}
+DECLARED = {  # role, family, regressor, as the runs table records them
+    "ekf": ("classical", None, None),
+    "ekf-nhc": ("classical", None, None),
+    "raw-ins": ("classical", None, None),
+    "oracle": ("reference", None, None),
+    "convnet-shallow-ekf": ("learned", "velocity-ekf", "shallow"),
+    "convnet-deep-ekf": ("learned", "velocity-ekf", "deep"),
+    "ridge-coast": ("learned", "coast", "ridge"),
+}
+END_H = {  # per method: its end errors of a seed's two 60 s outages (m), seed 0
+    "ekf": [10.0, 20.0],
+    "ekf-nhc": [8.0, 12.0],
+    "raw-ins": [30.0, 50.0],
+    "oracle": [1.0, 2.0],
+    "convnet-shallow-ekf": [6.0, 9.0],
+    "convnet-deep-ekf": [9.0, 14.0],
+    "ridge-coast": [12.0, 25.0],
+}
+SAME = {m: m for m in END_H}
+
+
+def _declared_tables(names):
+    """(runs, outages) of the rows of END_H, each under names[method], its declarations in
+    the runs table."""
+    values = {
+        names[m]: {(s, 0): [e * (1.0 + 0.1 * s * (1 + len(m) % 3)) for e in ends] for s in range(6)}
+        for m, ends in END_H.items()
+    }
+    runs, outages = _outage_table(values)
+    of = {names[m]: d for m, d in DECLARED.items()}
+    runs = runs.assign(
+        **{
+            col: runs.method.map({m: d[k] for m, d in of.items()})
+            for k, col in enumerate(("role", "method_family", "regressor"))
+        },
+        reference=runs.method == names["oracle"],
+    )
+    return runs, outages.assign(reference=outages.method == names["oracle"])
+
+
+def test_the_reference_rows_are_the_comparisons_whatever_their_names():
+    today = outage_leaderboard(
+        *_declared_tables(SAME),
+        {"o": (60.0,)},
+        Comparisons(bars=("ekf", "ekf-nhc"), primary=("convnet-shallow-ekf",)),
+    )
+    theirs = outage_leaderboard(
+        *_declared_tables(RENAMED),
+        {"o": (60.0,)},
+        Comparisons(
+            baseline="filter-a",
+            constrained="filter-b",
+            pure_ins="plain-ins",
+            floor="floor-row",
+            bars=("filter-a", "filter-b"),
+            primary=("tiny-hybrid",),
+        ),
+    )
+    back = {v: k for k, v in RENAMED.items()}
+    theirs = theirs.assign(
+        method=theirs.method.map(back), bar=theirs.bar.map(lambda b: back.get(b, b))
+    )
+    columns = [
+        "rank",
+        "improvement_vs_ekf_pct",
+        "improvement_vs_ekf_nhc_pct",
+        "improvement_vs_raw_pct",
+        "win_rate_vs_ekf",
+        "p_value_vs_ekf",
+        "p_value_vs_ekf_nhc",
+        "below_floor",
+        "below_floor_p",
+        "bar",
+        "effect_vs_bar_pct",
+        "p_value_vs_bar",
+        "primary",
+        "p_holm",
+    ]
+    pd.testing.assert_frame_equal(
+        today.set_index("method")[columns], theirs.set_index("method").loc[today.method, columns]
+    )
+    mine = today.set_index("method").loc["convnet-shallow-ekf"]
+    assert mine.improvement_vs_ekf_pct > 0 and mine.bar == "ekf-nhc" and mine.primary
+
+
+def test_a_suite_names_its_baseline_and_gets_its_columns_against_it():
+    suite = parse_suite(
+        {
+            "suite": {"name": "against-sf"},
+            "scenario": [
+                {"protocol": "outage", "methods": ["ekf", "ekf-sf", "oracle", "ridge-ekf"]}
+            ],
+            "comparisons": {"baseline": "ekf-sf"},
+        }
+    )
+    assert suite.comparisons.baseline == "ekf-sf" and suite.comparisons.floor == "oracle"
+    recorded = suite.to_dict()["comparisons"]
+    assert recorded["baseline"] == "ekf-sf"
+    assert Comparisons.from_dict(recorded) == suite.comparisons
+    assert Comparisons.from_dict({"primary": [], "bars": [], "draws": "all"}) == Comparisons()
+    # ekf-sf here has the numbers ekf-nhc has in today's table.
+    sf = {**SAME, "ekf-nhc": "ekf-sf"}
+    board = outage_leaderboard(*_declared_tables(sf), {"o": (60.0,)}, suite.comparisons)
+    today = outage_leaderboard(*_declared_tables(SAME), {"o": (60.0,)})
+    mine, nhc = (b.set_index("method").loc["convnet-shallow-ekf"] for b in (board, today))
+    assert mine.improvement_vs_ekf_pct == nhc.improvement_vs_ekf_nhc_pct
+    assert mine.p_value_vs_ekf == nhc.p_value_vs_ekf_nhc
+    assert mine.improvement_vs_ekf_pct != nhc.improvement_vs_ekf_pct
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"baseline": "ekf-sff"}, "comparisons.baseline = 'ekf-sff': must be a classical method"),
+        ({"floor": "ekf"}, "comparisons.floor = 'ekf': is a classical row; floor must be a"),
+        ({"pure_ins": "ridge-ekf"}, "comparisons.pure_ins = 'ridge-ekf': is a learned row"),
+        ({"constrained": ["ekf"]}, "comparisons.constrained = \\['ekf'\\]: must be a classical"),
+        ({"baseline_row": "ekf"}, "comparisons.baseline_row = 'ekf': unknown key"),
+    ],
+)
+def test_a_bad_reference_row_is_refused_in_one_line(bad, message):
+    data = {
+        "suite": {"name": "bad"},
+        "scenario": [{"protocol": "outage", "methods": ["ekf", "raw-ins", "oracle", "ridge-ekf"]}],
+        "comparisons": bad,
+    }
+    with pytest.raises(ConfigError, match=message) as err:
+        parse_suite(data)
+    assert "\n" not in str(err.value)
