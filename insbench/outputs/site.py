@@ -30,16 +30,10 @@ import pandas as pd
 from ..protocol.protocols import get_protocol
 from ..store.atomic import atomic_path, write_text
 from ..validation import InputError
+from .folder import BOARD_COLUMNS, RUNS_COLUMNS, _read_manifest, _read_table
 from .leaderboard import ROLES, precisions
-from .report import (
-    BOARD_COLUMNS,
-    RUNS_COLUMNS,
-    _fmt,
-    _fmt_m,
-    _read_manifest,
-    _read_table,
-    group_title,
-)
+from .report import group_title
+from .tables import _fmt, _fmt_m
 
 # A leaderboard column: its leaderboard.csv name ("{metric}": the protocol's rank metric), its
 # header, how its values are written ("text", "method", "flag", "m" for metres as the report
