@@ -78,9 +78,9 @@ def _cmd_run(args):
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     params = {}
     for name in names:
-        accepted = inspect.signature(method_class(name)).parameters
-        if args.precision and "precision" in accepted:
-            params[name] = {"precision": args.precision}
+        pin = method_class(name).pinned
+        if args.precision and pin in inspect.signature(method_class(name)).parameters:
+            params[name] = {pin: args.precision}
     scenario = _scenario_from_args(args)
     for name in names:
         offered = getattr(method_class(name), "protocols", ())
@@ -198,7 +198,8 @@ def _cmd_suite(args):
     )
     if args.dry_run:
         return _dry_run(suite, args)
-    from .harness.runner import Interrupted, Stopped, results_dir, run_suite
+    from .harness.plan import results_dir
+    from .harness.runner import Interrupted, Stopped, run_suite
     from .outputs.leaderboard import format_board
 
     out = results_dir(suite, args.out)
@@ -278,7 +279,7 @@ DRY_RUN_WORKERS = (2, 4, 8, 16, 32, 64)  # Dask cluster sizes the estimate is sh
 def _dry_run(suite, args):
     """Print what `suite` would compute and how long it should take; write nothing."""
     from .harness.cost import cost_table, format_duration, speed_line
-    from .harness.runner import plan_suite
+    from .harness.plan import plan_suite
 
     plan = plan_suite(suite, args.out, args.jobs, args.fresh, record=not args.no_record)
     n_methods = sum(len(m) for _, m in plan.jobs)

@@ -20,7 +20,8 @@ from insbench.harness.cost import (
     machine_rates,
     schedule_wall_s,
 )
-from insbench.harness.runner import plan_suite, run_suite
+from insbench.harness.plan import plan_suite
+from insbench.harness.runner import run_suite
 from insbench.protocol.api import keeps_model
 from insbench.protocol.registry import method_class
 from insbench.protocol.scenario import Scenario

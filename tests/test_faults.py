@@ -375,7 +375,7 @@ def test_a_refused_write_of_the_report_is_one_line(finished, tmp_path, monkeypat
 
 def test_one_suite_per_results_folder(tmp_path, capsys):
     from insbench.harness.config import load_suite
-    from insbench.harness.runner import results_dir
+    from insbench.harness.plan import results_dir
     from insbench.store.lock import folder_lock
 
     out = results_dir(load_suite("smoke"), tmp_path / "r")
@@ -481,12 +481,12 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     import errno
 
     from insbench.cli import main
-    from insbench.harness import runner
+    from insbench.harness import worker
 
     def full(path, run, results):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr(runner, "_write_tracks", full)
+    monkeypatch.setattr(worker, "_write_tracks", full)
     code = main(
         [
             "suite",

@@ -14,7 +14,8 @@ import rerun as rr
 
 import insbench as ib
 from insbench.harness.config import load_suite, parse_suite
-from insbench.harness.runner import _check_visible, _local_cluster, run_suite
+from insbench.harness.pools import local_cluster
+from insbench.harness.runner import _check_visible, run_suite
 from insbench.protocol.metrics import METRICS
 from insbench.protocol.registry import method_class
 from insbench.sim.grades import UNMODELLED_TERMS
@@ -181,7 +182,7 @@ def test_dask_local_cluster_matches_process_pool(tmp_path):
 def test_local_cluster_workers_run_without_dasks_malloc_trim():
     from dask.distributed import Client
 
-    with _local_cluster(1) as cluster, Client(cluster) as client:
+    with local_cluster(1) as cluster, Client(cluster) as client:
         env = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
     assert list(env.values()) == [None]
 

@@ -38,7 +38,7 @@ from typing import get_args
 
 from .. import __version__
 from ..learned.precision import check_precision
-from ..protocol.api import LEARNED_ROLES, keeps_model
+from ..protocol.api import LEARNED_ROLES, Method, keeps_model
 from ..protocol.registry import (
     available_methods,
     drawn_name,
@@ -114,6 +114,17 @@ class RunSpec:
         return scenario_id(self.scenario)
 
 
+def pinned_value(method, params):
+    """The value of a method's pinned setting (insbench.protocol.api.Method.pinned: its
+    training precision, resolved once per suite) in constructor parameters ``params``, None
+    where they have none."""
+    try:
+        pin = method_class(method).pinned
+    except Exception:  # an unloadable plugin fails in its run, not in its plan or its record
+        pin = Method.pinned
+    return params.get(pin)
+
+
 @dataclass(frozen=True)
 class Comparisons:
     """A suite's pre-stated comparisons: the ``primary`` rows, each held against its cell's
@@ -162,7 +173,7 @@ class Suite:
         method = split_draw(method)[0]
         params = self.params.get(method, {})
         if method in self.precisions:
-            params = {**params, "precision": self.precisions[method]}
+            params = {**params, method_class(method).pinned: self.precisions[method]}
         return params
 
     def _drawn(self, scenario, methods):
@@ -229,7 +240,8 @@ class Suite:
         it keys, in the same folder."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
         params = {
-            m: {k: v for k, v in p.items() if k != "precision"} for m, p in self.params.items()
+            m: {k: v for k, v in p.items() if k != method_class(m).pinned}
+            for m, p in self.params.items()
         }
         return digest([grid, params, salt_fingerprint(self.salt), __version__], 10)
 
@@ -485,8 +497,9 @@ def parse_suite(data, source="<dict>", precision=None):
     configs, precisions = {}, {}
     for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
         overrides = params.get(m, {})
-        if precision is not None and "precision" in inspect.signature(method_class(m)).parameters:
-            overrides = {**overrides, "precision": precision}
+        pin = method_class(m).pinned
+        if precision is not None and pin in inspect.signature(method_class(m)).parameters:
+            overrides = {**overrides, pin: precision}
         instance = _instance(m, overrides)
         configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:

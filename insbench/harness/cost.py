@@ -37,6 +37,7 @@ from ..protocol.registry import method_class, split_draw
 from ..store.atomic import write_json
 from ..store.layout import digest
 from ..store.provenance import code_hash, cpu_model
+from .config import pinned_value
 
 REFERENCE_RATE_HZ = 100.0
 FILTER_PROBE = "filter"  # the rate non-learned work scales by
@@ -197,7 +198,7 @@ def job_costs(jobs, trains=lambda spec: True, speed=TABLE_SPEED):
     seen, out = set(), []
     for spec, methods in jobs:
         first = spec.scenario_id not in seen
-        precisions = {m: spec.params.get(m, {}).get("precision") for m in methods}
+        precisions = {m: pinned_value(m, spec.params.get(m, {})) for m in methods}
         out.append(job_cost(spec.scenario, methods, first and trains(spec), precisions, speed))
         seen.add(spec.scenario_id)
     return out

@@ -40,6 +40,7 @@ from ..protocol.metrics import METRICS, OUTAGE_METRICS
 from ..protocol.registry import split_draw
 from ..store.atomic import atomic_path
 from ..store.layout import load_result, result_key
+from ..store.records import ResultRecord
 from .stats import (
     BOOTSTRAP_RESAMPLES,
     benjamini_hochberg,
@@ -144,27 +145,31 @@ def collect_runs(out_dir, specs):
         for name in spec.methods:
             method, draw = split_draw(name)
             res = load_result(out_dir, spec, name)
-            if res is None or res.get("key") != result_key(spec, name):
+            if res is None or res.key != result_key(spec, name):
                 # Missing, or computed by other code or for another spec: never aggregated.
-                res = {"status": "missing" if res is None else "stale", "metrics": {}, "timing": {}}
+                status = "missing" if res is None else "stale"
+                res = ResultRecord.unread(name, status)
             row = {
                 **_group_columns(spec),
                 "seed": spec.seed,
                 "method": method,
                 "draw": draw,
-                "status": res["status"],
-                "reference": bool(res.get("reference", False)),
-                "role": method_role(method),
-                "n_params": res.get("n_params", 0),
-                "precision": res.get("training_precision") or "",
+                "status": res.status,
+                "reference": bool(res.reference),
+                # A record written before methods described themselves: the installed class's.
+                "role": res.role or method_role(method),
+                "method_family": res.family,
+                "regressor": res.regressor,
+                "n_params": res.n_params or 0,
+                "precision": res.training_precision or "",
             }
-            row.update({m: res["metrics"].get(m, np.nan) for m in METRICS})
-            row.update({t: res["timing"].get(t, np.nan) for t in TIMINGS})
-            row["causal_change_m"] = res["metrics"].get("causal_change_m", np.nan)
-            row.update({k: res.get("info", {}).get(k, np.nan) for k in INFO})
-            row["error"] = ((res.get("error") or "").strip().splitlines() or [""])[-1]
+            row.update({m: res.metrics.get(m, np.nan) for m in METRICS})
+            row.update({t: res.timing.get(t, np.nan) for t in TIMINGS})
+            row["causal_change_m"] = res.metrics.get("causal_change_m", np.nan)
+            row.update({k: (res.info or {}).get(k, np.nan) for k in INFO})
+            row["error"] = ((res.error or "").strip().splitlines() or [""])[-1]
             rows.append(row)
-            for k, o in enumerate(res.get("outage_metrics", [])):
+            for k, o in enumerate(res.outage_metrics):
                 outage_rows.append(
                     {
                         **_group_columns(spec),
@@ -173,9 +178,9 @@ def collect_runs(out_dir, specs):
                         "draw": draw,
                         "reference": row["reference"],
                         "outage": k,
-                        "start_s": o["start_s"],
-                        "outage_s": o["length_s"],
-                        **{m: o.get(m, np.nan) for m in OUTAGE_METRICS},
+                        "start_s": o.start_s,
+                        "outage_s": o.length_s,
+                        **{m: getattr(o, m) for m in OUTAGE_METRICS},
                     }
                 )
     runs = pd.DataFrame(rows)

@@ -28,6 +28,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..store.atomic import atomic_path, write_text
+from ..store.records import ResultRecord
 from ..validation import InputError
 from .leaderboard import OUTAGE_RANK_METRIC, ROLES, precisions
 from .report import (
@@ -297,8 +298,8 @@ def _params(out_dir, method, sids, manifest):
         )
         for path in seeds[:1]:
             try:
-                params = json.loads(path.read_text()).get("params")
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+                params = ResultRecord.from_json(json.loads(path.read_text())).params
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError, TypeError):
                 continue  # damaged: the suite sets it aside on its next invocation
             if isinstance(params, dict):
                 seen.setdefault(json.dumps(params, sort_keys=True), []).append(sid)

@@ -187,6 +187,10 @@ class Method:
     # The precision fit trains in, "float32" or "bfloat16", for a method whose numbers depend
     # on it (the harness keys its results on it); None for the others.
     training_precision = None
+    # The constructor parameter that sets training_precision: where training_precision is not
+    # None the harness resolves it once per machine (its "auto" picks by the CPU) to
+    # training_precision's value, gives every worker that value and keys results on it.
+    pinned = "precision"
 
     def fit(self, train):
         """Learn from the training episode (paper) or training set (outage); returns self."""

@@ -14,7 +14,7 @@ model) are imported where a run is scored, so the harness plans a suite without 
 
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -40,6 +40,9 @@ class MethodResult:
     info: dict = field(default_factory=dict)
     enu: np.ndarray | None = None
     error: str = ""
+    # What the method declared of itself where it ran (role, family, regressor: its process's
+    # "about"); empty for a method that never started.
+    declared: dict = field(default_factory=dict)
 
 
 CAUSAL_TOLERANCE_M = 1e-6  # the same computation on less data: equal to rounding
@@ -118,7 +121,7 @@ def evaluate(
     results = {}
     for name in methods:
         t0 = time.perf_counter()
-        proc = None
+        proc, declared = None, {}
         draw = split_draw(name)[1]
         # A cross-trained model must not depend on the scored seed: its seed is its training
         # set's (the draw's).
@@ -139,7 +142,7 @@ def evaluate(
             )
             kind, value = proc.about()
             if kind == "about":
-                reference = value["reference"]
+                reference, declared = value["reference"], value["declared"]
                 if value["keeps"]:
                     test = episodes_of(reference, False)[1]
                     train = None if value["stored"] else episodes_of(reference, True, draw)[0]
@@ -162,7 +165,7 @@ def evaluate(
         finally:
             if proc is not None:
                 proc.close()
-        results[name] = result
+        results[name] = result = replace(result, declared=declared)
         if done is not None:
             done(result)
     return results

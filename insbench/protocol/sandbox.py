@@ -16,7 +16,8 @@ The exchange, over one duplex pipe:
 
 1. parent -> child ``(name, params, seed, n_threads, scenario, training_fp, models)``; the child
    builds the method and answers ``about``: whether it is a reference, learns, keeps a model
-   (and whether that model is stored), so the parent builds only the episodes it needs;
+   (and whether that model is stored), so the parent builds only the episodes it needs, and
+   what it declares of itself (role, family, regressor) for its result record;
 2. parent -> child ``(train, test, causal)``; the child fits (or loads its stored model),
    predicts, and answers with the estimate, timings and diagnostics.
 """
@@ -112,6 +113,7 @@ class LocalMethod:
             "learns": bool(m.learns),
             "keeps": self._keeps,
             "stored": stored,
+            "declared": {"role": m.role, "family": m.family, "regressor": m.regressor},
         }
 
     def run(self, train, test, causal):

@@ -24,6 +24,7 @@ from ..sim.seeding import salt_fingerprint
 from ..validation import InputError
 from .checksum import record_checksum
 from .provenance import code_hash, method_code_hash
+from .records import ResultRecord
 
 
 def digest(obj, n):
@@ -86,7 +87,7 @@ def recording_path(out_dir, spec):
 
 
 def inspect_result(out_dir, spec, method):
-    """(record, problem): the stored result record of a method on a run and None, or None and
+    """(record, problem): the stored ResultRecord of a method on a run and None, or None and
     what is wrong with the file: "missing", "no checksum" (written before results carried
     one), or "damaged: ..." (it cannot be trusted: set it aside)."""
     try:
@@ -101,7 +102,7 @@ def inspect_result(out_dir, spec, method):
         return None, "no checksum"
     if record["checksum"] != record_checksum(record):
         return None, "damaged: result fails its checksum"
-    return record, None
+    return ResultRecord.from_json(record), None
 
 
 def load_result(out_dir, spec, method):
@@ -112,4 +113,4 @@ def load_result(out_dir, spec, method):
 def read_result(out_dir, spec, method):
     """The stored result of a method on a run if it is finished and has the spec's key."""
     res = load_result(out_dir, spec, method)
-    return res if res and res.get("key") == result_key(spec, method) else None
+    return res if res and res.key == result_key(spec, method) else None

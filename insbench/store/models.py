@@ -46,7 +46,7 @@ class ModelStore:
         in, code, and the versions of the numerical libraries."""
         config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_KEY}
         if method.training_precision is not None:
-            config.pop("precision", None)  # "auto" or not: the precision it resolved to counts
+            config.pop(method.pinned, None)  # "auto" or not: the precision it resolved to counts
         versions = package_versions()
         return {
             "scenario": scenario.training_dict(),

@@ -1,0 +1,187 @@
+"""The plan of a suite invocation: which runs and methods need computing (and why), in which
+order, and the cost model's estimate of them. Planning reads the results folder (laid out in
+insbench.store.layout) and writes nothing, so a dry run loads no torch, pandas or matplotlib.
+"""
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..protocol.api import keeps_model
+from ..protocol.evaluate import cross_training
+from ..protocol.registry import make_method
+from ..store import layout
+from ..store.checksum import intact, set_aside
+from ..store.layout import (
+    inspect_result,
+    read_result,
+    recording_path,
+    result_key,
+    result_path,
+    tracks_path,
+)
+from ..store.provenance import code_hash, method_code_hash
+from .config import pinned_value
+from .cost import job_cost, job_costs, machine_speed, schedule_wall_s
+
+FINISHED = ("ok", "skipped")  # statuses a rerun keeps
+DAMAGED = "damaged: "  # a reason whose file fails its check (insbench.store.layout)
+TRACKS_DAMAGED = DAMAGED + "tracks fail their checksum"
+
+
+def results_dir(suite, out_root="results"):
+    """The results folder of a suite: out_root/<suite name>/<grid hash>."""
+    return layout.results_dir(suite.name, suite.grid_hash(), out_root)
+
+
+def pending(out_dir, spec, fresh=False):
+    """{method: why it needs computing} of a run's methods without a finished, current,
+    intact result: 'new' (no result), 'failed', 'code changed' (stored by other code),
+    'training precision P, not Q' (trained in another precision: a machine that resolves
+    "auto" otherwise), 'spec changed' (other key), 'fresh' (asked to recompute), 'no
+    checksum' (written before results carried one), 'damaged: ...' (a result or the run's
+    tracks that fail their check: set aside and recomputed), 'tracks missing' (the run's
+    estimates are gone)."""
+    out = {}
+    tracks = tracks_path(out_dir, spec)
+    tracks_problem = (
+        None if intact(tracks) else TRACKS_DAMAGED if tracks.exists() else "tracks missing"
+    )
+    for m in spec.methods:
+        stored, problem = inspect_result(out_dir, spec, m)
+        precision = pinned_value(m, spec.params.get(m, {}))
+        if fresh:
+            out[m] = "fresh"
+        elif stored is None:
+            out[m] = {"missing": "new"}.get(problem, problem)
+        elif stored.key != result_key(spec, m):
+            if stored.code_hash != code_hash():
+                out[m] = "code changed"
+            elif stored.method_code_hash != method_code_hash(m):
+                out[m] = "method code changed"
+            elif (before := pinned_value(m, stored.params or {})) != precision:
+                out[m] = f"training precision {precision}, not {before}"
+            else:
+                out[m] = "spec changed"
+        elif stored.status not in FINISHED:
+            out[m] = "failed"
+        elif stored.status == "ok" and tracks_problem:
+            out[m] = tracks_problem
+    return out
+
+
+def set_aside_damaged(out_dir, jobs):
+    """Move the damaged results and tracks of the planned jobs aside before they are
+    recomputed (insbench.store.checksum)."""
+    for spec, why in jobs:
+        for m, reason in why.items():
+            path = result_path(out_dir, spec, m)
+            if reason.startswith(DAMAGED) and reason != TRACKS_DAMAGED and path.exists():
+                set_aside(path, reason.removeprefix(DAMAGED))
+        tracks = tracks_path(out_dir, spec)
+        if TRACKS_DAMAGED in why.values() and tracks.exists():
+            set_aside(tracks, TRACKS_DAMAGED.removeprefix(DAMAGED))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a suite invocation will compute, and the cost model's estimate of it
+    (insbench.harness.cost). Building it reads the results folder and writes nothing."""
+
+    out_dir: Path
+    specs: list  # every run of the suite
+    jobs: list  # (spec, {method: why it needs computing}) of the runs with work, in order
+    costs: list  # JobCost per job
+    n_workers: int
+    speed: object  # insbench.harness.cost.Speed: this machine against the cost table's
+
+    @property
+    def n_models(self):
+        """Cross-trained models the jobs will train (those not stored)."""
+        return sum(1 for c in self.costs if c.train_s)
+
+    @property
+    def unknown_costs(self):
+        """Methods the cost table does not hold (costed as their protocol's median)."""
+        return sorted({m for c in self.costs for m in c.unknown})
+
+    @property
+    def work_s(self):
+        """Estimated seconds of one worker for every job."""
+        return sum(c.total_s for c in self.costs)
+
+    def wall_s(self, n_workers=None):
+        """Estimated wall seconds on n_workers (default: the planned ones)."""
+        specs = [spec for spec, _ in self.jobs]
+        return schedule_wall_s(specs, self.costs, n_workers or self.n_workers)
+
+
+def plan_suite(suite, out_root="results", jobs=None, fresh=False, record=True):
+    """The Plan of running suite into out_root with ``jobs`` workers (default: the cores).
+
+    Jobs run seed-major: each scenario's first run trains its cross-trained models, and those
+    runs go first and side by side, so two workers train two scenarios' models instead of one
+    waiting for the other's (insbench.store.models). A scenario whose stored models are
+    current trains nothing. A finished run whose recording is missing or damaged is a job
+    without methods: it rebuilds the recording from the stored results (``record``).
+    """
+    out_dir = results_dir(suite, out_root)
+    n_workers = jobs or os.cpu_count() or 1
+    specs = suite.expand()
+    todo = [
+        (s, m)
+        for s in specs
+        if (m := pending(out_dir, s, fresh))
+        or (record and not intact(recording_path(out_dir, s)) and _recordable(out_dir, s))
+    ]
+    # Seed-major; a recorded scenario's seeds are its logs' indices, maybe not suite seeds.
+    order = {seed: k for k, seed in enumerate(suite.seeds)}
+    todo.sort(key=lambda job: order.get(job[0].seed, job[0].seed))
+    speed = machine_speed(suite.precisions.values())
+    after = time.time() if fresh else None
+    costs = job_costs(
+        [(s, list(m)) for s, m in todo], lambda s: models_missing(out_dir, s, after), speed
+    )
+    return Plan(out_dir, specs, todo, costs, n_workers, speed)
+
+
+def _recordable(out_dir, spec):
+    """Whether the run was computed: a run every method skipped (a recorded log too short
+    for the protocol) was never built and has no recording to rebuild."""
+    return any(
+        (r := read_result(out_dir, spec, m)) is None or r.status != "skipped" for m in spec.methods
+    )
+
+
+def models_missing(out_dir, spec, trained_after=None):
+    """Whether any of a run's kept models (insbench.protocol.api.keeps_model) is missing
+    from the results folder's store, damaged, or older than ``trained_after``."""
+    from ..store.models import ModelStore
+
+    store = ModelStore(out_dir, trained_after)
+    for name in spec.methods:
+        seed, training_fp = cross_training(spec.salt, name)
+        method = make_method(name, random_state=seed, **spec.params.get(name, {}))
+        if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, training_fp):
+            return True
+    return False
+
+
+MIN_METHOD_TIMEOUT_S = 600.0  # the least time a method gets, whatever the estimate
+TIMEOUT_FACTOR = 10.0  # x the cost model's estimate of a method on a run
+
+
+def method_timeouts(plan, fixed=None):
+    """{method: wall s} per job of a plan: ``fixed`` (the suite's method_timeout_s) or
+    TIMEOUT_FACTOR x the cost model's estimate of the method there, training included, and
+    at least MIN_METHOD_TIMEOUT_S."""
+    out = []
+    for spec, methods in plan.jobs:
+        limits = {}
+        for m in methods:
+            precision = pinned_value(m, spec.params.get(m, {}))
+            cost = job_cost(spec.scenario, [m], True, {m: precision}, plan.speed).total_s
+            limits[m] = fixed or max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+        out.append(limits)
+    return out

@@ -1,0 +1,126 @@
+"""The typed result record reads what the code before it wrote and writes the same JSON, and
+the setting the harness pins per machine is the one a method declares."""
+
+import json
+
+import insbench as ib
+from insbench.harness.config import parse_suite, pinned_value
+from insbench.harness.plan import pending
+from insbench.harness.worker import result_record, write_record
+from insbench.protocol import registry
+from insbench.protocol.evaluate import MethodResult
+from insbench.store.atomic import write_json
+from insbench.store.checksum import record_checksum
+from insbench.store.layout import inspect_result, result_path
+from insbench.store.records import OutageMetrics, ResultRecord
+
+OUTAGE = {
+    "start_s": 316.0,
+    "length_s": 30.0,
+    "end_h": 33.632314064224225,
+    "end_3d": 34.04222598114734,
+    "max_h": 33.632314064224225,
+    "rms_h": 15.150300374265752,
+    "rms_3d": 15.448106746909088,
+    "drift_pct": float("nan"),
+    "nees_mean": 117.9439908556758,
+}
+# A record as the runner wrote it before records were typed (fa1396d), trimmed.
+OLD = {
+    "key": "0123456789abcdef",
+    "code_hash": "c0de",
+    "method_code_hash": None,
+    "scenario_id": "outage-land-industrial-cross-058bff",
+    "scenario": {"protocol": "outage", "grade": "industrial"},
+    "seed": 0,
+    "method": "ridge-ekf",
+    "params": {"alpha": None, "window": 32},
+    "training_precision": None,
+    "status": "ok",
+    "reference": False,
+    "leaky": False,
+    "n_params": 99,
+    "metrics": {"rmse_3d": 12.5, "drift_pct": float("nan")},
+    "outage_metrics": [OUTAGE],
+    "timing": {"fit_s": 0.25},
+    "info": {"n_updates": 635},
+    "error": "",
+    "run": {"start_error": {"position_m": 3.15}},
+}
+OLD = {**OLD, "checksum": record_checksum(OLD)}
+
+
+def _file_text(record):
+    return json.dumps(record, indent=2, sort_keys=True)
+
+
+def test_an_old_record_reads_and_writes_the_same_json():
+    record = ResultRecord.from_json(json.loads(_file_text(OLD)))
+    (outage,) = record.outage_metrics
+    assert isinstance(outage, OutageMetrics) and (outage.start_s, outage.length_s) == (316.0, 30.0)
+    assert record.role is record.family is record.regressor is None
+    assert record.log is None and record.run == OLD["run"]
+    again = record.to_json()
+    assert _file_text(again) == _file_text(OLD)
+    assert again["checksum"] == OLD["checksum"] == record_checksum(again)
+    without_run = {k: v for k, v in OLD.items() if k not in ("run", "checksum")}
+    assert "run" not in ResultRecord.from_json(without_run).to_json()
+
+
+def test_a_record_carries_what_the_method_declared_where_it_ran(tmp_path):
+    spec = parse_suite(
+        {
+            "suite": {"name": "tiny-records", "seeds": 1},
+            "defaults": {"duration_s": 200.0},
+            "scenario": [{"family": "paper", "grade": "paper", "methods": ["ekf"]}],
+        }
+    ).expand()[0]
+    declared = {"role": "classical", "family": None, "regressor": None}
+    result = MethodResult("ekf", "ok", {"rmse_3d": 1.0}, declared=declared)
+    written = result_record(spec, result).to_json()
+    assert {k: written[k] for k in declared} == declared
+    assert written["checksum"] == record_checksum(written)
+    write_record(tmp_path, spec, result)
+    stored, problem = inspect_result(tmp_path, spec, "ekf")
+    assert problem is None and _file_text(stored.to_json()) == _file_text(written)
+    # A method that never started described nothing: the record has no such keys.
+    failed = result_record(spec, MethodResult("ekf", "failed", error="boom")).to_json()
+    assert not set(declared) & set(failed)
+
+
+class _Bits(ib.Method):
+    """A method whose pinned setting is not called "precision"."""
+
+    name = "pinned-probe"
+    pinned = "bits"
+
+    def __init__(self, bits="auto"):
+        self.bits = bits
+
+    @property
+    def training_precision(self):
+        return "float32" if self.bits == "auto" else self.bits
+
+    def predict(self, test):
+        raise NotImplementedError
+
+
+def test_the_harness_pins_the_setting_a_method_declares(tmp_path, monkeypatch):
+    monkeypatch.setitem(registry._registered, "pinned-probe", _Bits)
+    table = {
+        "suite": {"name": "tiny-pinned", "seeds": 1},
+        "defaults": {"duration_s": 200.0},
+        "scenario": [{"family": "paper", "grade": "paper", "methods": ["pinned-probe"]}],
+    }
+    auto, fixed = parse_suite(table), parse_suite(table, precision="bfloat16")
+    assert auto.precisions == {"pinned-probe": "float32"}
+    assert fixed.precisions == {"pinned-probe": "bfloat16"}
+    assert auto.grid_hash() == fixed.grid_hash()  # one results folder for both
+    spec, other = auto.expand()[0], fixed.expand()[0]
+    assert spec.params["pinned-probe"] == {"bits": "float32"}
+    assert pinned_value("pinned-probe", other.params["pinned-probe"]) == "bfloat16"
+    write_record(tmp_path, other, MethodResult("pinned-probe", "ok"))
+    record = json.loads(result_path(tmp_path, other, "pinned-probe").read_text())
+    assert record["training_precision"] == "bfloat16"
+    write_json(result_path(tmp_path, spec, "pinned-probe"), record)
+    assert pending(tmp_path, spec)["pinned-probe"] == "training precision float32, not bfloat16"
