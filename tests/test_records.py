@@ -7,6 +7,7 @@ import insbench as ib
 from insbench.harness.config import parse_suite, pinned_value
 from insbench.harness.plan import pending
 from insbench.harness.worker import result_record, write_record
+from insbench.outputs.leaderboard import collect_runs
 from insbench.protocol import registry
 from insbench.protocol.evaluate import MethodResult
 from insbench.store.atomic import write_json
@@ -83,9 +84,13 @@ def test_a_record_carries_what_the_method_declared_where_it_ran(tmp_path):
     write_record(tmp_path, spec, result)
     stored, problem = inspect_result(tmp_path, spec, "ekf")
     assert problem is None and _file_text(stored.to_json()) == _file_text(written)
-    # A method that never started described nothing: the record has no such keys.
-    failed = result_record(spec, MethodResult("ekf", "failed", error="boom")).to_json()
-    assert not set(declared) & set(failed)
+    # A method that never started described nothing: the record has no such keys, and the
+    # tables take its role from its class, as they did for every record before.
+    failed = MethodResult("ekf", "failed", error="boom")
+    assert not set(declared) & set(result_record(spec, failed).to_json())
+    write_record(tmp_path, spec, failed)
+    (row,) = collect_runs(tmp_path, [spec])[0].itertuples()
+    assert row.role == "classical" and row.method_family is None and row.regressor is None
 
 
 class _Bits(ib.Method):

@@ -1,2 +1,3 @@
-"""Running suites: suite files and their expansion into runs, and the runner (local process
-pool or Dask) that computes, stores, resumes and aggregates them."""
+"""Running suites: suite files and their expansion into runs, and the runner (its plan, the
+worker that computes a run, the local process or Dask pools, the manifest) that computes,
+stores, resumes and aggregates them."""

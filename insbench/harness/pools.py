@@ -45,9 +45,9 @@ def local_pool(jobs, n_workers):
             initializer=_worker_init,
             initargs=(os.getpid(),),
         )
-        running, lost = {}, []
+        running, broken = {}, []
         try:
-            while (queue or suspects or running) and not lost:
+            while (queue or suspects or running) and not broken:
                 # A job run again after a death runs alone, so a second death is its own.
                 source, limit = (suspects, 1) if suspects else (queue, n_workers)
                 while source and len(running) < limit and not any(map(tries.get, running.values())):
@@ -59,12 +59,12 @@ def local_pool(jobs, n_workers):
                     try:
                         summary = fut.result()
                     except BrokenProcessPool:
-                        lost.append(job)
+                        broken.append(job)
                     else:
                         yield summary
-            if lost:
+            if broken:
                 cause = _death_cause(pool)
-                for job in [*lost, *running.values()]:  # every future broke with the pool
+                for job in [*broken, *running.values()]:  # every future broke with the pool
                     tries[job] += 1
                     if tries[job] >= 2:
                         yield lost(job, cause)
