@@ -78,9 +78,9 @@ def _cmd_run(args):
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     params = {}
     for name in names:
-        pin = method_class(name).pinned
-        if args.precision and pin in inspect.signature(method_class(name)).parameters:
-            params[name] = {pin: args.precision}
+        cls = method_class(name)
+        if args.precision and cls.pinned in inspect.signature(cls).parameters:
+            params[name] = {cls.pinned: args.precision}
     scenario = _scenario_from_args(args)
     for name in names:
         offered = getattr(method_class(name), "protocols", ())

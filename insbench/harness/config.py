@@ -497,9 +497,9 @@ def parse_suite(data, source="<dict>", precision=None):
     configs, precisions = {}, {}
     for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
         overrides = params.get(m, {})
-        pin = method_class(m).pinned
-        if precision is not None and pin in inspect.signature(method_class(m)).parameters:
-            overrides = {**overrides, pin: precision}
+        cls = method_class(m)
+        if precision is not None and cls.pinned in inspect.signature(cls).parameters:
+            overrides = {**overrides, cls.pinned: precision}
         instance = _instance(m, overrides)
         configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:
