@@ -43,7 +43,7 @@ from typing import get_args
 from .. import __version__
 from ..learned.precision import check_precision
 from ..outputs.declared import REFERENCE_PARTS, Comparisons
-from ..protocol.api import LEARNED_ROLES, keeps_model
+from ..protocol.api import LEARNED_ROLES, Method, keeps_model
 from ..protocol.registry import (
     available_methods,
     drawn_name,
@@ -126,6 +126,17 @@ class RunSpec:
         return scenario_id(self.scenario)
 
 
+def pinned_value(method, params):
+    """The value of a method's pinned setting (insbench.protocol.api.Method.pinned: its
+    training precision, resolved once per suite) in constructor parameters ``params``, None
+    where they have none."""
+    try:
+        pin = method_class(method).pinned
+    except Exception:  # an unloadable plugin fails in its run, not in its plan or its record
+        pin = Method.pinned
+    return params.get(pin)
+
+
 @dataclass(frozen=True)
 class Suite:
     name: str
@@ -157,7 +168,7 @@ class Suite:
         method = split_draw(method)[0]
         params = self.params.get(method, {})
         if method in self.precisions:
-            params = {**params, "precision": self.precisions[method]}
+            params = {**params, method_class(method).pinned: self.precisions[method]}
         return params
 
     def _drawn(self, scenario, methods):
@@ -224,7 +235,8 @@ class Suite:
         it keys, in the same folder."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
         params = {
-            m: {k: v for k, v in p.items() if k != "precision"} for m, p in self.params.items()
+            m: {k: v for k, v in p.items() if k != method_class(m).pinned}
+            for m, p in self.params.items()
         }
         return digest([grid, params, salt_fingerprint(self.salt), __version__], 10)
 
@@ -480,8 +492,9 @@ def parse_suite(data, source="<dict>", precision=None):
     configs, precisions = {}, {}
     for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
         overrides = params.get(m, {})
-        if precision is not None and "precision" in inspect.signature(method_class(m)).parameters:
-            overrides = {**overrides, "precision": precision}
+        cls = method_class(m)
+        if precision is not None and cls.pinned in inspect.signature(cls).parameters:
+            overrides = {**overrides, cls.pinned: precision}
         instance = _instance(m, overrides)
         configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:
