@@ -36,8 +36,10 @@ import numpy as np
 
 from .protocol.api import ROLES, Estimate, Method, NotApplicable, NotFittedError
 from .protocol.evaluate import CAUSAL_TOLERANCE_M
+from .protocol.outage import causal_view
+from .protocol.protocols import PROTOCOLS
 from .protocol.registry import make_method, method_class
-from .protocol.scenario import PROTOCOLS, Scenario, build_run
+from .protocol.scenario import Scenario, build_run
 
 # Runs just long enough for each protocol's checks: a paper run of 200 s; aided runs of a road
 # vehicle and an aircraft with a 60 s convergence, short outages and two short cross-training
@@ -175,7 +177,7 @@ def _same(name, a, b, rule):
 
 def _check_causal(name, method, run, test, estimate):
     for k in range(len(test.outages)):
-        view = run.causal_view(test, k)
+        view = causal_view(run, test, k)
         inside = np.asarray(estimate.enu)[test.outage_index == k]
         again = np.asarray(method.predict(view).enu)
         change = float(np.max(np.abs(again - inside))) if len(inside) else 0.0
