@@ -6,9 +6,9 @@ BEFORE and AFTER are results folders of the same suite (``results/<suite>/<id>``
 above one: the one results folder below it is taken). Compared, to the bit: every field of
 every result record (runs/**.json) but what says when, where or by which code it was computed
 (timings, checksums, keys and code hashes); every array of every tracks file; and every column
-of runs.csv, outages.csv and leaderboard.csv but the timing columns (a column only AFTER has is
-named, not counted). Prints one line per difference (at most ``--most``), then a summary;
-exits 1 when anything differs or is missing.
+of runs.csv, outages.csv and leaderboard.csv but the timing columns (a field or column only
+AFTER has is named, not counted: it moves no number). Prints one line per difference (at most
+``--most``), then a summary; exits 1 when anything differs or is missing.
 """
 
 import argparse
@@ -25,6 +25,7 @@ import pandas as pd
 VOLATILE_KEYS = {"checksum", "code_hash", "method_code_hash", "key", "timing", "model_key"}
 VOLATILE = re.compile(r"(^|_)(s|ms|cpu|wall|time|seconds|ms_per_window|utc)$|_s_|_cpu_|_wall_")
 CSV_FILES = ("runs.csv", "outages.csv", "leaderboard.csv")
+NEW_FIELDS = set()  # record fields only AFTER has
 
 
 def results_folder(path):
@@ -54,8 +55,10 @@ def diff_values(a, b, where, out):
         for k in sorted(set(a) | set(b), key=str):
             if volatile(k):
                 continue
-            if k not in a or k not in b:
-                out.append(f"{where}.{k}: only in {'after' if k in b else 'before'}")
+            if k not in b:
+                out.append(f"{where}.{k}: only in before")
+            elif k not in a:  # a new field moves no number; it is counted, not a difference
+                NEW_FIELDS.add(k)
             else:
                 diff_values(a[k], b[k], f"{where}.{k}", out)
     elif isinstance(a, list) and isinstance(b, list):
@@ -131,6 +134,8 @@ def main(argv=None):
     n_tracks = compare_tracks(before, after, out)
     for name in CSV_FILES:
         compare_csv(before, after, name, out)
+    if NEW_FIELDS:
+        print(f"records: new fields after: {sorted(NEW_FIELDS)}")
     for line in out[: args.most]:
         print(line)
     if len(out) > args.most:

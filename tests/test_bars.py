@@ -63,6 +63,7 @@ class _Poison:
         "convnet-shallow-ronin",
     ],
 )
+@pytest.mark.slow
 def test_new_rows_are_unchanged_by_a_poisoned_scored_reference(small_run, name):
     """Tuned and trained on the training runs only: a test episode whose reference would
     raise on any read gives the same estimate as the clean one."""
@@ -75,6 +76,7 @@ def test_new_rows_are_unchanged_by_a_poisoned_scored_reference(small_run, name):
     np.testing.assert_array_equal(clean.enu, poisoned.enu)
 
 
+@pytest.mark.slow
 def test_ekf_nhc_tuning_reads_the_training_runs_and_is_recorded(small_run):
     """Its settings are a function of the training runs: the same from the same runs, other
     from other runs, every one finite where it applies, and in the result's info."""
@@ -99,6 +101,7 @@ def test_ekf_nhc_refuses_training_references_off_its_samples(small_run):
         ib.make_method("ekf-nhc").fit((dataclasses.replace(train[0], reference_traj=shifted),))
 
 
+@pytest.mark.slow
 def test_ekf_nhc_estimates_the_error_of_the_mounting_survey(small_run):
     """The boresight states against physics: the pitch and yaw the filter estimates by the end
     of the run are the rotation from the surveyed mounting to the car's true one."""
@@ -176,6 +179,7 @@ def test_zupt_threshold_fires_on_no_training_sample_at_speed():
     assert zupt_threshold(np.ones(10), np.full(10, 5.0))["zupt_detection"] == 0.0  # no stop
 
 
+@pytest.mark.slow
 def test_ai_imu_variance_is_bounded_and_larger_in_turns(small_run):
     """The learned lateral variance, on a run where the car's slip grows with its lateral
     acceleration, is within AI-IMU's 10^(+-3) of the tuned one and larger in turns than on

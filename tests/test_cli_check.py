@@ -2,7 +2,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_check_json_reports_every_family_grade_and_throughput():
     out = subprocess.run(
         [sys.executable, "-m", "insbench", "check", "--json"],
@@ -25,6 +28,7 @@ def test_check_json_reports_every_family_grade_and_throughput():
     assert all(report["passed"].values())
 
 
+@pytest.mark.slow
 def test_check_table_for_people():
     out = subprocess.run(
         [sys.executable, "-m", "insbench", "check"], capture_output=True, text=True, check=True

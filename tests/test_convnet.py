@@ -142,6 +142,7 @@ def test_parameter_count_refuses_what_build_network_refuses(depth, window):
     assert outcomes[0] == outcomes[1]
 
 
+@pytest.mark.slow
 def test_training_reduces_validation_loss():
     # A learnable map: the target is the mean of the window plus a fixed mix of its last sample.
     gen = np.random.default_rng(0)
@@ -158,6 +159,7 @@ def test_training_reduces_validation_loss():
     assert (record["n_train"], record["n_val"]) == (240, 60)
 
 
+@pytest.mark.slow
 def test_bf16_training_learns_as_float32_does_and_keeps_float32_weights():
     # The same learnable map as above; bf16 autocast rounds the products, not the weights.
     gen = np.random.default_rng(0)
@@ -177,6 +179,7 @@ def test_bf16_training_learns_as_float32_does_and_keeps_float32_weights():
     assert BF16_DEPTHS == ("medium", "deep")
 
 
+@pytest.mark.slow
 def test_a_windows_prediction_does_not_depend_on_the_windows_after_it():
     # Batches are padded to one shape: a prefix predicts bit-identically (the causality audit
     # of the learned methods compares exactly that).
@@ -296,6 +299,7 @@ def test_unavailable_fixes_are_not_trained_on(runs):
         ("ridge", {}),
     ],
 )
+@pytest.mark.slow
 def test_end_to_end_both_splits(runs, split, name, params):
     run = runs[split]
     train, test = run.episodes()

@@ -95,6 +95,7 @@ def test_list_scheduling_waits_for_the_models():
     assert schedule_wall_s(specs, costs, 8) == 110
 
 
+@pytest.mark.slow
 def test_plan_skips_finished_runs_and_stored_models(tmp_path):
     suite = _suite(["ekf", "ridge-ekf"])
     before = plan_suite(suite, tmp_path, jobs=2)
@@ -109,6 +110,7 @@ def test_plan_skips_finished_runs_and_stored_models(tmp_path):
     assert more.wall_s() == pytest.approx(more.costs[0].run_s)
 
 
+@pytest.mark.slow
 def test_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
     out = subprocess.run(
         [

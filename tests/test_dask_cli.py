@@ -222,6 +222,7 @@ def _executed(client):
     return client.run(lambda dask_worker: dask_worker.state.executed_count)
 
 
+@pytest.mark.slow
 def test_cli_started_cluster_matches_process_pool(cluster, tmp_path):
     address, client = cluster
     # The workers run this code, from this interpreter's install, in this working directory.

@@ -69,6 +69,7 @@ def error_state(run, out):
     return e
 
 
+@pytest.mark.slow
 def test_transition_is_the_linearised_mechanization():
     """Phi dx0 predicts the nonlinear strapdown's error growth from each perturbed state."""
     traj = ib.make_trajectory("land", 300.0, 100.0, seed=3)
@@ -137,6 +138,7 @@ def test_biases_are_observable_with_turns():
         assert np.all(rms < run.fixes.sigma_enu), (seed, rms)
 
 
+@pytest.mark.slow
 def test_nees_is_consistent_on_aided_spans():
     """With only the errors the filter models (bias and noise), the average NEES of the 15
     states over 10 seeds lies inside the chi-square 95 % band (Bar-Shalom, Li and
@@ -157,6 +159,7 @@ def test_nees_is_consistent_on_aided_spans():
     assert abs(np.mean(nis) - 3.0) < 3.0 * np.sqrt(6.0 / n_updates)  # NIS ~ chi2(3), white
 
 
+@pytest.mark.slow
 def test_coasting_ekf_beats_raw_ins_on_the_paper_grade():
     """Temporal split: aided over the first half, coasting over the scored half."""
     wins = 0
@@ -171,6 +174,7 @@ def test_coasting_ekf_beats_raw_ins_on_the_paper_grade():
     assert wins >= 4
 
 
+@pytest.mark.slow
 def test_ekf_sf_estimates_the_gyro_scale_factor_and_beats_ekf():
     """Scale factors dominating (paper grade, noise / 10): ekf-sf pins the z gyro scale
     factor down from the turns of the aided span, and then coasts better than ekf."""
@@ -190,6 +194,7 @@ def test_ekf_sf_estimates_the_gyro_scale_factor_and_beats_ekf():
     assert wins >= 4
 
 
+@pytest.mark.slow
 def test_low_rate_covariance_changes_estimates_by_far_less_than_sigma():
     """Phi accumulated at 10 Hz (default) against the IMU rate, 100 Hz, on the paper run."""
     run = ib.build_run(ib.Scenario(duration_s=600.0), 0)
@@ -256,6 +261,7 @@ def test_registered_and_guards_its_inputs():
 EKF_OVER_FLOOR_BOUND = 2.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("grade", ["paper", "industrial", "tactical"])
 def test_ekf_stays_near_the_inertial_floor_on_every_grade_and_family(grade):
     for family in ("land", "air", "paper"):

@@ -83,6 +83,7 @@ def _data_lines(path):
     return [line for line in path.read_text().splitlines() if not line.startswith("#")]
 
 
+@pytest.mark.slow
 def test_the_export_covers_every_run_and_method(results):
     out_dir, exported = results
     assert exported.out_dir == out_dir / "export" and exported.dropped == []

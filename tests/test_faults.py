@@ -189,6 +189,7 @@ def _runs(out):
     return pd.read_csv(table).set_index("method")
 
 
+@pytest.mark.slow
 def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins, tmp_path):
     """The stack walker, the salt reader and the in-place editor score exactly the free INS;
     the methods after the editor score as they do without it; a method that exits, one that
@@ -244,6 +245,7 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     assert "FAILED: killworker" in out.stdout
 
 
+@pytest.mark.slow
 def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp_path):
     mine = _plugin(tmp_path / "mine", "changing_plugin", "changing-plugin", ["constant"])
     suite = _suite(tmp_path / "s.toml", ["raw-ins", "constant"])
@@ -278,6 +280,7 @@ methods = ["raw-ins", "ridge-ekf"]
 """
 
 
+@pytest.mark.slow
 def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     (tmp_path / "s.toml").write_text(OUTAGE)
     args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
@@ -356,6 +359,7 @@ def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
     assert f"{path}: stored model fails its checksum; moved to {path.name}.corrupt" in err
 
 
+@pytest.mark.slow
 def test_a_refused_write_of_the_report_is_one_line(finished, tmp_path, monkeypatch, capsys):
     import shutil
 
@@ -373,6 +377,7 @@ def test_a_refused_write_of_the_report_is_one_line(finished, tmp_path, monkeypat
     assert err.count("\n") == 1 and "cannot write report.md there (Permission denied)" in err
 
 
+@pytest.mark.slow
 def test_one_suite_per_results_folder(tmp_path, capsys):
     from insbench.harness.config import load_suite
     from insbench.harness.plan import results_dir
@@ -395,6 +400,7 @@ def test_one_suite_per_results_folder(tmp_path, capsys):
     assert (out / FOLDER_LOCK).read_text() == ""  # released: nobody holds it
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
     (tmp_path / "s.toml").write_text(
         textwrap.dedent("""\

@@ -129,6 +129,7 @@ def origin_deg(traj):
     return (float(np.rad2deg(lat)), float(np.rad2deg(lon)), float(h))
 
 
+@pytest.mark.slow
 def test_sequence_round_trips(tmp_path, run):
     traj, imu = run
     src, k = write_sequence(tmp_path / "MH_01_easy", traj, imu)

@@ -95,6 +95,7 @@ def enu(table, origin):
     return nav.lla_to_enu(lla, origin)
 
 
+@pytest.mark.slow
 def test_100hz_drive_round_trips(tmp_path, run):
     traj, imu = run
     rows, t = oxts_rows(traj, imu)

@@ -38,6 +38,7 @@ def test_allan_deviation_at_1s_matches_density(still, grade):
         np.testing.assert_allclose(adev[1], density / np.sqrt(10.0), rtol=0.15)
 
 
+@pytest.mark.slow
 def test_constants_are_table_magnitude_with_random_sign(still):
     meas = ib.corrupt(still, "paper", seed=3)
     e, g = meas.errors, ib.GRADES["paper"]

@@ -61,6 +61,7 @@ def other_code(monkeypatch):
     provenance.code_hash.cache_clear()
 
 
+@pytest.mark.slow
 def test_a_code_change_recomputes_and_says_so(tmp_path, other_code):
     suite = parse_suite(TINY)
     first = run_suite(suite, tmp_path, jobs=1, record=False, progress=False)
@@ -77,6 +78,7 @@ def test_a_code_change_recomputes_and_says_so(tmp_path, other_code):
     assert '"code_hash": "0123456789abcdef"' in manifest
 
 
+@pytest.mark.slow
 def test_a_stale_result_is_never_aggregated(tmp_path, other_code):
     suite = parse_suite(TINY)
     out = run_suite(suite, tmp_path, jobs=1, record=False, progress=False).out_dir
@@ -118,6 +120,7 @@ def test_a_salt_hides_the_seed_tree_from_methods(monkeypatch, seed):
     assert not np.array_equal(again.meas.gyro, ib.build_run(SCENARIO, seed, "other").meas.gyro)
 
 
+@pytest.mark.slow
 def test_a_salted_suite_records_that_it_was_salted_but_not_the_salt(tmp_path):
     plain = run_suite(parse_suite(TINY), tmp_path, jobs=1, record=False, progress=False)
     data = {**TINY, "suite": {**TINY["suite"], "salt": "a long secret salt"}}
@@ -150,6 +153,7 @@ def _alive(pids):
     return [p for p in pids if Path(f"/proc/{p}").exists()]
 
 
+@pytest.mark.slow
 def test_workers_exit_when_the_suite_process_is_killed(tmp_path):
     proc = subprocess.Popen(
         [

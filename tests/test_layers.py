@@ -110,6 +110,7 @@ def graph():
     return {name: imports(name, path, known) - {name} for name, path in known.items()}
 
 
+@pytest.mark.slow
 def test_every_module_has_a_layer(graph):
     unplaced = []
     for name in graph:

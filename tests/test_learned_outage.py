@@ -90,6 +90,7 @@ def small_run():
     return ib.build_run(SMALL, 3)
 
 
+@pytest.mark.slow
 def test_predict_runs_on_a_test_episode_with_poisoned_reference(small_run, tmp_path_factory):
     train, test = small_run.episodes(training=True)
     poisoned = dataclasses.replace(test, reference_traj=_Poison())
@@ -111,6 +112,7 @@ def _synthetic(n, gen):
     return x, mean, mean + sigma * gen.normal(size=mean.shape), sigma
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["shallow", "ridge"])
 def test_regressor_learns_a_known_function_and_is_calibrated(model):
     """On held-out windows the mean is recovered to a sixth of the targets' spread (sd 1, noise
@@ -154,6 +156,7 @@ def test_block_features_remove_gravity_and_see_vibration():
     assert np.all(rms > 0.1) and np.all(rms < 0.3)
 
 
+@pytest.mark.slow
 def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monkeypatch):
     store = ModelStore(tmp_path)
     names = ["ridge-ekf", "convnet-shallow-coast"]

@@ -339,6 +339,7 @@ def test_real_comma2k19_minute_end_to_end(tmp_path):
         assert max(end) < 50.0, (m, end)
 
 
+@pytest.mark.slow
 @needs_comma
 def test_import_cli(tmp_path):
     def cli(*args):
@@ -358,6 +359,7 @@ def test_import_cli(tmp_path):
     assert paper.returncode == 2 and "no reading in protocol 'paper'" in paper.stderr
 
 
+@pytest.mark.slow
 def test_suite_on_logs(sim_log, tmp_path):
     """A suite names logs relative to its own file; a learned method without training logs is
     refused at once; a log too short for the protocol is skipped with the reason, and the

@@ -53,6 +53,7 @@ def _per_outage(results, method, metric="end_h"):
     return by_length
 
 
+@pytest.mark.slow
 def test_outage_placement():
     sc = ib.Scenario(protocol="outage")
     assert sc.duration_s == 3600.0  # the protocol's default
@@ -84,6 +85,7 @@ def test_outage_placement():
     assert not np.array_equal(outage_intervals(sc, 7), outage_intervals(sc, 8))
 
 
+@pytest.mark.slow
 def test_outages_fall_on_turns_straights_and_stops():
     """Over seeds, outage starts meet the vehicle turning, driving straight and standing."""
     seen = set()
@@ -99,6 +101,7 @@ def test_outages_fall_on_turns_straights_and_stops():
     assert seen == {"stop", "turn", "straight"}
 
 
+@pytest.mark.slow
 def test_no_fix_inside_an_outage_and_no_truth_reaches_a_method():
     run = ib.build_run(SHORT, 3)
     withheld = run.fixes.enu[run.test_idx]  # the fixes the outages withhold
@@ -169,12 +172,14 @@ def test_cross_training_runs_share_no_seed_with_scored_runs():
         assert not np.allclose(train[0].imu.gyro[:100], train[1].imu.gyro[:100])
 
 
+@pytest.mark.slow
 def test_ekf_coasting_error_grows_with_outage_length(results):
     medians = {k: np.median(v) for k, v in sorted(_per_outage(results, "ekf").items())}
     values = list(medians.values())
     assert all(b > a for a, b in zip(values, values[1:], strict=False)), medians
 
 
+@pytest.mark.slow
 def test_motion_constraint_beats_ekf_on_land_from_60_s_where_it_holds():
     """On the ideal vehicle (the IMU at the axle, aligned: the constraint exact) ekf-nhc
     beats EKF coasting from 60 s. (On the realistic car it does too, once its boresight
@@ -197,6 +202,7 @@ def test_oracle_is_below_ekf_on_most_tactical_outages(results):
     assert np.mean(all_oracle < all_ekf) > 0.5
 
 
+@pytest.mark.slow
 def test_per_outage_metrics_and_pure_ins():
     run = ib.build_run(SHORT, 0)
     res = evaluate(run, ["raw-ins", "const-vel", "last-fix", "ekf"])
@@ -220,6 +226,7 @@ def test_per_outage_metrics_and_pure_ins():
         assert gap.max() < bound, name
 
 
+@pytest.mark.slow
 def test_ekf_nhc_is_skipped_on_aircraft_not_failed(tmp_path):
     suite = parse_suite(
         {
@@ -383,6 +390,7 @@ class Interpolator(ib.Method):
         )
 
 
+@pytest.mark.slow
 def test_a_method_that_reads_later_fixes_is_caught_and_not_ranked(tmp_path, monkeypatch):
     monkeypatch.setitem(ib.protocol.registry._registered, "interpolator", Interpolator)
     run = ib.build_run(SHORT, 0)

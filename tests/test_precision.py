@@ -77,6 +77,7 @@ def test_this_cpus_report_is_consistent():
         assert report["native_bf16"] is False
 
 
+@pytest.mark.slow
 def test_the_probe_measures_a_step_in_each_precision():
     for p in precision.TRAINED:
         assert 0.0 < training_step_s(p) < 60.0
@@ -118,6 +119,7 @@ def test_the_effective_precision_keys_results_and_models_not_the_folder(cpu):
     assert store.path(ib.make_method("convnet-deep-ekf"), scenario, None) == paths["bfloat16"]
 
 
+@pytest.mark.slow
 def test_a_resume_on_a_cpu_that_resolves_auto_otherwise_recomputes_and_says_so(tmp_path, cpu):
     cpu(False)
     first = run_suite(parse_suite(TINY), tmp_path, jobs=1, record=False, progress=False)

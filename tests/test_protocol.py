@@ -157,6 +157,7 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "insbench", *args], capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_cli_run_json():
     out = _cli("run", "--method", "raw-ins,oracle", "--duration-s", "60", "--json")
     assert out.returncode == 0, out.stderr

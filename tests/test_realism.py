@@ -147,6 +147,7 @@ def test_the_outage_protocol_is_realistic_by_default_and_ideal_restores_the_exac
     )
 
 
+@pytest.mark.slow
 def test_the_start_is_levelled_with_a_heading_error_and_its_sigma_holds():
     """Over 40 runs the start's attitude and position errors are within their stated sigma
     (NEES of each block in its chi-square band)."""
@@ -175,6 +176,7 @@ def test_the_start_is_levelled_with_a_heading_error_and_its_sigma_holds():
     assert 0.8 < np.mean(nees["pos"]) < 9.0, np.mean(nees["pos"])
 
 
+@pytest.mark.slow
 def test_the_ekf_nees_over_the_convergence_span_is_in_its_band_with_the_realistic_start():
     """The start's covariance is the filter's P0: from it, position NEES over the
     convergence span stays in its band. (With the realistic GNSS the filter, which takes the
@@ -252,6 +254,7 @@ def test_bad_realism_settings_name_key_value_and_allowed():
         parse_suite({"suite": {"name": "i"}, "scenario": [{**table, "ideal": 3}]})
 
 
+@pytest.mark.slow
 def test_the_default_aircraft_crabs_and_flies_at_an_angle_of_attack():
     """On the outage protocol's default air scenario the body-frame ground velocity has
     lateral (crosswind) and vertical (angle of attack) parts above 0.3 m/s RMS; ideal, it is

@@ -82,6 +82,7 @@ def _read(path):
     return timed, static
 
 
+@pytest.mark.slow
 def test_one_recording_per_run(suite_out):
     suite, out = suite_out
     expected = {recording_path(out, s) for s in suite.expand()}

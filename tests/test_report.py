@@ -87,6 +87,7 @@ def _sections(md):
     return {re.search(r"Scenario `([^`]+)`", p).group(1): p for p in parts if "Scenario `" in p}
 
 
+@pytest.mark.slow
 def test_report_links_every_figure_and_each_exists(out_dir):
     md = (out_dir / "report.md").read_text()
     links = _links(md)
@@ -135,6 +136,7 @@ def test_report_tables_flag_reference_leaky_below_floor_and_failures(out_dir):
     assert "## Failed runs" in md and "`broken`" in md.split("## Failed runs")[1]
 
 
+@pytest.mark.slow
 def test_report_degrades_without_manifest_runs_or_tracks(out_dir, tmp_path):
     bare = tmp_path / "bare"
     bare.mkdir()

@@ -126,6 +126,7 @@ def _pages(out_dir):
     return sorted((out_dir / "site").rglob("*.html"))
 
 
+@pytest.mark.slow
 def test_site_writes_index_cards_figures_and_relative_recording_links(out_dir, board):
     index = out_dir / "site" / "index.html"
     text = index.read_text()

@@ -78,6 +78,7 @@ def test_help_list_and_dry_run_import_nothing_heavy(tmp_path, args, rates_cached
     assert json.loads(out.stdout.splitlines()[-1]) == expected
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("args", "message"), REFUSALS, ids=[" ".join(a) for a, _ in REFUSALS])
 def test_refused_input_imports_nothing_heavy(tmp_path, args, message):
     out = _run_cli(args, tmp_path)

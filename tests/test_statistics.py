@@ -188,6 +188,7 @@ def _outage_table(values):
     return pd.DataFrame(runs), pd.DataFrame(rows)
 
 
+@pytest.mark.slow
 def test_leaderboard_effects_over_draws_and_holm_on_the_primary_rows():
     seeds = range(12)
     gen = np.random.default_rng(5)
@@ -292,6 +293,7 @@ def test_suite_states_its_comparisons_and_draws_only_the_primary_rows():
         parse_suite({"suite": SUITE["suite"], "scenario": [classical_only]})
 
 
+@pytest.mark.slow
 def test_a_suite_trains_each_draw_on_its_own_set_and_pools_them(tmp_path):
     outcome = run_suite(parse_suite(SUITE), tmp_path, jobs=1, progress=False)
     # ekf-nhc tuned, ridge-ekf twice (two draws), ridge-nhc once

@@ -44,6 +44,7 @@ def smoke(tmp_path_factory):
     return run_dir, out.stdout
 
 
+@pytest.mark.slow
 def test_smoke_leaderboard(smoke):
     run_dir, stdout = smoke
     suite = load_suite("smoke")
@@ -116,6 +117,7 @@ def test_diagnostics_reach_the_result_files(smoke):
     assert "info_dropped" not in net and "info_dropped" not in ekf
 
 
+@pytest.mark.slow
 def test_resume_recomputes_only_the_missing_result(smoke):
     run_dir, _ = smoke
     board_before = _without_timings(pd.read_csv(run_dir / "leaderboard.csv"))
@@ -167,6 +169,7 @@ SMALL = {
 }
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_process_pool(tmp_path):
     suite = parse_suite(SMALL)
     a = run_suite(suite, tmp_path / "pool", jobs=2, record=False, progress=False)
@@ -194,6 +197,7 @@ class Exploding(ib.Method):
         raise RuntimeError("injected failure")
 
 
+@pytest.mark.slow
 def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
     monkeypatch.setitem(ib.protocol.registry._registered, "exploding", Exploding)
     methods = ["raw-ins", "exploding", "oracle"]

@@ -98,7 +98,6 @@ MEDIANS_SUFFIXED = (
     "nees_in_band95",
 )
 FLOOR_ALPHA = 0.05  # one-sided paired test level for flagging a method below the floor
-ROLES = ("classical", "learned", "ablation", "diagnostic", "reference")  # the report's order
 OUTAGE_RANK_METRIC = OUTAGE.rank_metric
 # Statuses that unrank a method; "skipped" does not.
 FAILED = ("failed", "timeout", "missing", "stale")

@@ -27,12 +27,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..protocol.api import ROLES
 from ..protocol.protocols import get_protocol
 from ..store.atomic import atomic_path, write_text
 from ..store.records import ResultRecord
 from ..validation import InputError
 from .folder import BOARD_COLUMNS, RUNS_COLUMNS, _read_manifest, _read_table
-from .leaderboard import ROLES, precisions
+from .leaderboard import precisions
 from .report import group_title
 from .tables import _fmt, _fmt_m
 

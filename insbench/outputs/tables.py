@@ -6,9 +6,10 @@ import numpy as np
 import pandas as pd
 
 from ..learned.architectures import ARCHITECTURES
+from ..protocol.api import ROLES
 from ..protocol.protocols import get_protocol
 from .declared import STATED
-from .leaderboard import ROLES, below_floor_flag
+from .leaderboard import below_floor_flag
 
 # The seed paper's numbers (one 3000 s run of its Table 3 IMU) by Table 2 depth, shown beside
 # ours.
