@@ -68,6 +68,7 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args):
+    from .harness.config import pinned_name
     from .protocol.registry import method_class
     from .protocol.scenario import build_run
 
@@ -76,9 +77,9 @@ def _cmd_run(args):
     names = [m.strip() for m in args.method.split(",") if m.strip()]
     params = {}
     for name in names:
-        cls = method_class(name)
-        if args.precision and cls.pinned in inspect.signature(cls).parameters:
-            params[name] = {cls.pinned: args.precision}
+        pin = pinned_name(name)
+        if args.precision and pin in inspect.signature(method_class(name)).parameters:
+            params[name] = {pin: args.precision}
     scenario = _scenario_from_args(args)
     for name in names:
         offered = getattr(method_class(name), "protocols", ())

@@ -195,6 +195,7 @@ def test_motion_constraint_beats_ekf_on_land_from_60_s_where_it_holds():
         assert wins > 0.5, (length, wins)
 
 
+@pytest.mark.slow
 def test_oracle_is_below_ekf_on_most_tactical_outages(results):
     ekf, oracle = _per_outage(results, "ekf"), _per_outage(results, "oracle")
     all_ekf = np.concatenate([ekf[k] for k in ekf])

@@ -3,7 +3,6 @@ and a graceful result when parts of the results folder are missing."""
 
 import re
 import shutil
-from functools import partial
 
 import numpy as np
 import pandas as pd
@@ -46,10 +45,16 @@ class Broken(ib.Method):
 
 
 def _stand_in(depth, size):
-    """NearestFix declared as the paper's ConvNet of a Table 2 depth."""
-    factory = partial(NearestFix, size=size)
-    factory.role, factory.family, factory.regressor = "learned", "window", depth
-    return factory
+    """NearestFix declared as the paper's ConvNet of a Table 2 depth (the method process
+    reports what the instance declares, so the class declares it)."""
+
+    class StandIn(NearestFix):
+        role, family, regressor = "learned", "window", depth
+
+        def __init__(self, size=size):
+            super().__init__(size)
+
+    return StandIn
 
 
 @pytest.fixture(scope="module")

@@ -148,6 +148,7 @@ def test_site_writes_index_cards_figures_and_relative_recording_links(out_dir, b
     assert not list((out_dir / "site").rglob(".*.tmp")), "temporary file left behind"
 
 
+@pytest.mark.slow
 def test_every_link_is_relative_and_resolves_offline(out_dir):
     for page in _pages(out_dir):
         text = page.read_text()
@@ -159,6 +160,7 @@ def test_every_link_is_relative_and_resolves_offline(out_dir):
                 assert (page.parent / target).resolve().is_file(), (page.name, link)
 
 
+@pytest.mark.slow
 def test_leaderboards_are_sortable_and_filterable_by_the_csv_columns(out_dir, board):
     page = _Page((out_dir / "site" / "index.html").read_text())
     assert _keys(page.rows) == _board_keys(board)
@@ -186,6 +188,7 @@ def test_leaderboards_are_sortable_and_filterable_by_the_csv_columns(out_dir, bo
     assert page.selects["role"] == ["classical", "learned", "reference"]
 
 
+@pytest.mark.slow
 def test_the_statistics_columns_render_when_present(out_dir, board, tmp_path):
     """Effect with its interval, the adjusted p-values, primary comparisons, training draws:
     shown when leaderboard.csv has them; a column it lacks is left out."""
@@ -210,6 +213,7 @@ def test_the_statistics_columns_render_when_present(out_dir, board, tmp_path):
     assert sorted(primary) == ["ekf"] * int((board.method == "ekf").sum())
 
 
+@pytest.mark.slow
 def test_report_html_writes_the_site_and_prints_its_index(board, tmp_path):
     board.to_csv(tmp_path / "leaderboard.csv", index=False)
     printed = io.StringIO()
@@ -251,6 +255,7 @@ def _png_size(path):
     return struct.unpack(">II", head[16:24])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "hash_, keep",
     [
@@ -280,6 +285,7 @@ def test_headless_chromium_shows_the_leaderboard_rows(out_dir, board, tmp_path, 
     assert sum(int(n) for _, n in counts) == len(rows)
 
 
+@pytest.mark.slow
 def test_headless_chromium_sorts_a_table_by_a_clicked_header(out_dir, tmp_path):
     browser = _browser()
     index = tmp_path / "site" / "index.html"

@@ -83,6 +83,7 @@ def test_smoke_leaderboard(smoke):
     assert "rmse_3d median" in stdout and "LEAKY" in stdout
 
 
+@pytest.mark.slow
 def test_smoke_manifest(smoke):
     run_dir, stdout = smoke
     manifest = json.loads((run_dir / "manifest.json").read_text())
@@ -104,6 +105,7 @@ def test_smoke_manifest(smoke):
     assert manifest["earlier_invocations"] == []
 
 
+@pytest.mark.slow
 def test_diagnostics_reach_the_result_files(smoke):
     run_dir, _ = smoke
     spec = load_suite("smoke").expand()[0]

@@ -126,15 +126,20 @@ class RunSpec:
         return scenario_id(self.scenario)
 
 
-def pinned_value(method, params):
-    """The value of a method's pinned setting (insbench.protocol.api.Method.pinned: its
-    training precision, resolved once per suite) in constructor parameters ``params``, None
-    where they have none."""
+def pinned_name(method):
+    """The constructor parameter a method pins per machine (insbench.protocol.api.Method.pinned:
+    its training precision, resolved once per suite); a factory that is no Method subclass
+    (a registered function or partial) pins the API's default."""
     try:
-        pin = method_class(method).pinned
+        return getattr(method_class(method), "pinned", Method.pinned)
     except Exception:  # an unloadable plugin fails in its run, not in its plan or its record
-        pin = Method.pinned
-    return params.get(pin)
+        return Method.pinned
+
+
+def pinned_value(method, params):
+    """The value of a method's pinned setting in constructor parameters ``params``, None where
+    they have none."""
+    return params.get(pinned_name(method))
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,7 @@ class Suite:
         method = split_draw(method)[0]
         params = self.params.get(method, {})
         if method in self.precisions:
-            params = {**params, method_class(method).pinned: self.precisions[method]}
+            params = {**params, pinned_name(method): self.precisions[method]}
         return params
 
     def _drawn(self, scenario, methods):
@@ -235,8 +240,7 @@ class Suite:
         it keys, in the same folder."""
         grid = [[sc.to_dict(), sorted(ms)] for sc, ms in self.scenarios]
         params = {
-            m: {k: v for k, v in p.items() if k != method_class(m).pinned}
-            for m, p in self.params.items()
+            m: {k: v for k, v in p.items() if k != pinned_name(m)} for m, p in self.params.items()
         }
         return digest([grid, params, salt_fingerprint(self.salt), __version__], 10)
 
@@ -492,9 +496,9 @@ def parse_suite(data, source="<dict>", precision=None):
     configs, precisions = {}, {}
     for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
         overrides = params.get(m, {})
-        cls = method_class(m)
-        if precision is not None and cls.pinned in inspect.signature(cls).parameters:
-            overrides = {**overrides, cls.pinned: precision}
+        pin = pinned_name(m)
+        if precision is not None and pin in inspect.signature(method_class(m)).parameters:
+            overrides = {**overrides, pin: precision}
         instance = _instance(m, overrides)
         configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:
