@@ -116,6 +116,50 @@ class Sleeper(ib.Method):
         time.sleep(3600)
 
 
+class _Opens:
+    """Unpickled, it opens (creates) the file $INSBENCH_TEST_MARKER names."""
+
+    def __reduce__(self):
+        return (open, (os.environ["INSBENCH_TEST_MARKER"], "w"))
+
+
+class Unpickle(ib.Method):
+    """Answers with an estimate that runs code wherever it is unpickled."""
+    name = "unpickle"
+
+    def predict(self, test):
+        return ib.Estimate(enu=_Opens())
+
+
+class RawPickle(ib.Method):
+    """Finds its own end of the pipe and sends a pickle of its own down it."""
+    name = "rawpickle"
+
+    def predict(self, test):
+        from multiprocessing.connection import Connection
+
+        for obj in gc.get_objects():
+            if isinstance(obj, Connection) and not obj.closed:
+                obj.send(("ok", {{"enu": _Opens()}}))
+        os._exit(0)
+
+
+class MixedKeys(ib.Method):
+    """An info whose keys JSON cannot keep apart, nor a checksum sort."""
+    name = "mixedkeys"
+
+    def predict(self, test):
+        return ib.Estimate(enu=_raw(test).enu, info={{1: 1.0, "a": 2.0}})
+
+
+class BigInfo(ib.Method):
+    """A 50 MB info string."""
+    name = "biginfo"
+
+    def predict(self, test):
+        return ib.Estimate(enu=_raw(test).enu, info={{"log": "x" * (50 << 20)}})
+
+
 class KillWorker(ib.Method):
     """Kills the worker process above its own (its parent is the fork server)."""
     name = "killworker"
@@ -126,6 +170,7 @@ class KillWorker(ib.Method):
 '''
 
 METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "killworker"]
+REPLIES = ["unpickle", "rawpickle", "mixedkeys", "biginfo"]  # replies that are not data
 
 
 def _plugin(root, package, dist, methods, constant=1.0):
@@ -139,6 +184,10 @@ def _plugin(root, package, dist, methods, constant=1.0):
         "exits": "Exits",
         "sleeper": "Sleeper",
         "killworker": "KillWorker",
+        "unpickle": "Unpickle",
+        "rawpickle": "RawPickle",
+        "mixedkeys": "MixedKeys",
+        "biginfo": "BigInfo",
         "ekf": "Constant",
     }
     (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
@@ -153,7 +202,8 @@ def _plugin(root, package, dist, methods, constant=1.0):
 
 @pytest.fixture(scope="module")
 def plugins(tmp_path_factory):
-    return _plugin(tmp_path_factory.mktemp("plugins"), "hostile_plugin", "hostile-plugin", METHODS)
+    root = tmp_path_factory.mktemp("plugins")
+    return _plugin(root, "hostile_plugin", "hostile-plugin", METHODS + REPLIES)
 
 
 def _cli(args, plugin_dir, cwd, env=None, **kw):
@@ -243,6 +293,70 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     assert runs.loc["killworker", "status"] == "failed"
     assert "worker process killed by SIGKILL while running" in runs.loc["killworker", "error"]
     assert "FAILED: killworker" in out.stdout
+
+
+REFUSED = {
+    "unpickle": "reply is not data: its enu is of dtype object, not numbers",
+    "rawpickle": "reply is not data: a segment runs past its end",
+    "mixedkeys": "reply refused: info key 1 (int) is not a string (JSON)",
+    "biginfo": "over its cap of 65536 (MAX_INFO_BYTES)",
+}
+HONEST = ["raw-ins", "ekf", "last-fix"]
+EVALUATE = """
+import json, sys
+import insbench as ib
+from insbench.protocol.evaluate import evaluate
+run = ib.build_run(ib.Scenario(duration_s=300.0), 0, "a-salt")
+results = evaluate(run, sys.argv[1:])
+print(json.dumps({m: [r.status, r.error, r.metrics.get("rmse_3d")] for m, r in results.items()}))
+"""
+
+
+def _refused(status, error, name):
+    assert status == "failed", (name, error)
+    assert REFUSED[name] in error and "\n" not in error, (name, error)
+
+
+@pytest.mark.slow
+def test_a_reply_that_is_not_data_fails_its_row_alone(plugins, tmp_path):
+    """Replies that would run code when unpickled, an info with mixed-type keys and a 50 MB
+    info, each through the real method process (evaluate, then a suite): the row fails with one
+    line, nothing of the reply runs, the honest methods after them score to the bit as alone."""
+    marker = tmp_path / "unpickled"
+    env = {"PYTHONPATH": str(plugins), "INSBENCH_TEST_MARKER": str(marker)}
+    names = [*REFUSED, *HONEST]
+    alone = evaluate(ib.build_run(ib.Scenario(duration_s=300.0), 0, "a-salt"), HONEST)
+    out = subprocess.run(
+        [sys.executable, "-c", EVALUATE, *names],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=900,
+    )
+    assert out.returncode == 0, out.stderr
+    results = json.loads(out.stdout)
+    for m in REFUSED:
+        _refused(*results[m][:2], m)
+    for m in HONEST:
+        assert results[m] == ["ok", "", alone[m].metrics["rmse_3d"]], m
+    assert not marker.exists()
+
+    suite = _suite(tmp_path / "replies.toml", names, extra='salt = "a-salt"')
+    out = _cli(
+        ["suite", suite, "--out", tmp_path / "r", "--no-record", "--no-progress"],
+        plugins,
+        tmp_path,
+        env=env,
+    )
+    assert out.returncode == 1, out.stderr  # failed methods, a finished suite
+    assert "Traceback" not in out.stderr, out.stderr
+    assert not marker.exists()
+    records = {p.stem: json.loads(p.read_text()) for p in (tmp_path / "r").rglob("runs/*/0/*.json")}
+    for m in REFUSED:
+        _refused(records[m]["status"], records[m]["error"], m)
+        assert len(json.dumps(records[m])) < 8192, m
+    for m in HONEST:
+        assert records[m]["metrics"]["rmse_3d"] == alone[m].metrics["rmse_3d"], m
 
 
 @pytest.mark.slow

@@ -9,7 +9,8 @@ predicts again from the episode as it stood at that outage's end (its protocol's
 leaderboard does not rank a method whose estimates changed (CAUSAL_TOLERANCE_M).
 
 Each method runs in a process of its own that never holds the run (insbench.protocol.sandbox);
-only its estimate comes back, and is scored here. The metrics (scipy.stats, the numba earth
+only its estimate comes back, as numbers and JSON decoded without running any of its code
+(insbench.protocol.reply), and is scored here. The metrics (scipy.stats, the numba earth
 model) are imported where a run is scored, so the harness plans a suite without them.
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from ..sim.seeding import rng, training_fingerprint, training_root
 from .api import NotApplicable
 from .registry import split_draw
+from .reply import ReplyRefused
 from .sandbox import MethodDied, method_process
 
 
@@ -156,6 +158,8 @@ def evaluate(
             result = MethodResult(name, "skipped", error=str(exc))
         except MethodDied as exc:
             result = _failed(name, t0, str(exc), exc.status)
+        except ReplyRefused as exc:
+            result = _failed(name, t0, str(exc))
         except Exception:
             result = _failed(name, t0, traceback.format_exc())
         finally:
@@ -176,8 +180,8 @@ def _failed(name, t0, error, status="failed"):
 def _scored(name, out, reference, score, test):
     """The MethodResult of a method's answer (insbench.protocol.sandbox): its metrics against
     the truth by its protocol's ``score`` (per outage in the outage protocol, with the
-    causality audit's change)."""
-    enu = np.asarray(out["enu"], dtype=float)
+    causality audit's change); its estimate is float64 (insbench.protocol.reply.decode)."""
+    enu = out["enu"]
     metrics, per_outage = score(enu, out, reference, test)
     return MethodResult(
         name, "ok", metrics, per_outage, out["timing"], out["n_params"], reference, out["info"], enu

@@ -20,6 +20,9 @@ The exchange, over one duplex pipe:
    what it declares of itself (role, family, regressor) for its result record;
 2. parent -> child ``(train, test, causal)``; the child fits (or loads its stored model),
    predicts, and answers with the estimate, timings and diagnostics.
+
+What goes to the child is pickled: the harness's own data. What comes back is bytes of numbers
+and JSON (insbench.protocol.reply), decoded without running any of the method's code.
 """
 
 import json
@@ -32,10 +35,9 @@ import traceback
 from functools import cache
 from multiprocessing.connection import wait
 
-import numpy as np
-
 from .api import NotApplicable, keeps_model
 from .registry import is_local
+from .reply import MAX_REPLY_BYTES, ReplyRefused, decode, encode, jsonable
 
 _PR_SET_DUMPABLE = 4  # linux/prctl.h
 WARM_ENV = "INSBENCH_WARM"  # read by insbench.protocol.warm in the fork server
@@ -104,6 +106,14 @@ class LocalMethod:
         self._models, self._scenario, self._training_fp = models, scenario, training_fp
 
     def about(self):
+        """The decoded reply of ``describe``, checked as a method process's is."""
+        return decode(encode(*self.describe()))
+
+    def run(self, train, test, causal):
+        """The decoded reply of ``compute``, checked as a method process's is."""
+        return decode(encode(*self.compute(train, test, causal)))
+
+    def describe(self):
         """("about", what the parent needs to build the episodes)."""
         m, models = self._method, self._models
         self._keeps = models is not None and keeps_model(m, self._scenario)
@@ -111,12 +121,12 @@ class LocalMethod:
         return "about", {
             "reference": bool(m.reference),
             "learns": bool(m.learns),
-            "keeps": self._keeps,
-            "stored": stored,
+            "keeps": bool(self._keeps),
+            "stored": bool(stored),
             "declared": {"role": m.role, "family": m.family, "regressor": m.regressor},
         }
 
-    def run(self, train, test, causal):
+    def compute(self, train, test, causal):
         """Fit (or load the stored model), predict, and predict again from the causal view;
         returns ("ok", {enu, cov, info, again, timing, n_params})."""
         m = self._method
@@ -157,12 +167,14 @@ def _serve(conn, parent_pid):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the suite's Ctrl-C stops it through its parent
     try:
         method = LocalMethod(*conn.recv())
-        conn.send(method.about())
-        conn.send(method.run(*conn.recv()))
+        conn.send_bytes(encode(*method.describe()))
+        conn.send_bytes(encode(*method.compute(*conn.recv())))
     except NotApplicable as exc:
-        conn.send(("skipped", str(exc)))
+        conn.send_bytes(encode("skipped", str(exc)))
+    except ReplyRefused as exc:
+        conn.send_bytes(encode("failed", str(exc)))
     except BaseException:
-        conn.send(("failed", traceback.format_exc()))
+        conn.send_bytes(encode("failed", traceback.format_exc()))
     finally:
         conn.close()
 
@@ -215,9 +227,11 @@ class MethodProcess:
             self._conn.send((train, test, causal))
         except (BrokenPipeError, ConnectionResetError):
             pass  # it died: _answer names the cause
-        return self._answer(None)
+        return self._answer("ok")
 
     def _answer(self, expected):
+        """The method's decoded reply, of kind ``expected``, "skipped" or "failed"; raises
+        ReplyRefused for one that is not data, MethodDied for none."""
         remaining = None if self._deadline is None else self._deadline - time.monotonic()
         ready = wait(
             [self._conn, self._proc.sentinel],
@@ -225,13 +239,17 @@ class MethodProcess:
         )
         if self._conn in ready:
             try:
-                kind, value = self._conn.recv()
+                reply = self._conn.recv_bytes(MAX_REPLY_BYTES)
             except (EOFError, ConnectionResetError):
-                kind = None
+                pass  # it died: named below
+            except OSError:  # longer than MAX_REPLY_BYTES
+                raise ReplyRefused(f"reply refused: over {MAX_REPLY_BYTES} bytes") from None
             else:
-                if expected is None or kind == expected or kind in ("skipped", "failed"):
-                    self._answered = expected is None or kind != expected
-                    return kind, value
+                kind, value = decode(reply)
+                if kind not in (expected, "skipped", "failed"):
+                    raise ReplyRefused(f"reply refused: {kind!r} where {expected!r} was due")
+                self._answered = kind != "about"
+                return kind, value
         if not ready:
             self.close()
             raise MethodDied(
@@ -263,33 +281,3 @@ def exit_cause(exitcode):
         except ValueError:
             return f"killed by signal {-exitcode}"
     return f"exited with code {exitcode}"
-
-
-MAX_INFO_VALUES = 100_000  # numbers per info entry that go into a result file
-
-
-def jsonable(info):
-    """A method's info dict as JSON values: scalars, lists and arrays of numbers (loss
-    curves, final sensor-error estimates and their sigmas) as nested lists, and dicts of those
-    (a filter's tuned settings). An entry that is none of them, or larger than MAX_INFO_VALUES
-    numbers, is left out and named under ``info_dropped``, so nothing vanishes silently."""
-    out, dropped = {}, []
-    for k, v in info.items():
-        if isinstance(v, dict):
-            out[k] = jsonable(v)
-        elif isinstance(v, (bool, int, float, str)) or v is None:
-            out[k] = v
-        elif isinstance(v, np.generic):
-            out[k] = v.item()
-        else:
-            try:
-                arr = np.asarray(v)
-            except (TypeError, ValueError):
-                arr = None
-            if arr is not None and arr.dtype.kind in "biuf" and arr.size <= MAX_INFO_VALUES:
-                out[k] = arr.tolist()
-            else:
-                dropped.append(k)
-    if dropped:
-        out["info_dropped"] = sorted(dropped)
-    return out
