@@ -66,6 +66,12 @@ def _frames(header, info=b"{}", *arrays):
     )
 
 
+def _one_array(spec):
+    """An "ok" reply of one array, ``spec`` its [name, dtype, shape], and 8 bytes."""
+    header = {"kind": "ok", "value": {"timing": {}, "n_params": 1}, "arrays": [spec]}
+    return _frames(header, b"{}", b"\0" * 8)
+
+
 @pytest.mark.parametrize(
     ("reply", "why"),
     [
@@ -73,30 +79,8 @@ def _frames(header, info=b"{}", *arrays):
         (_frames({"kind": "ok"}), "its header is not of the reply's form"),
         (_frames({"kind": "about", "value": {}, "arrays": []}), "its about is not"),
         (_frames({"kind": "failed", "value": 1, "arrays": []}), "message is not a string"),
-        (
-            _frames(
-                {
-                    "kind": "ok",
-                    "value": {"timing": {}, "n_params": 1},
-                    "arrays": [["enu", "|O", [1]]],
-                },
-                b"{}",
-                b"\0" * 8,
-            ),
-            "dtype '|O', not numbers",
-        ),
-        (
-            _frames(
-                {
-                    "kind": "ok",
-                    "value": {"timing": {}, "n_params": 1},
-                    "arrays": [["enu", "<f8", [9]]],
-                },
-                b"{}",
-                b"\0" * 8,
-            ),
-            "shape does not match its bytes",
-        ),
+        (_one_array(["enu", "|O", [1]]), "dtype '|O', not numbers"),
+        (_one_array(["enu", "<f8", [9]]), "shape does not match its bytes"),
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b"[" * 50_000), "info is not JSON"),
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b'{"a": 1, "a": 2}'), "repeated"),
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b"0" * (MAX_INFO_BYTES + 1)), "cap"),
