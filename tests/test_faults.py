@@ -144,6 +144,19 @@ class RawPickle(ib.Method):
         os._exit(0)
 
 
+class Stalls(ib.Method):
+    """Begins a reply of a megabyte down its pipe, then never sends it."""
+    name = "stalls"
+
+    def predict(self, test):
+        from multiprocessing.connection import Connection
+
+        for obj in gc.get_objects():
+            if isinstance(obj, Connection) and not obj.closed:
+                os.write(obj.fileno(), (1 << 20).to_bytes(4, "big"))
+        time.sleep(3600)
+
+
 class MixedKeys(ib.Method):
     """An info whose keys JSON cannot keep apart, nor a checksum sort."""
     name = "mixedkeys"
@@ -170,7 +183,7 @@ class KillWorker(ib.Method):
 '''
 
 METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "killworker"]
-REPLIES = ["unpickle", "rawpickle", "mixedkeys", "biginfo"]  # replies that are not data
+REPLIES = ["unpickle", "rawpickle", "mixedkeys", "biginfo", "stalls"]  # replies not data
 
 
 def _plugin(root, package, dist, methods, constant=1.0):
@@ -187,6 +200,7 @@ def _plugin(root, package, dist, methods, constant=1.0):
         "unpickle": "Unpickle",
         "rawpickle": "RawPickle",
         "mixedkeys": "MixedKeys",
+        "stalls": "Stalls",
         "biginfo": "BigInfo",
         "ekf": "Constant",
     }
@@ -307,7 +321,7 @@ import json, sys
 import insbench as ib
 from insbench.protocol.evaluate import evaluate
 run = ib.build_run(ib.Scenario(duration_s=300.0), 0, "a-salt")
-results = evaluate(run, sys.argv[1:])
+results = evaluate(run, sys.argv[1:], timeouts={"stalls": 5})
 print(json.dumps({m: [r.status, r.error, r.metrics.get("rmse_3d")] for m, r in results.items()}))
 """
 
@@ -321,13 +335,14 @@ def _refused(status, error, name):
 def test_a_reply_that_is_not_data_fails_its_row_alone(plugins, tmp_path):
     """Replies that would run code when unpickled, an info with mixed-type keys and a 50 MB
     info, each through the real method process (evaluate, then a suite): the row fails with one
-    line, nothing of the reply runs, the honest methods after them score to the bit as alone."""
+    line, nothing of the reply runs, the honest methods after them score to the bit as alone. A
+    reply begun and never finished is stopped at its time limit."""
     marker = tmp_path / "unpickled"
     env = {"PYTHONPATH": str(plugins), "INSBENCH_TEST_MARKER": str(marker)}
     names = [*REFUSED, *HONEST]
     alone = evaluate(ib.build_run(ib.Scenario(duration_s=300.0), 0, "a-salt"), HONEST)
     out = subprocess.run(
-        [sys.executable, "-c", EVALUATE, *names],
+        [sys.executable, "-c", EVALUATE, *names, "stalls"],
         capture_output=True,
         text=True,
         env={**os.environ, **env},
@@ -339,6 +354,10 @@ def test_a_reply_that_is_not_data_fails_its_row_alone(plugins, tmp_path):
         _refused(*results[m][:2], m)
     for m in HONEST:
         assert results[m] == ["ok", "", alone[m].metrics["rmse_3d"]], m
+    assert results["stalls"][:2] == [
+        "timeout",
+        "timeout: no answer within 5 s (method_timeout_s); stopped",
+    ]
     assert not marker.exists()
 
     suite = _suite(tmp_path / "replies.toml", names, extra='salt = "a-salt"')

@@ -239,9 +239,10 @@ class MethodProcess:
         )
         if self._conn in ready:
             try:
-                reply = self._conn.recv_bytes(MAX_REPLY_BYTES)
-            except (EOFError, ConnectionResetError):
-                pass  # it died: named below
+                reply = self._read()
+            except (EOFError, ConnectionResetError):  # it died (named below), or was stopped
+                if self._deadline is not None and time.monotonic() >= self._deadline:
+                    ready = []
             except OSError:  # longer than MAX_REPLY_BYTES
                 raise ReplyRefused(f"reply refused: over {MAX_REPLY_BYTES} bytes") from None
             else:
@@ -260,6 +261,18 @@ class MethodProcess:
         raise MethodDied(
             f"method process {exit_cause(self._proc.exitcode)} while running {self.name}"
         )
+
+    def _read(self):
+        """The reply's bytes; a method process that stops in the middle of its reply is killed
+        at its deadline, as one that gives none."""
+        if self._deadline is None:
+            return self._conn.recv_bytes(MAX_REPLY_BYTES)
+        stop = threading.Timer(max(self._deadline - time.monotonic(), 0.0), self._proc.kill)
+        stop.start()
+        try:
+            return self._conn.recv_bytes(MAX_REPLY_BYTES)
+        finally:
+            stop.cancel()
 
     def close(self):
         """Release the pipe; stop the process unless it gave its last answer (it is then
