@@ -128,9 +128,12 @@ class KillWorker(ib.Method):
 METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "killworker"]
 
 
-def _plugin(root, package, dist, methods, constant=1.0):
-    """A package and its dist-info under root: what pip leaves for a plugin."""
+def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper=""):
+    """A package, its data file, a helper module beside it and its dist-info (with the RECORD
+    of the files it installed) under root: what pip leaves for a plugin."""
     (root / package).mkdir(parents=True, exist_ok=True)
+    (root / package / "params.json").write_text(params)
+    (root / f"{package}_helper.py").write_text(helper)
     classes = {
         "mutate": "Mutate",
         "stackwalk": "StackWalk",
@@ -148,6 +151,9 @@ def _plugin(root, package, dist, methods, constant=1.0):
     (info / "entry_points.txt").write_text(
         "[insbench.methods]\n" + "".join(f"{m} = {package}:{classes[m]}\n" for m in methods)
     )
+    installed = [f"{package}/__init__.py", f"{package}/params.json", f"{package}_helper.py"]
+    installed += [f"{info.name}/{f}" for f in ("METADATA", "entry_points.txt", "RECORD")]
+    (info / "RECORD").write_text("".join(f"{f},,\n" for f in installed))
     return root
 
 
@@ -255,6 +261,12 @@ def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp
     again = _cli(args, mine, tmp_path)
     assert again.returncode == 0, again.stderr
     assert "1 results recomputed: method code changed" in again.stdout, again.stdout
+    # Every file the distribution installed keys its results: its data file, a module beside it.
+    for change in ({"params": '{"gain": 2}'}, {"params": '{"gain": 2}', "helper": "GAIN = 2\n"}):
+        _plugin(mine, "changing_plugin", "changing-plugin", ["constant"], 2.0, **change)
+        again = _cli(args, mine, tmp_path)
+        assert again.returncode == 0, again.stderr
+        assert "1 results recomputed: method code changed" in again.stdout, (change, again.stdout)
     shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf"])
     for cmd in (["list", "--methods"], ["suite", "smoke", "--dry-run", "--out", tmp_path / "x"]):
         out = _cli(cmd, shadow, tmp_path)

@@ -48,6 +48,30 @@ def test_the_code_hash_follows_every_source_file(tmp_path):
     )
 
 
+def test_an_editable_plugin_is_keyed_on_its_source_tree(tmp_path):
+    """pip's direct_url.json of an editable install points at the project: every file of it
+    counts but bytecode, hidden folders and a results folder kept inside it."""
+    from importlib.metadata import PathDistribution
+
+    project = tmp_path / "project"
+    (project / "src" / "plug" / "__pycache__").mkdir(parents=True)
+    (project / "src" / "plug" / "__init__.py").write_text("")
+    (project / "src" / "plug" / "__pycache__" / "x.pyc").write_bytes(b"compiled")
+    (project / ".git").mkdir()
+    (project / ".git" / "HEAD").write_text("ref")
+    (project / "results" / "smoke").mkdir(parents=True)
+    (project / "results" / "smoke" / ".insbench.lock").write_text("")
+    info = tmp_path / "site" / "plug-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "direct_url.json").write_text(
+        f'{{"url": "{project.as_uri()}", "dir_info": {{"editable": true}}}}'
+    )
+    files = provenance.distribution_files(PathDistribution(info))
+    assert sorted(files) == ["project/src/plug/__init__.py"]
+    (project / "src" / "plug" / "params.json").write_text("{}")
+    assert "project/src/plug/params.json" in provenance.distribution_files(PathDistribution(info))
+
+
 @pytest.fixture
 def other_code(monkeypatch):
     """Make this process believe its code changed (what editing a source file does)."""

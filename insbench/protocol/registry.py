@@ -154,6 +154,16 @@ def method_module(name):
     return _installed()[name][0].module if name in _installed() else None
 
 
+def method_distribution(name):
+    """The installed distribution a third party's method comes from (importlib.metadata's
+    Distribution), or None for insbench's own methods and those registered in this process."""
+    name = split_draw(name)[0]
+    if name in _registered or name not in _installed():
+        return None
+    ep = _installed()[name][0]
+    return None if isinstance(ep, _Shipped) else ep.dist
+
+
 @cache
 def _load(name):
     eps = _installed()[name]

@@ -4,12 +4,17 @@ versions, the git commit and the machine, and where the time went."""
 import functools
 import hashlib
 import importlib.util
+import json
 import os
 import platform
 import subprocess
+import urllib.parse
+import urllib.request
 from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+
+from .lock import FOLDER_LOCK
 
 PACKAGES = (
     "insbench",
@@ -41,10 +46,7 @@ def source_hash(roots, exclude=()):
             key = f"{name}/{path.relative_to(folder).as_posix()}"
             if not key.startswith(tuple(exclude)):
                 files[key] = path
-    digest = hashlib.sha256()
-    for key in sorted(files):
-        digest.update(key.encode() + b"\x00" + files[key].read_bytes() + b"\x00")
-    return digest.hexdigest()[:16]
+    return _files_hash(files)
 
 
 @functools.cache
@@ -65,15 +67,19 @@ def code_hash():
 
 @functools.cache
 def method_code_hash(name):
-    """The hash of the code a method comes from, beside insbench's own (``code_hash``): a
-    plugin's whole top-level package (or its single module), found without importing it; None
-    for insbench's methods (``code_hash`` covers them) and a method without a source file."""
-    from ..protocol.registry import method_module
+    """The hash of the code a method comes from, beside insbench's own (``code_hash``): every
+    file its distribution installed (``distribution_files``), or, for a distribution without
+    a record of them, its whole top-level package (or its single module), found without
+    importing it; None for insbench's methods (``code_hash`` covers them) and a method without
+    a source file."""
+    from ..protocol.registry import method_distribution, method_module
 
-    module = method_module(name)
-    top = (module or "").split(".")[0]
+    top = (method_module(name) or "").split(".")[0]
     if not top or top == "insbench":
         return None
+    dist = method_distribution(name)
+    if dist is not None and (files := distribution_files(dist)):
+        return _files_hash(files)
     try:
         spec = importlib.util.find_spec(top)
     except (ImportError, ValueError):
@@ -81,12 +87,69 @@ def method_code_hash(name):
     if spec is None:
         return None
     if spec.submodule_search_locations:
-        return source_hash({top: next(iter(spec.submodule_search_locations))})
+        return _files_hash(_tree(top, next(iter(spec.submodule_search_locations))))
     if spec.origin and spec.origin.endswith(".py"):
-        origin = Path(spec.origin)
-        digest = hashlib.sha256(origin.name.encode() + b"\x00" + origin.read_bytes())
-        return digest.hexdigest()[:16]
+        return _files_hash({Path(spec.origin).name: Path(spec.origin)})
     return None
+
+
+def distribution_files(dist):
+    """{name: path} of what a distribution consists of: for an editable install (pip's
+    direct_url.json says so) its project's source tree; else every file its RECORD lists, and
+    the source trees a ``.pth`` file of it points to (an editable install of older tools).
+    Compiled bytecode is left out: it follows from the sources."""
+    try:
+        url = json.loads(dist.read_text("direct_url.json") or "null")
+    except ValueError:
+        url = None
+    if isinstance(url, dict) and url.get("dir_info", {}).get("editable"):
+        parsed = urllib.parse.urlparse(url.get("url", ""))
+        if parsed.scheme == "file":
+            return _tree("project", urllib.request.url2pathname(parsed.path))
+    out = {}
+    for entry in dist.files or ():
+        if not _compiled(entry.parts):
+            path = Path(dist.locate_file(entry))
+            out[entry.as_posix()] = path
+            if path.suffix == ".pth" and path.is_file():
+                for line in path.read_text(errors="replace").splitlines():
+                    if line.strip() and Path(line.strip()).is_dir():
+                        out.update(_tree(line.strip(), line.strip()))
+    return out
+
+
+def _compiled(parts):
+    return "__pycache__" in parts or parts[-1].endswith((".pyc", ".pyo"))
+
+
+def _tree(name, folder):
+    """{name/relative path: path} of every file under folder but compiled bytecode, hidden
+    folders (.git, .venv) and results folders (one holds a suite's lock)."""
+    out = {}
+    for here, dirs, files in os.walk(folder):
+        dirs[:] = sorted(
+            d
+            for d in dirs
+            if not d.startswith(".")
+            and d != "__pycache__"
+            and not (Path(here) / d / FOLDER_LOCK).exists()
+        )
+        for f in files:
+            rel = (Path(here) / f).relative_to(folder)
+            if not _compiled(rel.parts):
+                out[f"{name}/{rel.as_posix()}"] = Path(here) / f
+    return out
+
+
+def _files_hash(files):
+    """SHA-256 (16 hex digits) of {name: path}: every file by its name and its bytes; a file
+    that is gone counts as gone, so deleting one changes it too."""
+    digest = hashlib.sha256()
+    for key in sorted(files):
+        path = files[key]
+        body = path.read_bytes() if path.is_file() else b"\x01missing"
+        digest.update(key.encode() + b"\x00" + body + b"\x00")
+    return digest.hexdigest()[:16]
 
 
 def package_versions():
