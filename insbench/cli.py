@@ -16,7 +16,7 @@ from pathlib import Path
 from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
-from .validation import InputError, require_count, require_positive, require_writable_dir
+from .validation import InputError, require_count, require_writable_dir
 
 # More threads or workers than this only slow a CPU-bound run down.
 _MAX_THREADS = 4 * (os.cpu_count() or 1)
@@ -168,7 +168,7 @@ def _cmd_list(args):
 
 
 def _cmd_suite(args):
-    from .harness.config import MAX_SEEDS, load_suite
+    from .harness.config import MAX_SEEDS, load_suite, method_timeout
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
     if args.seeds is not None:
@@ -182,7 +182,7 @@ def _cmd_suite(args):
             "such as tcp://host:8786"
         )
     if args.method_timeout_s is not None:
-        require_positive("--method-timeout-s", args.method_timeout_s)
+        method_timeout("--method-timeout-s", args.method_timeout_s)
     suite = load_suite(
         args.name, seeds=args.seeds, methods=methods, salt=_salt(args), precision=args.precision
     )

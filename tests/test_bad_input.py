@@ -78,6 +78,10 @@ SUITE_ARGS = [
     (["--salt-file", "/no/such/salt"], "--salt-file = '/no/such/salt': cannot read it"),
     (["--method-timeout-s", "0"], "--method-timeout-s = 0.0: must be a finite number > 0"),
     (["--method-timeout-s", "nan"], "--method-timeout-s = nan: must be a finite number > 0"),
+    (
+        ["--method-timeout-s", "1e9"],
+        "--method-timeout-s = 1000000000.0: must be a finite number > 0 and at most 604800 s",
+    ),
     (["--methods", "raw-ins,nope"], "scenario[0].methods = 'nope': not registered"),
 ]
 
@@ -87,6 +91,7 @@ SUITE_FILES = [
     ({"name": '""'}, "suite.name = '': must be a plain name"),
     ({"name": '".hidden"'}, "suite.name = '.hidden': must be a plain name"),
     ({"head": "method_timeout_s = -5"}, "suite.method_timeout_s = -5.0: must be a finite"),
+    ({"head": "method_timeout_s = 1e9"}, "suite.method_timeout_s = 1000000000.0: must be a"),
     ({"head": "method_timeout_s = true"}, "suite.method_timeout_s = True: must be a number"),
     ({"head": 'salt = ""'}, "suite.salt = '': must be a non-empty string"),
     (
@@ -169,6 +174,7 @@ def test_the_real_command_line_prints_one_line_and_no_traceback(tmp_path):
         ["run", "--method", "ekf", "--duration-s", "1e12"],
         ["run", "--method", "ekf", "--seed", "-1"],
         ["suite", "smoke", "--jobs", "0", "--out", str(tmp_path / "r")],
+        ["suite", "smoke", "--method-timeout-s", "1e9", "--out", str(tmp_path / "r")],
     ):
         out = subprocess.run(
             [sys.executable, "-m", "insbench", *args], capture_output=True, text=True, cwd=tmp_path

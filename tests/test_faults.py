@@ -412,6 +412,39 @@ def test_one_suite_per_results_folder(tmp_path, capsys):
     assert (out / FOLDER_LOCK).read_text() == ""  # released: nobody holds it
 
 
+def test_a_planted_lock_link_is_refused_and_never_followed(tmp_path):
+    from insbench.harness.config import load_suite
+    from insbench.harness.plan import results_dir
+
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"])
+    out = results_dir(load_suite(str(suite)), tmp_path / "r")
+    out.mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (out / FOLDER_LOCK).symlink_to(victim)
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
+    refused = _cli(args, tmp_path, tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert "a symbolic link, not a lock file; remove it" in refused.stderr
+    assert victim.read_text() == "precious"
+
+
+def test_a_models_folder_that_links_out_is_never_written(tmp_path):
+    from insbench.harness.config import load_suite
+    from insbench.harness.plan import results_dir
+
+    (tmp_path / "s.toml").write_text(OUTAGE.replace("seeds = 2", "seeds = 1"))
+    out = results_dir(load_suite(str(tmp_path / "s.toml")), tmp_path / "r")
+    out.mkdir(parents=True)
+    (tmp_path / "outside").mkdir()
+    (out / "models").symlink_to(tmp_path / "outside")
+    args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
+    run = _cli(args, tmp_path, tmp_path)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert "ridge-ekf-" in run.stderr and "leads out of the results folder" in run.stderr
+    assert list((tmp_path / "outside").iterdir()) == []
+
+
 @pytest.mark.slow
 def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
     (tmp_path / "s.toml").write_text(

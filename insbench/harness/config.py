@@ -264,6 +264,19 @@ class Suite:
         }
 
 
+# The longest time limit a method may be given: a week, far beyond any run's, and within what
+# the operating system's waits take (a wait of 1e9 s overflows them).
+MAX_METHOD_TIMEOUT_S = 7 * 86400.0
+
+
+def method_timeout(key, value):
+    """The wall seconds a method may take, checked: a number in (0, MAX_METHOD_TIMEOUT_S] (a
+    week)."""
+    if not (_is_number(value) and 0 < value <= MAX_METHOD_TIMEOUT_S):
+        _fail(key, value, f"must be a finite number > 0 and at most {MAX_METHOD_TIMEOUT_S:.0f} s")
+    return float(value)
+
+
 def _fail(key, value, allowed):
     raise ConfigError(f"{key} = {value!r}: {allowed}")
 
@@ -418,8 +431,7 @@ def parse_suite(data, source="<dict>", precision=None):
     timeout = head.get("method_timeout_s")
     if timeout is not None:
         timeout = _check_type("suite.method_timeout_s", timeout, float)
-        if not 0 < timeout < float("inf"):
-            _fail("suite.method_timeout_s", timeout, "must be a finite number of seconds > 0")
+        timeout = method_timeout("suite.method_timeout_s", timeout)
     seeds = head.get("seeds", 1)
     allowed = (
         f"must be a whole number in [1, {MAX_SEEDS}] or a list of at most {MAX_SEEDS} "

@@ -22,7 +22,7 @@ from ..store.layout import (
     tracks_path,
 )
 from ..store.provenance import code_hash, method_code_hash
-from .config import pinned_value
+from .config import MAX_METHOD_TIMEOUT_S, pinned_value
 from .cost import job_cost, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
@@ -175,13 +175,14 @@ TIMEOUT_FACTOR = 10.0  # x the cost model's estimate of a method on a run
 def method_timeouts(plan, fixed=None):
     """{method: wall s} per job of a plan: ``fixed`` (the suite's method_timeout_s) or
     TIMEOUT_FACTOR x the cost model's estimate of the method there, training included, and
-    at least MIN_METHOD_TIMEOUT_S."""
+    at least MIN_METHOD_TIMEOUT_S, at most MAX_METHOD_TIMEOUT_S."""
     out = []
     for spec, methods in plan.jobs:
         limits = {}
         for m in methods:
             precision = pinned_value(m, spec.params.get(m, {}))
             cost = job_cost(spec.scenario, [m], True, {m: precision}, plan.speed).total_s
-            limits[m] = fixed or max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+            estimated = max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+            limits[m] = fixed or min(MAX_METHOD_TIMEOUT_S, estimated)
         out.append(limits)
     return out

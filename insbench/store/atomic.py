@@ -22,6 +22,12 @@ def atomic_path(path):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        # A write through an open file names no file (a full disk's ENOSPC from close or
+        # flush): the error names the file it was writing.
+        if exc.filename not in (None, tmp):
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

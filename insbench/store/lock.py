@@ -6,6 +6,7 @@ share a network folder two of them may both train the same model, which costs ti
 correctness (the training is deterministic and the write atomic).
 """
 
+import errno
 import fcntl
 import json
 import os
@@ -27,7 +28,7 @@ def file_lock(path):
     (a worker waiting for the model another one trains)."""
     lock = Path(f"{path}.lock")
     lock.parent.mkdir(parents=True, exist_ok=True)
-    with open(lock, "a") as fh:
+    with _open_plain(lock) as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
@@ -43,7 +44,7 @@ def folder_lock(out_dir, wait=False):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / FOLDER_LOCK
-    fh = open(path, "a+")  # noqa: SIM115 -- held for the whole invocation
+    fh = _open_plain(path)
     try:
         while True:
             try:
@@ -76,6 +77,18 @@ def folder_lock(out_dir, wait=False):
             fcntl.flock(fh, fcntl.LOCK_UN)
     finally:
         fh.close()
+
+
+def _open_plain(path):
+    """Open a lock file, made if missing, never through a symbolic link: one planted in its
+    place would have the lock truncate the file it points to (InputError)."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    except OSError as exc:
+        if exc.errno != errno.ELOOP:
+            raise
+        raise InputError(f"{path}: a symbolic link, not a lock file; remove it") from None
+    return os.fdopen(fd, "r+")
 
 
 def _holder(path):

@@ -36,7 +36,8 @@ class ModelStore:
     """The ``models/`` folder of a results folder."""
 
     def __init__(self, out_dir, trained_after=None):
-        self.folder = Path(out_dir) / "models"
+        self.out_dir = Path(out_dir)
+        self.folder = self.out_dir / "models"
         # A model stored before this time (epoch s) is trained again: ``--fresh``.
         self.trained_after = trained_after
 
@@ -65,7 +66,10 @@ class ModelStore:
 
     def path(self, method, scenario, training_fp):
         key = self.key(method, scenario, training_fp)
-        return inside(self.folder, scenario_id(scenario, training=True), f"{method.name}-{key}.pt")
+        # Proven against the results folder, not models/: a models/ that is a symbolic link
+        # leads out of it.
+        sid = scenario_id(scenario, training=True)
+        return inside(self.out_dir, "models", sid, f"{method.name}-{key}.pt")
 
     def has(self, method, scenario, training_fp):
         """Whether the model is stored, intact (its checksum and key hold) and current."""
