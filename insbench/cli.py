@@ -142,10 +142,16 @@ def _cmd_list(args):
     from .sim.trajectory import FAMILIES
 
     show_all = not (args.methods or args.grades or args.families or args.suites)
+    refused = []
     if args.methods or show_all:
         print("methods (name, learned parameters at default settings):")
         for name in available_methods():
-            m = make_method(name)
+            try:
+                m = make_method(name)
+            except Exception as exc:  # a bad plugin: the rest are listed, it is one line
+                why = f"cannot load it ({type(exc).__name__}: {exc})"
+                refused.append(str(exc) if isinstance(exc, InputError) else f"{name!r}: {why}")
+                continue
             tags = ["reference"] if m.reference else []
             tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
             print(f"  {name:<27}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
@@ -164,7 +170,9 @@ def _cmd_list(args):
         from .harness.config import available_suites
 
         print("suites:", ", ".join(available_suites()))
-    return 0
+    for line in refused:
+        print(f"insbench: error: {line}", file=sys.stderr)
+    return 2 if refused else 0
 
 
 def _cmd_suite(args):

@@ -143,6 +143,7 @@ def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper=""):
         "sleeper": "Sleeper",
         "killworker": "KillWorker",
         "ekf": "Constant",
+        "../up": "Constant",
     }
     (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
     info = root / f"{package}-0.1.dist-info"
@@ -267,12 +268,15 @@ def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp
         again = _cli(args, mine, tmp_path)
         assert again.returncode == 0, again.stderr
         assert "1 results recomputed: method code changed" in again.stdout, (change, again.stdout)
-    shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf"])
-    for cmd in (["list", "--methods"], ["suite", "smoke", "--dry-run", "--out", tmp_path / "x"]):
-        out = _cli(cmd, shadow, tmp_path)
-        assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf", "../up"])
+    dry = _cli(["suite", "smoke", "--dry-run", "--out", tmp_path / "x"], shadow, tmp_path)
+    listed = _cli(["list", "--methods"], shadow, tmp_path)
+    for out, lines in ((dry, 1), (listed, 2)):  # list: a line for each bad plugin
+        assert out.returncode == 2 and out.stderr.count("\n") == lines, out.stderr
         assert "'ekf': registered by two packages" in out.stderr
         assert "insbench" in out.stderr and "shadow-plugin" in out.stderr
+    assert "method = '../up': must be a plain name" in listed.stderr, listed.stderr
+    assert "raw-ins" in listed.stdout and "ridge-ekf" in listed.stdout  # the rest are listed
 
 
 OUTAGE = """\
@@ -597,6 +601,19 @@ def test_report_on_a_damaged_folder_says_so_in_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert message in err and "rerun the suite command" in err
+
+
+def test_report_leaves_out_a_damaged_track_in_one_line(finished, tmp_path):
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(finished, folder)
+    (track, *_) = folder.rglob("tracks/*/*.npz")
+    track.write_bytes(track.read_bytes()[:200])  # cut short
+    out = _cli(["report", folder], tmp_path, tmp_path)
+    assert out.returncode == 0 and out.stderr.count("\n") == 1, out.stderr
+    assert f"{track}: damaged (" in out.stderr and "without this run's figures" in out.stderr
+    assert (folder / "report.md").is_file()
 
 
 def test_view_quotes_the_path_it_prints(finished, tmp_path):

@@ -3,6 +3,7 @@ positions of its runs (tracks/<scenario>/<seed>.npz), each checked on reading (w
 is one InputError naming the file)."""
 
 import json
+import sys
 
 import numpy as np
 import pandas as pd
@@ -67,8 +68,20 @@ class _Track:
 
 
 def _load_tracks(out_dir, sid, pure_ins=STATED.pure_ins):
+    """The tracks of a scenario's runs; a damaged one is left out with a line on stderr, and
+    the report is drawn without its run."""
     paths = sorted((out_dir / "tracks" / sid).glob("*.npz"), key=lambda p: int(p.stem))
-    return [_Track(p, pure_ins) for p in paths]
+    tracks = []
+    for path in paths:
+        try:
+            tracks.append(_Track(path, pure_ins))
+        except Exception as exc:  # noqa: BLE001 -- damage of any kind: zip, zlib, a missing array
+            print(
+                f"insbench: {path}: damaged ({type(exc).__name__}); the report is written "
+                "without this run's figures (rerun the suite command to rebuild it)",
+                file=sys.stderr,
+            )
+    return tracks
 
 
 def read_comparisons(manifest):
