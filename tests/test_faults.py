@@ -616,6 +616,26 @@ def test_report_leaves_out_a_damaged_track_in_one_line(finished, tmp_path):
     assert (folder / "report.md").is_file()
 
 
+def test_a_resume_removes_stale_temp_files_and_says_it_rebuilds_a_recording(finished, tmp_path):
+    import shutil
+
+    root = tmp_path / "copy"
+    shutil.copytree(finished.parent.parent, root)
+    (recording,) = root.rglob("recordings/*/0.rrd")
+    stale = recording.parent / ".0.rrd.k2x_9qzr.tmp"  # what Ctrl-C left of a write
+    stale.write_bytes(b"")
+    mine = recording.parent / "notes.tmp"  # not insbench's
+    mine.write_text("kept")
+    recording.write_bytes(recording.read_bytes()[:100])
+    args = ["suite", root / "tiny.toml", "--jobs", "1", "--out", root, "--no-progress"]
+    again = _cli(args, tmp_path, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("\n") == 1, again.stderr
+    assert "0.rrd: recording fails its checksum; moved to 0.rrd.corrupt" in again.stderr
+    assert not stale.exists() and mine.read_text() == "kept"
+    assert recording.stat().st_size > 100  # rebuilt
+
+
 def test_view_quotes_the_path_it_prints(finished, tmp_path):
     out = _cli(["view", finished], tmp_path, tmp_path, env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
     line = next(x for x in out.stdout.splitlines() if x.startswith("open it with: rerun "))

@@ -71,10 +71,13 @@ def pending(out_dir, spec, fresh=False):
     return out
 
 
-def set_aside_damaged(out_dir, jobs):
-    """Move the damaged results and tracks of the planned jobs aside before they are
-    recomputed (insbench.store.checksum)."""
+def set_aside_damaged(out_dir, jobs, record=True):
+    """Move the damaged results, tracks and recordings (with ``record``) of the planned jobs
+    aside before they are recomputed (insbench.store.checksum)."""
     for spec, why in jobs:
+        recording = recording_path(out_dir, spec)
+        if record and recording.exists() and not intact(recording):
+            set_aside(recording, "recording fails its checksum")
         for m, reason in why.items():
             path = result_path(out_dir, spec, m)
             if reason.startswith(DAMAGED) and reason != TRACKS_DAMAGED and path.exists():

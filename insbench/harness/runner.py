@@ -13,7 +13,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..store.atomic import write_json
+from ..store.atomic import remove_temps, write_json
 from ..store.lock import folder_lock
 from ..store.provenance import code_hash
 from ..validation import InputError, require_memory, run_memory_bytes, storage_problem
@@ -113,7 +113,8 @@ def run_suite(
             f"jobs = {n_workers} (runs at once, the longest {biggest:.3g} IMU samples)",
             n_workers * run_memory_bytes(biggest),
         )
-        set_aside_damaged(out_dir, plan.jobs)
+        remove_temps(out_dir)
+        set_aside_damaged(out_dir, plan.jobs, record)
         n_threads = threads_per_job(n_workers)
         timeouts = method_timeouts(plan, method_timeout_s or suite.method_timeout_s)
         # Absolute: a Dask worker resolves a relative folder against its own working directory.

@@ -3,9 +3,22 @@ final name, so a reader (or a resumed suite) never sees a half-written file."""
 
 import json
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+# The names atomic_path's temporary files have: "." + the final name + "." + mkstemp's 8
+# random characters + ".tmp".
+_TEMP_NAME = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
+
+
+def remove_temps(folder):
+    """Remove the temporary files of writes an interrupted process left under folder (only
+    names atomic_path makes: the folder's other files stay), so a resume starts clean."""
+    for path in Path(folder).rglob("*.tmp"):
+        if _TEMP_NAME.fullmatch(path.name) and path.is_file() and not path.is_symlink():
+            path.unlink()
 
 
 @contextmanager
