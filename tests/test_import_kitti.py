@@ -223,3 +223,19 @@ def test_bad_options(small_drive):
         read_source("kitti", small_drive, seed=1.5)
     with pytest.raises(LogError, match="option 'gnss_rate': the kitti importer takes gnss_rate_hz"):
         read_source("kitti", small_drive, gnss_rate=1.0)
+
+
+def test_scaled_time_stamps_are_named_by_the_step_they_have(tmp_path, run):
+    """Times x1000: the importer says what step it measured and what KITTI's is, through the
+    real command line."""
+    import subprocess
+    import sys
+
+    rows, t = oxts_rows(*run, every=10)
+    src = write_drive(tmp_path / "drive_sync", rows[:50], t[:50] * 1000.0)
+    cmd = [sys.executable, "-m", "insbench", "import", "kitti", str(src), str(tmp_path / "log")]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert "timestamps.txt: the records are 100 s apart (median, 0.01 Hz)" in out.stderr
+    assert "0.1 s apart (10 Hz, the synced layout)" in out.stderr
+    assert not (tmp_path / "log").exists()

@@ -89,6 +89,9 @@ STAMP_EXAMPLE = "2011-09-26 13:02:25.964389445"
 # The default largest IMU gap, in sample intervals: KITTI drops records now and then, and
 # the synced layout's 10 Hz steps would otherwise all be "gaps" of the native 0.1 s default.
 GAP_STEPS = 3.0
+# The median record step, s, of a KITTI drive: 0.1 s (synced) or 0.01 s (extract), with room
+# for dropped records; outside it the time stamps are not the devkit's (scaled, say).
+STEP_RANGE_S = (0.002, 0.5)
 
 
 def read(
@@ -130,6 +133,13 @@ def read(
     t, first_stamp = read_timestamps(stamps_path)
     rec = read_records(data_dir, len(t), stamps_path)
     step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    if not (step == 0.0 or STEP_RANGE_S[0] <= step <= STEP_RANGE_S[1]):
+        raise LogError(
+            f"{stamps_path}: the records are {step:.6g} s apart (median, {1.0 / step:.3g} Hz); "
+            "KITTI's OXTS records are 0.1 s apart (10 Hz, the synced layout) or 0.01 s "
+            f"(100 Hz, the extract layout): the time stamps are not the devkit's, "
+            f"{STAMP_EXAMPLE!r} in seconds"
+        )
     if max_gap_s is None:
         max_gap_s = max(0.1, round(GAP_STEPS * step, 6))
     lla = np.stack(
