@@ -137,8 +137,8 @@ def read(
         raise LogError(
             f"{stamps_path}: the records are {step:.6g} s apart (median, {1.0 / step:.3g} Hz); "
             "KITTI's OXTS records are 0.1 s apart (10 Hz, the synced layout) or 0.01 s "
-            f"(100 Hz, the extract layout): the time stamps are not the devkit's, "
-            f"{STAMP_EXAMPLE!r} in seconds"
+            f"(100 Hz, the extract layout), stamped like {STAMP_EXAMPLE!r}: are the times "
+            "scaled?"
         )
     if max_gap_s is None:
         max_gap_s = max(0.1, round(GAP_STEPS * step, 6))
