@@ -564,6 +564,22 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     assert not list(tmp_path.rglob("*.tmp"))
 
 
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
+    """On a real small file system, through the real command line (root only: it mounts one)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mount = ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(disk)]
+    if os.geteuid() != 0 or subprocess.run(mount, capture_output=True).returncode:
+        pytest.skip("mounting a small file system needs root")
+    try:
+        args = ["suite", "smoke", "--seeds", 1, "--jobs", 1, "--methods", "raw-ins,ekf"]
+        out = _cli([*args, "--out", disk, "--no-progress", "--no-record"], tmp_path, tmp_path)
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert f"cannot write {disk}/" in out.stderr and "No space left on device" in out.stderr
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A tiny finished results folder, under a path with a space."""
