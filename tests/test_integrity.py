@@ -72,6 +72,20 @@ def test_an_editable_plugin_is_keyed_on_its_source_tree(tmp_path):
     assert "project/src/plug/params.json" in provenance.distribution_files(PathDistribution(info))
 
 
+def test_a_plugin_whose_pth_file_points_at_its_sources_is_keyed_on_them(tmp_path):
+    """An editable install of older tools: its RECORD lists a .pth naming the source folder."""
+    from importlib.metadata import PathDistribution
+
+    (tmp_path / "src" / "plug").mkdir(parents=True)
+    (tmp_path / "src" / "plug" / "__init__.py").write_text("")
+    info = tmp_path / "site" / "plug-0.1.dist-info"
+    info.mkdir(parents=True)
+    (tmp_path / "site" / "plug.pth").write_text("../src\nimport sys\n")
+    (info / "RECORD").write_text("plug.pth,,\nplug-0.1.dist-info/RECORD,,\n")
+    files = provenance.distribution_files(PathDistribution(info))
+    assert sorted(files) == ["../src/plug/__init__.py", "plug-0.1.dist-info/RECORD", "plug.pth"]
+
+
 @pytest.fixture
 def other_code(monkeypatch):
     """Make this process believe its code changed (what editing a source file does)."""

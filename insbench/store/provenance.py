@@ -113,8 +113,10 @@ def distribution_files(dist):
             out[entry.as_posix()] = path
             if path.suffix == ".pth" and path.is_file():
                 for line in path.read_text(errors="replace").splitlines():
-                    if line.strip() and Path(line.strip()).is_dir():
-                        out.update(_tree(line.strip(), line.strip()))
+                    # A line is a folder, relative to the site folder, or code ("import ...").
+                    folder = path.parent / line.strip()
+                    if line.strip() and not line.startswith("import") and folder.is_dir():
+                        out.update(_tree(line.strip(), folder))
     return out
 
 
