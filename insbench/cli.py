@@ -16,7 +16,7 @@ from pathlib import Path
 from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
-from .validation import InputError, require_count, require_positive, require_writable_dir
+from .validation import InputError, require_count, require_writable_dir
 
 # More threads or workers than this only slow a CPU-bound run down.
 _MAX_THREADS = 4 * (os.cpu_count() or 1)
@@ -142,10 +142,16 @@ def _cmd_list(args):
     from .sim.trajectory import FAMILIES
 
     show_all = not (args.methods or args.grades or args.families or args.suites)
+    refused = []
     if args.methods or show_all:
         print("methods (name, learned parameters at default settings):")
         for name in available_methods():
-            m = make_method(name)
+            try:
+                m = make_method(name)
+            except Exception as exc:  # a bad plugin: the rest are listed, it is one line
+                why = f"cannot load it ({type(exc).__name__}: {exc})"
+                refused.append(str(exc) if isinstance(exc, InputError) else f"{name!r}: {why}")
+                continue
             tags = ["reference"] if m.reference else []
             tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
             print(f"  {name:<27}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
@@ -164,11 +170,13 @@ def _cmd_list(args):
         from .harness.config import available_suites
 
         print("suites:", ", ".join(available_suites()))
-    return 0
+    for line in refused:
+        print(f"insbench: error: {line}", file=sys.stderr)
+    return 2 if refused else 0
 
 
 def _cmd_suite(args):
-    from .harness.config import MAX_SEEDS, load_suite
+    from .harness.config import MAX_SEEDS, load_suite, method_timeout
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
     if args.seeds is not None:
@@ -182,7 +190,7 @@ def _cmd_suite(args):
             "such as tcp://host:8786"
         )
     if args.method_timeout_s is not None:
-        require_positive("--method-timeout-s", args.method_timeout_s)
+        method_timeout("--method-timeout-s", args.method_timeout_s)
     suite = load_suite(
         args.name, seeds=args.seeds, methods=methods, salt=_salt(args), precision=args.precision
     )

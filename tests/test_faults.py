@@ -186,9 +186,12 @@ METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "k
 REPLIES = ["unpickle", "rawpickle", "mixedkeys", "biginfo", "stalls"]  # replies not data
 
 
-def _plugin(root, package, dist, methods, constant=1.0):
-    """A package and its dist-info under root: what pip leaves for a plugin."""
+def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper=""):
+    """A package, its data file, a helper module beside it and its dist-info (with the RECORD
+    of the files it installed) under root: what pip leaves for a plugin."""
     (root / package).mkdir(parents=True, exist_ok=True)
+    (root / package / "params.json").write_text(params)
+    (root / f"{package}_helper.py").write_text(helper)
     classes = {
         "mutate": "Mutate",
         "stackwalk": "StackWalk",
@@ -203,6 +206,7 @@ def _plugin(root, package, dist, methods, constant=1.0):
         "stalls": "Stalls",
         "biginfo": "BigInfo",
         "ekf": "Constant",
+        "../up": "Constant",
     }
     (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
     info = root / f"{package}-0.1.dist-info"
@@ -211,6 +215,9 @@ def _plugin(root, package, dist, methods, constant=1.0):
     (info / "entry_points.txt").write_text(
         "[insbench.methods]\n" + "".join(f"{m} = {package}:{classes[m]}\n" for m in methods)
     )
+    installed = [f"{package}/__init__.py", f"{package}/params.json", f"{package}_helper.py"]
+    installed += [f"{info.name}/{f}" for f in ("METADATA", "entry_points.txt", "RECORD")]
+    (info / "RECORD").write_text("".join(f"{f},,\n" for f in installed))
     return root
 
 
@@ -388,12 +395,21 @@ def test_a_changed_plugin_is_recomputed_and_a_shadowing_one_refused(plugins, tmp
     again = _cli(args, mine, tmp_path)
     assert again.returncode == 0, again.stderr
     assert "1 results recomputed: method code changed" in again.stdout, again.stdout
-    shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf"])
-    for cmd in (["list", "--methods"], ["suite", "smoke", "--dry-run", "--out", tmp_path / "x"]):
-        out = _cli(cmd, shadow, tmp_path)
-        assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    # Every file the distribution installed keys its results: its data file, a module beside it.
+    for change in ({"params": '{"gain": 2}'}, {"params": '{"gain": 2}', "helper": "GAIN = 2\n"}):
+        _plugin(mine, "changing_plugin", "changing-plugin", ["constant"], 2.0, **change)
+        again = _cli(args, mine, tmp_path)
+        assert again.returncode == 0, again.stderr
+        assert "1 results recomputed: method code changed" in again.stdout, (change, again.stdout)
+    shadow = _plugin(tmp_path / "shadow", "shadow_plugin", "shadow-plugin", ["ekf", "../up"])
+    dry = _cli(["suite", "smoke", "--dry-run", "--out", tmp_path / "x"], shadow, tmp_path)
+    listed = _cli(["list", "--methods"], shadow, tmp_path)
+    for out, lines in ((dry, 1), (listed, 2)):  # list: a line for each bad plugin
+        assert out.returncode == 2 and out.stderr.count("\n") == lines, out.stderr
         assert "'ekf': registered by two packages" in out.stderr
         assert "insbench" in out.stderr and "shadow-plugin" in out.stderr
+    assert "method = '../up': must be a plain name" in listed.stderr, listed.stderr
+    assert "raw-ins" in listed.stdout and "ridge-ekf" in listed.stdout  # the rest are listed
 
 
 OUTAGE = """\
@@ -533,6 +549,39 @@ def test_one_suite_per_results_folder(tmp_path, capsys):
     assert (out / FOLDER_LOCK).read_text() == ""  # released: nobody holds it
 
 
+def test_a_planted_lock_link_is_refused_and_never_followed(tmp_path):
+    from insbench.harness.config import load_suite
+    from insbench.harness.plan import results_dir
+
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"])
+    out = results_dir(load_suite(str(suite)), tmp_path / "r")
+    out.mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (out / FOLDER_LOCK).symlink_to(victim)
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
+    refused = _cli(args, tmp_path, tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert "a symbolic link, not a lock file; remove it" in refused.stderr
+    assert victim.read_text() == "precious"
+
+
+def test_a_models_folder_that_links_out_is_never_written(tmp_path):
+    from insbench.harness.config import load_suite
+    from insbench.harness.plan import results_dir
+
+    (tmp_path / "s.toml").write_text(OUTAGE.replace("seeds = 2", "seeds = 1"))
+    out = results_dir(load_suite(str(tmp_path / "s.toml")), tmp_path / "r")
+    out.mkdir(parents=True)
+    (tmp_path / "outside").mkdir()
+    (out / "models").symlink_to(tmp_path / "outside")
+    args = ["suite", tmp_path / "s.toml", "--out", tmp_path / "r", "--jobs", "1", "--no-progress"]
+    run = _cli(args, tmp_path, tmp_path)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert "ridge-ekf-" in run.stderr and "leads out of the results folder" in run.stderr
+    assert list((tmp_path / "outside").iterdir()) == []
+
+
 @pytest.mark.slow
 def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
     (tmp_path / "s.toml").write_text(
@@ -648,6 +697,22 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     assert not list(tmp_path.rglob("*.tmp"))
 
 
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
+    """On a real small file system, through the real command line (root only: it mounts one)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mount = ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(disk)]
+    if os.geteuid() != 0 or subprocess.run(mount, capture_output=True).returncode:
+        pytest.skip("mounting a small file system needs root")
+    try:
+        args = ["suite", "smoke", "--seeds", 1, "--jobs", 1, "--methods", "raw-ins,ekf"]
+        out = _cli([*args, "--out", disk, "--no-progress", "--no-record"], tmp_path, tmp_path)
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert f"cannot write {disk}/" in out.stderr and "No space left on device" in out.stderr
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A tiny finished results folder, under a path with a space."""
@@ -685,6 +750,39 @@ def test_report_on_a_damaged_folder_says_so_in_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert message in err and "rerun the suite command" in err
+
+
+def test_report_leaves_out_a_damaged_track_in_one_line(finished, tmp_path):
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(finished, folder)
+    (track, *_) = folder.rglob("tracks/*/*.npz")
+    track.write_bytes(track.read_bytes()[:200])  # cut short
+    out = _cli(["report", folder], tmp_path, tmp_path)
+    assert out.returncode == 0 and out.stderr.count("\n") == 1, out.stderr
+    assert f"{track}: damaged (" in out.stderr and "without this run's figures" in out.stderr
+    assert (folder / "report.md").is_file()
+
+
+def test_a_resume_removes_stale_temp_files_and_says_it_rebuilds_a_recording(finished, tmp_path):
+    import shutil
+
+    root = tmp_path / "copy"
+    shutil.copytree(finished.parent.parent, root)
+    (recording,) = root.rglob("recordings/*/0.rrd")
+    stale = recording.parent / ".0.rrd.k2x_9qzr.tmp"  # what Ctrl-C left of a write
+    stale.write_bytes(b"")
+    mine = recording.parent / "notes.tmp"  # not insbench's
+    mine.write_text("kept")
+    recording.write_bytes(recording.read_bytes()[:100])
+    args = ["suite", root / "tiny.toml", "--jobs", "1", "--out", root, "--no-progress"]
+    again = _cli(args, tmp_path, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("\n") == 1, again.stderr
+    assert "0.rrd: recording fails its checksum; moved to 0.rrd.corrupt" in again.stderr
+    assert not stale.exists() and mine.read_text() == "kept"
+    assert recording.stat().st_size > 100  # rebuilt
 
 
 def test_view_quotes_the_path_it_prints(finished, tmp_path):

@@ -22,7 +22,7 @@ from ..store.layout import (
     tracks_path,
 )
 from ..store.provenance import code_hash, method_code_hash
-from .config import pinned_value
+from .config import MAX_METHOD_TIMEOUT_S, pinned_value
 from .cost import job_cost, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
@@ -71,10 +71,13 @@ def pending(out_dir, spec, fresh=False):
     return out
 
 
-def set_aside_damaged(out_dir, jobs):
-    """Move the damaged results and tracks of the planned jobs aside before they are
-    recomputed (insbench.store.checksum)."""
+def set_aside_damaged(out_dir, jobs, record=True):
+    """Move the damaged results, tracks and recordings (with ``record``) of the planned jobs
+    aside before they are recomputed (insbench.store.checksum)."""
     for spec, why in jobs:
+        recording = recording_path(out_dir, spec)
+        if record and recording.exists() and not intact(recording):
+            set_aside(recording, "recording fails its checksum")
         for m, reason in why.items():
             path = result_path(out_dir, spec, m)
             if reason.startswith(DAMAGED) and reason != TRACKS_DAMAGED and path.exists():
@@ -175,13 +178,14 @@ TIMEOUT_FACTOR = 10.0  # x the cost model's estimate of a method on a run
 def method_timeouts(plan, fixed=None):
     """{method: wall s} per job of a plan: ``fixed`` (the suite's method_timeout_s) or
     TIMEOUT_FACTOR x the cost model's estimate of the method there, training included, and
-    at least MIN_METHOD_TIMEOUT_S."""
+    at least MIN_METHOD_TIMEOUT_S, at most MAX_METHOD_TIMEOUT_S."""
     out = []
     for spec, methods in plan.jobs:
         limits = {}
         for m in methods:
             precision = pinned_value(m, spec.params.get(m, {}))
             cost = job_cost(spec.scenario, [m], True, {m: precision}, plan.speed).total_s
-            limits[m] = fixed or max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+            estimated = max(MIN_METHOD_TIMEOUT_S, TIMEOUT_FACTOR * cost)
+            limits[m] = fixed or min(MAX_METHOD_TIMEOUT_S, estimated)
         out.append(limits)
     return out

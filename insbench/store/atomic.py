@@ -3,9 +3,22 @@ final name, so a reader (or a resumed suite) never sees a half-written file."""
 
 import json
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+# The names atomic_path's temporary files have: "." + the final name + "." + mkstemp's 8
+# random characters + ".tmp".
+_TEMP_NAME = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
+
+
+def remove_temps(folder):
+    """Remove the temporary files of writes an interrupted process left under folder (only
+    names atomic_path makes: the folder's other files stay), so a resume starts clean."""
+    for path in Path(folder).rglob("*.tmp"):
+        if _TEMP_NAME.fullmatch(path.name) and path.is_file() and not path.is_symlink():
+            path.unlink()
 
 
 @contextmanager
@@ -22,6 +35,12 @@ def atomic_path(path):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        # A write through an open file names no file (a full disk's ENOSPC from close or
+        # flush): the error names the file it was writing.
+        if exc.filename not in (None, tmp):
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
