@@ -15,7 +15,8 @@ What is checked, in the order a defect would bite a suite:
   ``family`` / ``regressor`` strings or None;
 - on a tiny run of each protocol the method has a reading for: a learned method refuses to
   predict before ``fit`` (NotFittedError); ``fit`` returns self; ``predict`` returns an
-  Estimate of finite (M, 3) positions at the test epochs, with an (M, 3, 3) covariance if any;
+  Estimate of finite (M, 3) positions at the test epochs, with an (M, 3, 3) covariance if any,
+  that travels as data (insbench.protocol.reply: an info with string keys, under its cap);
 - the same random_state gives the same estimate (same seed, same result);
 - a pickled copy of the fitted method predicts the same (each method runs in a process of
   its own and gets pickled copies);
@@ -39,6 +40,7 @@ from .protocol.evaluate import CAUSAL_TOLERANCE_M
 from .protocol.outage import causal_view
 from .protocol.protocols import PROTOCOLS
 from .protocol.registry import make_method, method_class
+from .protocol.reply import ReplyRefused, decode, encode, jsonable
 from .protocol.scenario import Scenario, build_run
 
 # Runs just long enough for each protocol's checks: a paper run of 200 s; aided runs of a road
@@ -117,6 +119,7 @@ def _check_on(name, cls, run, seed, params):
     _require(method.fit(train) is method, name, "fit must return self")
     estimate = method.predict(test)
     _check_estimate(name, estimate, len(test.t))
+    _check_reply(name, estimate)
     again = make_method(name, random_state=seed, **params).fit(train).predict(test)
     _same(name, estimate, again, "the same random_state must give the same estimate")
     copy = pickle.loads(pickle.dumps(method))
@@ -169,6 +172,15 @@ def _check_estimate(name, estimate, n):
     if estimate.cov is not None:
         shape = np.shape(estimate.cov)
         _require(shape == (n, 3, 3), name, f"Estimate.cov has shape {shape}, not ({n}, 3, 3)")
+
+
+def _check_reply(name, estimate):
+    """The estimate and info travel as the method process sends them: as data."""
+    answer = {"enu": estimate.enu, "cov": estimate.cov, "again": None, "timing": {}, "n_params": 0}
+    try:
+        decode(encode("ok", answer | {"info": jsonable(estimate.info or {})}))
+    except ReplyRefused as exc:
+        raise MethodCheckError(f"{name}: {exc}") from None
 
 
 def _same(name, a, b, rule):

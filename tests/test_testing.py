@@ -82,6 +82,11 @@ class _BadRole(_Last):
     role = "winner"
 
 
+class _MixedKeys(_Last):
+    def predict(self, test):
+        return ib.Estimate(enu=super().predict(test).enu, info={1: 1.0, "a": 2.0})
+
+
 @pytest.mark.parametrize(
     ("factory", "rule"),
     [
@@ -91,6 +96,7 @@ class _BadRole(_Last):
         (_Unguarded, "predict before fit must raise NotFittedError"),
         (_BadShape, "Estimate.enu has shape"),
         (_BadRole, "role = 'winner'"),
+        (_MixedKeys, "info key 1 .int. is not a string"),
     ],
 )
 def test_each_broken_rule_is_named(monkeypatch, factory, rule):
