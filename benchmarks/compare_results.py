@@ -25,7 +25,6 @@ import pandas as pd
 VOLATILE_KEYS = {"checksum", "code_hash", "method_code_hash", "key", "timing", "model_key"}
 VOLATILE = re.compile(r"(^|_)(s|ms|cpu|wall|time|seconds|ms_per_window|utc)$|_s_|_cpu_|_wall_")
 CSV_FILES = ("runs.csv", "outages.csv", "leaderboard.csv")
-NEW_FIELDS = set()  # record fields only AFTER has
 
 
 def results_folder(path):
@@ -49,8 +48,8 @@ def same(a, b):
     return type(a) is type(b) and a == b
 
 
-def diff_values(a, b, where, out):
-    """Append 'where: a != b' for every leaf that differs."""
+def diff_values(a, b, where, out, new):
+    """Append 'where: a != b' for every leaf that differs; add to ``new`` the keys only b has."""
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b), key=str):
             if volatile(k):
@@ -58,19 +57,21 @@ def diff_values(a, b, where, out):
             if k not in b:
                 out.append(f"{where}.{k}: only in before")
             elif k not in a:  # a new field moves no number; it is counted, not a difference
-                NEW_FIELDS.add(k)
+                new.add(k)
             else:
-                diff_values(a[k], b[k], f"{where}.{k}", out)
+                diff_values(a[k], b[k], f"{where}.{k}", out, new)
     elif isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             out.append(f"{where}: {len(a)} items before, {len(b)} after")
         for i, (x, y) in enumerate(zip(a, b, strict=False)):
-            diff_values(x, y, f"{where}[{i}]", out)
+            diff_values(x, y, f"{where}[{i}]", out, new)
     elif not same(a, b):
         out.append(f"{where}: {a!r} != {b!r}")
 
 
 def compare_records(before, after, out):
+    """Compare the result records; returns (how many, the fields only AFTER's have)."""
+    new = set()
     names = {p.relative_to(before) for p in before.glob("runs/**/*.json")}
     names |= {p.relative_to(after) for p in after.glob("runs/**/*.json")}
     for rel in sorted(names):
@@ -79,8 +80,8 @@ def compare_records(before, after, out):
             continue
         a = json.loads((before / rel).read_text())
         b = json.loads((after / rel).read_text())
-        diff_values(a, b, str(rel), out)
-    return len(names)
+        diff_values(a, b, str(rel), out, new)
+    return len(names), new
 
 
 def compare_tracks(before, after, out):
@@ -130,12 +131,12 @@ def main(argv=None):
     args = ap.parse_args(argv)
     before, after = results_folder(args.before), results_folder(args.after)
     out = []
-    n_records = compare_records(before, after, out)
+    n_records, new_fields = compare_records(before, after, out)
     n_tracks = compare_tracks(before, after, out)
     for name in CSV_FILES:
         compare_csv(before, after, name, out)
-    if NEW_FIELDS:
-        print(f"records: new fields after: {sorted(NEW_FIELDS)}")
+    if new_fields:
+        print(f"records: new fields after: {sorted(new_fields)}")
     for line in out[: args.most]:
         print(line)
     if len(out) > args.most:

@@ -96,17 +96,18 @@ def check_method(name, scenarios=None, seed=0, **params):
     _check_parameters(name, cls, make_method(name, random_state=seed, **params))
     _check_declarations(name, cls)
     for protocol in cls.protocols:
-        ran = []
+        ran = False
         for scenario in (scenarios or TINY)[protocol]:
             try:
-                ran.append(_check_on(name, cls, build_run(scenario, seed), seed, params))
+                _check_on(name, cls, build_run(scenario, seed), seed, params)
             except NotApplicable:
                 continue
+            ran = True
         _require(ran, name, f"raised NotApplicable on every {protocol} run it was checked on")
 
 
 def _check_on(name, cls, run, seed, params):
-    """The checks of one run; True once they pass."""
+    """The checks of one run."""
     train, test = run.episodes(reference=cls.reference, training=cls.learns)
     method = make_method(name, random_state=seed, **params)
     if cls.learns:
@@ -130,7 +131,6 @@ def _check_on(name, cls, run, seed, params):
         _same(name, estimate, kept.predict(test), "a loaded model_state must predict the same")
     if test.outages is not None and not cls.reference:
         _check_causal(name, method, run, test, estimate)
-    return True
 
 
 def _check_parameters(name, cls, method):
