@@ -13,6 +13,9 @@ depth or a family is one line here.
 
 import importlib
 import inspect
+import json
+import urllib.parse
+import urllib.request
 from functools import cache
 from importlib.metadata import entry_points
 from typing import NamedTuple
@@ -162,6 +165,19 @@ def method_distribution(name):
         return None
     ep = _installed()[name][0]
     return None if isinstance(ep, _Shipped) else ep.dist
+
+
+def editable_project(dist):
+    """The project folder of a distribution installed in editable mode (pip's
+    direct_url.json says so: its code is imported from there), else None."""
+    try:
+        url = json.loads(dist.read_text("direct_url.json") or "null")
+    except ValueError:
+        return None
+    if not (isinstance(url, dict) and url.get("dir_info", {}).get("editable")):
+        return None
+    parsed = urllib.parse.urlparse(url.get("url", ""))
+    return urllib.request.url2pathname(parsed.path) if parsed.scheme == "file" else None
 
 
 @cache

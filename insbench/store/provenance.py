@@ -4,12 +4,9 @@ versions, the git commit and the machine, and where the time went."""
 import functools
 import hashlib
 import importlib.util
-import json
 import os
 import platform
 import subprocess
-import urllib.parse
-import urllib.request
 from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -98,14 +95,10 @@ def distribution_files(dist):
     direct_url.json says so) its project's source tree; else every file its RECORD lists, and
     the source trees a ``.pth`` file of it points to (an editable install of older tools).
     Compiled bytecode is left out: it follows from the sources."""
-    try:
-        url = json.loads(dist.read_text("direct_url.json") or "null")
-    except ValueError:
-        url = None
-    if isinstance(url, dict) and url.get("dir_info", {}).get("editable"):
-        parsed = urllib.parse.urlparse(url.get("url", ""))
-        if parsed.scheme == "file":
-            return _tree("project", urllib.request.url2pathname(parsed.path))
+    from ..protocol.registry import editable_project
+
+    if (project := editable_project(dist)) is not None:
+        return _tree("project", project)
     out = {}
     for entry in dist.files or ():
         if not _compiled(entry.parts):
