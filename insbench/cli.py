@@ -88,8 +88,11 @@ def _cmd_run(args):
                 f"--method {name}: has no reading in protocol "
                 f"{scenario.protocol!r}; it runs in {', '.join(offered)}"
             )
+    from .protocol import confine
     from .protocol.api import NotApplicable
     from .protocol.evaluate import evaluate
+
+    confine.settle(args.sandbox, salted=False)
 
     try:
         run = build_run(scenario, args.seed)
@@ -214,6 +217,8 @@ def _cmd_suite(args):
             progress=not args.no_progress,
             method_timeout_s=args.method_timeout_s,
             wait_lock=args.wait,
+            sandbox=args.sandbox,
+            hidden=[args.salt_file] if args.salt_file else (),
         )
     except Interrupted as exc:
         print(f"insbench: {exc}", file=sys.stderr)
@@ -448,6 +453,19 @@ def _add_scenario_args(p):
             )
 
 
+def _add_sandbox_arg(p):
+    p.add_argument(
+        "--sandbox",
+        choices=("auto", "bwrap", "process"),
+        default="auto",
+        help="where each method's code runs: 'bwrap', an operating-system sandbox (bubblewrap) "
+        "that sees the Python environment and its own episode only, no results folder, salt, "
+        "other process or network; 'process', a process of its own only; 'auto' (default): "
+        "bwrap where it works, else process with a warning; a salted suite refuses that "
+        "fallback unless told 'process' (docs/running.md, 'The sandbox')",
+    )
+
+
 def _add_precision_arg(p):
     p.add_argument(
         "--precision",
@@ -501,6 +519,7 @@ def build_parser():
     p.add_argument("--threads", type=int, default=1, help="threads for learned methods")
     p.add_argument("--json", action="store_true", help="one JSON object per method on stdout")
     _add_precision_arg(p)
+    _add_sandbox_arg(p)
     _add_scenario_args(p)
     p.set_defaults(func=_cmd_run)
 
@@ -551,6 +570,7 @@ def build_parser():
         help="if another suite is writing the same results folder, wait for it instead of refusing",
     )
     _add_precision_arg(p)
+    _add_sandbox_arg(p)
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(

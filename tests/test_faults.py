@@ -14,6 +14,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from processes import processes
@@ -462,19 +463,19 @@ def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     pd.testing.assert_series_equal(now.sort_index(), truth.sort_index())
 
 
-class _Stub:
-    """The parts of a learned method the model store reads."""
+# The facts of a learned method the model store reads (insbench.protocol.api.model_facts).
+_STUB = {"name": "stub", "config": {"width": 3}, "training_precision": None}
 
-    name, training_precision = "stub", None
 
-    def get_config(self):
-        return {"width": 3}
-
-    def model_state(self):
-        return {"weights": [1.0, 2.0]}
-
-    def load_model_state(self, state):
-        self.loaded = state
+def _train_or_load(store, scenario, fits, mark):
+    """What evaluate does with a kept model: load the stored state, or train (``fits``
+    gets ``mark``) and store the stub's state; returns ("reused" | "trained", state)."""
+    with store.kept(_STUB, scenario, None) as kept:
+        if kept.state is not None:
+            return "reused", kept.state
+        fits.append(mark)
+        kept.store({"weights": np.array([1.0, 2.0])})
+        return "trained", None
 
 
 def test_fresh_retrains_a_stored_model(tmp_path):
@@ -483,13 +484,12 @@ def test_fresh_retrains_a_stored_model(tmp_path):
 
     scenario, fits = Scenario(), []
     store = ModelStore(tmp_path)
-    assert store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1)) == "trained"
-    stub = _Stub()
-    assert store.fit_or_load(stub, scenario, None, lambda: fits.append(2)) == "reused"
-    assert stub.loaded == {"weights": [1.0, 2.0]} and fits == [1]
+    assert _train_or_load(store, scenario, fits, 1)[0] == "trained"
+    kind, state = _train_or_load(store, scenario, fits, 2)
+    assert kind == "reused" and state["weights"].tolist() == [1.0, 2.0] and fits == [1]
     fresh = ModelStore(tmp_path, trained_after=time.time() + 1.0)
-    assert not fresh.has(_Stub(), scenario, None)
-    assert fresh.fit_or_load(_Stub(), scenario, None, lambda: fits.append(3)) == "trained"
+    assert not fresh.has(_STUB, scenario, None)
+    assert _train_or_load(fresh, scenario, fits, 3)[0] == "trained"
     assert fits == [1, 3]
 
 
@@ -498,11 +498,11 @@ def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
     from insbench.store.models import ModelStore
 
     scenario, store, fits = Scenario(), ModelStore(tmp_path), []
-    store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1))
-    path = store.path(_Stub(), scenario, None)
+    _train_or_load(store, scenario, fits, 1)
+    path = store.path(_STUB, scenario, None)
     path.write_bytes(path.read_bytes()[:100])  # torch alone fails with a stream error, no path
-    assert not store.has(_Stub(), scenario, None)
-    assert store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(2)) == "trained"
+    assert not store.has(_STUB, scenario, None)
+    assert _train_or_load(store, scenario, fits, 2)[0] == "trained"
     assert fits == [1, 2] and Path(f"{path}.corrupt").exists()
     err = capsys.readouterr().err
     assert f"{path}: stored model fails its checksum; moved to {path.name}.corrupt" in err

@@ -14,6 +14,7 @@ from insbench.harness.config import parse_suite
 from insbench.harness.runner import run_suite
 from insbench.learned import precision
 from insbench.learned.probe import training_step_s
+from insbench.protocol.api import model_facts
 from insbench.store.layout import result_key
 from insbench.store.models import ModelStore
 
@@ -111,12 +112,13 @@ def test_the_effective_precision_keys_results_and_models_not_the_folder(cpu):
     assert result_key(a, "raw-ins") == result_key(b, "raw-ins")
     store, scenario = ModelStore("unused"), a.scenario
     paths = {
-        p: store.path(ib.make_method("convnet-deep-ekf", precision=p), scenario, None)
+        p: store.path(model_facts(ib.make_method("convnet-deep-ekf", precision=p)), scenario, None)
         for p in precision.TRAINED
     }
     assert paths["float32"] != paths["bfloat16"]
     cpu(True)  # "auto" resolved here keys the model as the precision it trains in
-    assert store.path(ib.make_method("convnet-deep-ekf"), scenario, None) == paths["bfloat16"]
+    deep = model_facts(ib.make_method("convnet-deep-ekf"))
+    assert store.path(deep, scenario, None) == paths["bfloat16"]
 
 
 @pytest.mark.slow

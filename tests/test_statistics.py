@@ -19,6 +19,7 @@ from insbench.outputs.stats import (
     unit_matrix,
     variance_components,
 )
+from insbench.protocol.api import model_facts
 from insbench.protocol.evaluate import training_model_seed
 from insbench.protocol.registry import drawn_name, make_method, split_draw
 from insbench.protocol.scenario import Scenario
@@ -239,7 +240,7 @@ def test_training_draws_are_independent_sets_and_keep_draw_zero():
     # A stored model's key: draw 0 as before, each draw its own.
     store = ModelStore("/nonexistent")
     sc = Scenario(protocol="outage", family="land", grade="tactical")
-    m = make_method("ridge-ekf")
+    m = model_facts(make_method("ridge-ekf"))
     keys = {store.key(m, sc, training_fingerprint("s", d)) for d in range(3)}
     assert len(keys) == 3 and store.key(m, sc, salt_fingerprint("s")) in keys
 

@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..protocol.api import keeps_model
+from ..protocol.api import keeps_model, model_facts
 from ..protocol.evaluate import cross_training
 from ..protocol.registry import make_method
 from ..store import layout
@@ -166,7 +166,9 @@ def models_missing(out_dir, spec, trained_after=None):
     for name in spec.methods:
         seed, training_fp = cross_training(spec.salt, name)
         method = make_method(name, random_state=seed, **spec.params.get(name, {}))
-        if keeps_model(method, spec.scenario) and not store.has(method, spec.scenario, training_fp):
+        if keeps_model(method, spec.scenario) and not store.has(
+            model_facts(method), spec.scenario, training_fp
+        ):
             return True
     return False
 

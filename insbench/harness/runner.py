@@ -13,6 +13,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..protocol import confine
 from ..store.atomic import remove_temps, write_json
 from ..store.lock import folder_lock
 from ..store.provenance import code_hash
@@ -62,6 +63,8 @@ def run_suite(
     progress=True,
     method_timeout_s=None,
     wait_lock=False,
+    sandbox="auto",
+    hidden=(),
 ):
     """Run every pending (scenario, seed, method) of a suite, then aggregate and report.
 
@@ -86,6 +89,11 @@ def run_suite(
         ``method_timeouts``'s estimate-based limit).
     wait_lock : bool
         Wait for another suite that holds the results folder instead of refusing.
+    sandbox : {"auto", "bwrap", "process"}
+        Where methods run (insbench.protocol.confine); a salted suite refuses ``auto``'s
+        fallback to process mode.
+    hidden : sequence of path
+        Paths besides the results folder that no sandbox may show (the salt file).
 
     Returns
     -------
@@ -105,6 +113,8 @@ def run_suite(
 
     t_start, t_epoch = time.perf_counter(), time.time()
     out_dir = results_dir(suite, out_root)
+    hidden = (str(Path(out_root).resolve()), *(str(Path(p).resolve()) for p in hidden))
+    mode = confine.settle(sandbox, suite.salt is not None, hidden)
     with folder_lock(out_dir, wait_lock):
         plan = plan_suite(suite, out_root, jobs, fresh, record)
         n_workers, specs = plan.n_workers, plan.specs
@@ -134,6 +144,8 @@ def run_suite(
                 fresh,
                 t_epoch,
                 warm,
+                mode,
+                hidden,
             )
             for (s, m), limits in zip(plan.jobs, timeouts, strict=True)
         ]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..protocol import confine
 from ..protocol.api import NotApplicable
 from ..protocol.evaluate import MethodResult, evaluate
 from ..protocol.sandbox import forbid_inspection, warm_for
@@ -123,6 +124,8 @@ class Job:
     fresh: bool = False
     since: float = 0.0  # epoch s the suite invocation started: results written after it are its
     warm: dict | None = None  # {protocol: methods} the suite runs (sandbox.warm_for)
+    sandbox: str = "process"  # where methods run (insbench.protocol.confine: bwrap or process)
+    hidden: tuple = ()  # paths no sandbox may show (the results folder, the salt file)
 
 
 def execute(job):
@@ -138,6 +141,7 @@ def execute(job):
     from ..store.models import ModelStore
 
     forbid_inspection()  # this process holds the truth
+    confine.use(job.sandbox, job.hidden)
     if job.warm is not None:
         warm_for(job.warm)
     spec, out_dir = job.spec, Path(job.out_dir)

@@ -10,6 +10,7 @@ receive the ``privileged`` block.
 """
 
 import inspect
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,26 @@ def keeps_model(method, scenario):
     for every scored seed (insbench.store.models): a learned method with a model state, in the
     outage protocol's cross reading."""
     return scenario.cross_trained and bool(method.learns) and hasattr(method, "model_state")
+
+
+# Execution settings, not a model's: a model trained on one thread serves a run on two.
+_NOT_IN_MODEL = ("n_threads",)
+
+
+def model_facts(method):
+    """What a kept model depends on of its method (insbench.store.models), as JSON data: its
+    name, its configuration but the execution settings, and the precision it trains in (where
+    it has one, that counts, not the setting that chose it: "auto")."""
+    config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_MODEL}
+    if method.training_precision is not None:
+        config.pop(method.pinned, None)
+    facts = {
+        "name": method.name,
+        "config": config,
+        "training_precision": method.training_precision,
+    }
+    # As the model's key digests it (insbench.store.layout.digest): what JSON lacks as text.
+    return json.loads(json.dumps(facts, sort_keys=True, default=str))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ one line on stderr. The mode is a setting of the process (``use``), read whereve
 code is about to run; a worker receives the suite's.
 """
 
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -63,17 +64,37 @@ _PASSED_ENV = (
 SCRATCH = "/tmp"  # inside the sandbox: a tmpfs of its own, the method's scratch directory
 
 _mode = "auto"
+_hidden = ()
 
 
-def use(mode):
-    """Set this process's sandbox mode, one of MODES; raises InputError (exit 2) for another,
-    or for ``bwrap`` where it does not work here."""
-    global _mode
+def use(mode, hidden=()):
+    """Set this process's sandbox mode, one of MODES, and the paths no sandbox may show (the
+    results folder, the salt file: ``command``'s ``hidden``); raises InputError (exit 2) for
+    another mode, or for ``bwrap`` where it does not work here."""
+    global _mode, _hidden
     if mode not in MODES:
         raise InputError(f"sandbox = {mode!r}: must be one of {', '.join(MODES)}")
     if mode == "bwrap" and (why := unavailable()) is not None:
         raise InputError(f"sandbox = 'bwrap': {why}; use --sandbox process to run without it")
-    _mode = mode
+    _mode, _hidden = mode, tuple(str(p) for p in hidden)
+
+
+def settle(requested, salted, hidden=()):
+    """The mode a suite or a run uses (``use``'s, resolved): a salted one does not fall back
+    from ``auto`` to process mode, where its methods could read the salt; raises InputError."""
+    use(requested, hidden)
+    if requested == "auto" and salted and (why := unavailable()) is not None:
+        raise InputError(
+            "sandbox = 'auto': a salted suite runs its methods in the operating-system "
+            f"sandbox, which is not available ({why}); without it a method can read the salt "
+            "from the suite's process or its file: give --sandbox process to run so anyway"
+        )
+    return mode()
+
+
+def hidden():
+    """The paths set by ``use`` that no sandbox may show."""
+    return _hidden
 
 
 def mode():
@@ -190,14 +211,18 @@ def _view(writable):
 @cache
 def _readable():
     """The folders the sandbox sees read-only: the interpreter's installation and this
-    environment's (stdlib, site-packages), every folder on sys.path, and the source trees of
+    environment's (stdlib, site-packages), the folders on sys.path, and the source trees of
     editable installs (insbench's own and the methods' packages)."""
     roots = {Path(sys.base_prefix), Path(sys.prefix), Path(sys.exec_prefix)}
     roots |= {Path(p) for p in sysconfig.get_paths().values()}
     roots |= {Path(p) for p in sys.path if p and Path(p).is_dir()}
-    roots.add(Path(__file__).resolve().parents[1])  # insbench, wherever it is installed from
+    for package in ("insbench", "insbench.baselines"):  # wherever they are installed from
+        roots |= {Path(p) for p in importlib.util.find_spec(package).submodule_search_locations}
     roots |= _editable_sources()
-    resolved = {r.resolve() for r in roots if r.exists()}
+    # Not the working directory a ``python -m`` puts first on sys.path (the user's files),
+    # nor a folder holding the scratch directory, which a bind would cover.
+    resolved = {r.resolve() for r in roots if r.exists()} - {Path.cwd().resolve()}
+    resolved = {r for r in resolved if not Path(SCRATCH).is_relative_to(r)}
     return tuple(
         sorted(r for r in resolved if not any(r.is_relative_to(o) and r != o for o in resolved))
     )

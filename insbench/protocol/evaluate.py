@@ -87,8 +87,9 @@ def evaluate(
         Per-method constructor parameters, {name: {param: value}}.
     models : insbench.store.models.ModelStore, optional
         Where cross-trained models are kept: a learned method of the outage protocol's cross
-        reading loads its model from there, or trains and stores it (``timing["model"]`` says
-        which). Its seed then comes from the training seeds, not the scored run's.
+        reading is handed its stored model from there, or trains and sends it back to be
+        stored here (``timing["model"]`` says which). Its seed then comes from the training
+        seeds, not the scored run's.
     timeouts : dict, optional
         {name: wall seconds} a method may take; then it is stopped and recorded as failed
         with "timeout" (default: no limit).
@@ -133,21 +134,25 @@ def evaluate(
                 seed,
                 n_threads,
                 run.scenario,
-                training_fp,
-                models,
                 timeouts.get(name),
                 isolate,
             )
             kind, value = proc.about()
             if kind == "about":
                 reference, declared = value["reference"], value["declared"]
-                if value["keeps"]:
-                    test = episodes_of(reference, False)[1]
-                    train = None if value["stored"] else episodes_of(reference, True, draw)[0]
+                if value["keeps"] and models is not None:
+                    with models.kept(value["model"], run.scenario, training_fp) as kept:
+                        test = episodes_of(reference, False)[1]
+                        trains = kept.state is None
+                        train = episodes_of(reference, True, draw)[0] if trains else None
+                        causal = None if reference else rules.audit_view(run, test)
+                        kind, value = proc.run(train, test, causal, kept.state, keep=True)
+                        if kind == "ok" and value["model"] is not None:
+                            kept.store(value["model"])
                 else:
                     train, test = episodes_of(reference, value["learns"], draw)
-                causal = None if reference else rules.audit_view(run, test)
-                kind, value = proc.run(train, test, causal)
+                    causal = None if reference else rules.audit_view(run, test)
+                    kind, value = proc.run(train, test, causal)
             if kind == "ok":
                 result = _scored(name, value, reference, score, test)
             elif kind == "skipped":

@@ -28,14 +28,21 @@ and JSON (insbench.protocol.reply), decoded without running any of the method's 
 import json
 import multiprocessing
 import os
+import shutil
 import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 import traceback
 from functools import cache
 from multiprocessing.connection import wait
+from multiprocessing.reduction import send_handle
+from pathlib import Path
 
-from .api import NotApplicable, keeps_model
+from . import confine
+from .api import NotApplicable, keeps_model, model_facts
 from .registry import is_local
 from .reply import MAX_REPLY_BYTES, ReplyRefused, decode, encode, jsonable
 
@@ -98,46 +105,47 @@ class LocalMethod:
     """A method built and run in this process: one registered with ``register_method``,
     which exists only here (a notebook's or a test's own code, trusted as such)."""
 
-    def __init__(self, name, params, seed, n_threads, scenario, training_fp, models):
+    def __init__(self, name, params, seed, n_threads, scenario):
         from .registry import make_method
 
         self.name = name
         self._method = make_method(name, random_state=seed, n_threads=n_threads, **params)
-        self._models, self._scenario, self._training_fp = models, scenario, training_fp
+        self._scenario = scenario
 
     def about(self):
         """The decoded reply of ``describe``, checked as a method process's is."""
         return decode(encode(*self.describe()))
 
-    def run(self, train, test, causal):
+    def run(self, train, test, causal, state=None, keep=False):
         """The decoded reply of ``compute``, checked as a method process's is."""
-        return decode(encode(*self.compute(train, test, causal)))
+        return decode(encode(*self.compute(train, test, causal, state, keep)))
 
     def describe(self):
-        """("about", what the parent needs to build the episodes)."""
-        m, models = self._method, self._models
-        self._keeps = models is not None and keeps_model(m, self._scenario)
-        stored = self._keeps and models.has(m, self._scenario, self._training_fp)
+        """("about", what the parent needs to build the episodes and find a kept model)."""
+        m = self._method
+        keeps = keeps_model(m, self._scenario)
         return "about", {
             "reference": bool(m.reference),
             "learns": bool(m.learns),
-            "keeps": bool(self._keeps),
-            "stored": bool(stored),
+            "keeps": bool(keeps),
+            "model": model_facts(m) if keeps else None,
             "declared": {"role": m.role, "family": m.family, "regressor": m.regressor},
         }
 
-    def compute(self, train, test, causal):
-        """Fit (or load the stored model), predict, and predict again from the causal view;
-        returns ("ok", {enu, cov, info, again, timing, n_params})."""
+    def compute(self, train, test, causal, state, keep):
+        """Load the stored model ``state`` or fit on ``train``, predict, and predict again from
+        the causal view; returns ("ok", {enu, cov, info, again, timing, n_params, model}), with
+        the trained model's state as data (``keep``: the harness stores it)."""
         m = self._method
         t0, c0 = time.perf_counter(), time.process_time()
-        timing = {}
-        if self._keeps:
-            timing["model"] = self._models.fit_or_load(
-                m, self._scenario, self._training_fp, lambda: m.fit(train)
-            )
+        timing, model = {}, None
+        if state is not None:
+            m.load_model_state(state)
+            timing["model"] = "reused"
         else:
             m.fit(train)
+            if keep:
+                model, timing["model"] = m.model_state(), "trained"
         t1, c1 = time.perf_counter(), time.process_time()
         est = m.predict(test)
         t2, c2 = time.perf_counter(), time.process_time()
@@ -155,13 +163,14 @@ class LocalMethod:
             "again": again,
             "timing": timing,
             "n_params": int(m.n_params),
+            "model": model,
         }
 
     def close(self):
         pass
 
 
-def _serve(conn, parent_pid):
+def serve(conn, parent_pid):
     """The method process: a LocalMethod here, answering its parent over conn."""
     exit_with(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the suite's Ctrl-C stops it through its parent
@@ -179,18 +188,18 @@ def _serve(conn, parent_pid):
         conn.close()
 
 
-def method_process(
-    name, params, seed, n_threads, scenario, training_fp, models, timeout_s, isolate=True
-):
-    """The process a method runs in: its own (MethodProcess), or this one (LocalMethod, no
-    time limit) for a method registered here only or when not ``isolate``."""
+def method_process(name, params, seed, n_threads, scenario, timeout_s, isolate=True):
+    """The process a method runs in: its own (MethodProcess), in this process's sandbox
+    (insbench.protocol.confine), or this one (LocalMethod, no time limit) for a method
+    registered here only or when not ``isolate``."""
     if is_local(name) or not isolate:
-        return LocalMethod(name, params, seed, n_threads, scenario, training_fp, models)
-    return MethodProcess(name, params, seed, n_threads, scenario, training_fp, models, timeout_s)
+        return LocalMethod(name, params, seed, n_threads, scenario)
+    return MethodProcess(name, params, seed, n_threads, scenario, timeout_s)
 
 
 class MethodProcess:
-    """One method's process, driven from the process that holds the run.
+    """One method's process, driven from the process that holds the run: forked from this
+    worker's sandboxed server (bwrap mode) or from its fork server (process mode).
 
     Parameters
     ----------
@@ -198,33 +207,25 @@ class MethodProcess:
         Wall seconds the method may take, from its start to its answer; then it is killed.
     """
 
-    def __init__(self, name, params, seed, n_threads, scenario, training_fp, models, timeout_s):
-        if multiprocessing.current_process().daemon:
-            raise RuntimeError(
-                "this worker is a daemon process, which may not start the process a method "
-                "runs in: start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False "
-                "(docs/running.md)"
-            )
-        ctx = _context()
+    def __init__(self, name, params, seed, n_threads, scenario, timeout_s):
         self.name = name
-        self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(
-            target=_serve, args=(child, os.getpid()), daemon=False, name=f"insbench-method-{name}"
-        )
-        self._proc.start()
-        child.close()
+        if confine.mode() == "bwrap":
+            self._conn, self._proc = _sandbox().fork()
+        else:
+            self._conn, self._proc = _fork(name)
         self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
         self._answered = False
         self._timeout_s = timeout_s
-        self._conn.send((name, params, seed, n_threads, scenario, training_fp, models))
+        self._conn.send((name, params, seed, n_threads, scenario))
 
     def about(self):
         return self._answer("about")
 
-    def run(self, train, test, causal):
-        """Send the episodes; returns ("ok", dict), ("skipped", message) or ("failed", tb)."""
+    def run(self, train, test, causal, state=None, keep=False):
+        """Send the episodes (and the stored model's state, or whether to send back the one
+        it trains); returns ("ok", dict), ("skipped", message) or ("failed", tb)."""
         try:
-            self._conn.send((train, test, causal))
+            self._conn.send((train, test, causal, state, keep))
         except (BrokenPipeError, ConnectionResetError):
             pass  # it died: _answer names the cause
         return self._answer("ok")
@@ -276,12 +277,173 @@ class MethodProcess:
 
     def close(self):
         """Release the pipe; stop the process unless it gave its last answer (it is then
-        exiting, and multiprocessing reaps it at the next start: waiting would cost ~25 ms of
-        a large process's teardown per method)."""
+        exiting, and is reaped at the next start: waiting would cost ~25 ms of a large
+        process's teardown per method)."""
         if not self._answered and self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
         self._conn.close()
+
+
+def _fork(name):
+    """(pipe, process) of a method process forked from this process's fork server."""
+    if multiprocessing.current_process().daemon:
+        raise RuntimeError(
+            "this worker is a daemon process, which may not start the process a method "
+            "runs in: start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False "
+            "(docs/running.md), or run methods in the sandbox (--sandbox bwrap)"
+        )
+    ctx = _context()
+    conn, child = ctx.Pipe(duplex=True)
+    proc = ctx.Process(
+        target=serve, args=(child, os.getpid()), daemon=False, name=f"insbench-method-{name}"
+    )
+    proc.start()
+    child.close()
+    return conn, proc
+
+
+_SANDBOX = None  # this process's Sandbox, started at its first method
+
+
+def _sandbox():
+    """This process's Sandbox, started again where the last one ended or where the
+    settings it was started with (mode, hidden paths, warm-up) changed."""
+    global _SANDBOX
+    settings = (confine.hidden(), os.environ.get(WARM_ENV))
+    if _SANDBOX is None or not _SANDBOX.alive() or _SANDBOX.settings != settings:
+        if _SANDBOX is not None:
+            _SANDBOX.stop()
+        _SANDBOX = Sandbox(settings)
+    return _SANDBOX
+
+
+class Sandbox:
+    """A worker's bubblewrap sandbox (insbench.protocol.confine) and the warmed server in it
+    (insbench.protocol.server), which forks one method process at a time.
+
+    Its kernels' caches: numba loads a compiled kernel only from a folder it can write, so
+    each ``__pycache__`` of insbench is bound writable from a copy; the copies are made from
+    the installed ones, the warm-up's kernels are copied back (nothing but insbench's own code
+    ran in the sandbox by then), and after each method the copies are made again, so what a
+    method writes there is gone before the next one starts.
+    """
+
+    def __init__(self, settings):
+        self.settings = settings
+        self._scratch = Path(tempfile.mkdtemp(prefix="insbench-sandbox-"))
+        self._caches = [(tree, self._scratch / str(i)) for i, tree in enumerate(_kernel_caches())]
+        _copy_caches(self._caches)
+        self._ctl, theirs = multiprocessing.Pipe(duplex=True)
+        env = confine.environment()
+        if WARM_ENV in os.environ:
+            env[WARM_ENV] = os.environ[WARM_ENV]
+        argv = [sys.executable, "-m", "insbench.protocol.server", str(theirs.fileno())]
+        writable = [(copy, tree) for tree, copy in self._caches]
+        self._proc = subprocess.Popen(
+            confine.command(argv, writable=writable, hidden=settings[0]),
+            pass_fds=(theirs.fileno(),),
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
+        theirs.close()
+        self._child = None
+        if self._message() != "ready":
+            raise MethodDied("the sandbox's server did not start")
+        _copy_caches([(copy, tree) for tree, copy in self._caches], merge=True)
+
+    def alive(self):
+        return self._proc.poll() is None
+
+    def fork(self):
+        """(pipe, process) of a new method process in the sandbox, once the last one ended
+        and the server cleared what it left."""
+        if self._child is not None:
+            self._child.join()
+        conn, theirs = multiprocessing.Pipe(duplex=True)
+        self._ctl.send("fork")
+        send_handle(self._ctl, theirs.fileno(), self._proc.pid)
+        theirs.close()
+        if self._message() != "started":
+            raise MethodDied("the sandbox's server did not start the method's process")
+        self._child = _Forked(self)
+        return conn, self._child
+
+    def _message(self):
+        """The server's next message; None if it ended."""
+        try:
+            return self._ctl.recv()
+        except (EOFError, OSError):
+            return None
+
+    def ended(self, code):
+        """The server reported the method process's end (``code``: as multiprocessing's
+        exitcode), or ended itself (None); restore the kernels' caches."""
+        self._child = None
+        if code is None:
+            self.stop()
+        else:
+            _copy_caches(self._caches)
+
+    def stop(self):
+        self._proc.kill()
+        self._proc.wait()
+        self._ctl.close()
+        shutil.rmtree(self._scratch, ignore_errors=True)
+
+
+class _Forked:
+    """A method process in the sandbox, as multiprocessing.Process is to the parent (its
+    sentinel, kill, join, exitcode): through the server, which forked it and reports its end."""
+
+    def __init__(self, sandbox):
+        self._sandbox = sandbox
+        self.sentinel = sandbox._ctl  # readable once the server reports the end
+        self.exitcode = None
+        self._ended = False
+
+    def is_alive(self):
+        return not self._ended
+
+    def kill(self):
+        if not self._ended:
+            try:
+                self._sandbox._ctl.send("kill")
+            except OSError:
+                pass
+
+    def join(self, timeout=None):
+        if self._ended or not self._sandbox._ctl.poll(timeout):
+            return
+        message = self._sandbox._message()
+        self._ended = True
+        self.exitcode = message[1] if isinstance(message, tuple) else None
+        self._sandbox.ended(self.exitcode)
+
+
+def _kernel_caches():
+    """The ``__pycache__`` folders of insbench's packages (made where missing)."""
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for init in sorted(root.rglob("__init__.py")):
+        cache = init.parent / "__pycache__"
+        cache.mkdir(exist_ok=True)
+        out.append(cache)
+    return out
+
+
+def _copy_caches(pairs, merge=False):
+    """Copy each (source, target) folder's files into target: replacing what it holds, or
+    (``merge``) adding the files the source has that target lacks or has older."""
+    for source, target in pairs:
+        target.mkdir(parents=True, exist_ok=True)
+        if not merge:  # emptied, not removed: the folder is bound in the sandbox
+            for f in target.iterdir():
+                shutil.rmtree(f) if f.is_dir() and not f.is_symlink() else f.unlink()
+        for f in source.iterdir():
+            dest = target / f.name
+            if f.is_file() and (not dest.exists() or dest.stat().st_mtime < f.stat().st_mtime):
+                shutil.copy2(f, dest)
 
 
 def exit_cause(exitcode):

@@ -5,7 +5,8 @@ stream, so its model depends only on the scenario, the method's config, the trai
 (the suite's salt and the training draw pick it: insbench.sim.seeding.training_fingerprint)
 and the code: not on the scored seed. It is trained once, kept
 as ``models/<scenario id>/<method>-<key>.pt`` (torch.save of the state dict, the config and
-the training record; written atomically, its checksum beside it in ``<file>.sha256``) and
+the training record, as the method process sent it (insbench.protocol.reply); written
+atomically, its checksum beside it in ``<file>.sha256``) and
 loaded for every other seed and on a resume. A change to any part of the key trains a new one;
 a damaged one is moved aside and trained again (insbench.store.checksum).
 
@@ -16,7 +17,13 @@ torch is imported where a model is saved or loaded, so the harness finds a model
 (planning a suite) without it.
 """
 
+from collections.abc import Callable
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
 
 from .. import __version__
 from .atomic import atomic_path
@@ -28,12 +35,12 @@ from .provenance import code_hash, method_code_hash, package_versions
 # The libraries a trained model's numbers depend on.
 _MODEL_PACKAGES = ("numpy", "torch", "scikit-learn")
 
-# Execution settings, not the model's: a model trained on one thread serves a run on two.
-_NOT_IN_KEY = ("n_threads",)
-
 
 class ModelStore:
-    """The ``models/`` folder of a results folder."""
+    """The ``models/`` folder of a results folder. What it knows of a method is its
+    ``model_facts`` (insbench.protocol.api: name, configuration, training precision), which
+    a method process reports as data: the harness keys, loads and stores the models, and a
+    method process never sees this folder."""
 
     def __init__(self, out_dir, trained_after=None):
         self.out_dir = Path(out_dir)
@@ -41,71 +48,87 @@ class ModelStore:
         # A model stored before this time (epoch s) is trained again: ``--fresh``.
         self.trained_after = trained_after
 
-    def key_parts(self, method, scenario, training_fp):
+    def key_parts(self, facts, scenario, training_fp):
         """What a model depends on: scenario, training set (``training_fp``, under the key
         "salt", as when the salt alone picked it), method and config, the precision it trains
         in, code, and the versions of the numerical libraries."""
-        config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_KEY}
-        if method.training_precision is not None:
-            config.pop(method.pinned, None)  # "auto" or not: the precision it resolved to counts
         versions = package_versions()
         return {
             "scenario": scenario.training_dict(),
             "salt": training_fp,
-            "method": method.name,
-            "config": config,
-            "training_precision": method.training_precision,
+            "method": facts["name"],
+            "config": facts["config"],
+            "training_precision": facts["training_precision"],
             "version": __version__,
             "code_hash": code_hash(),
-            "method_code_hash": method_code_hash(method.name),
+            "method_code_hash": method_code_hash(facts["name"]),
             "packages": {p: versions.get(p) for p in _MODEL_PACKAGES},
         }
 
-    def key(self, method, scenario, training_fp):
-        return digest(self.key_parts(method, scenario, training_fp), 16)
+    def key(self, facts, scenario, training_fp):
+        return digest(self.key_parts(facts, scenario, training_fp), 16)
 
-    def path(self, method, scenario, training_fp):
-        key = self.key(method, scenario, training_fp)
+    def path(self, facts, scenario, training_fp):
+        key = self.key(facts, scenario, training_fp)
         # Proven against the results folder, not models/: a models/ that is a symbolic link
         # leads out of it.
         sid = scenario_id(scenario, training=True)
-        return inside(self.out_dir, "models", sid, f"{method.name}-{key}.pt")
+        return inside(self.out_dir, "models", sid, f"{facts['name']}-{key}.pt")
 
-    def has(self, method, scenario, training_fp):
+    def has(self, facts, scenario, training_fp):
         """Whether the model is stored, intact (its checksum and key hold) and current."""
-        path = self.path(method, scenario, training_fp)
-        return intact(path, self.key(method, scenario, training_fp)) and not self._stale(path)
+        path = self.path(facts, scenario, training_fp)
+        return intact(path, self.key(facts, scenario, training_fp)) and not self._stale(path)
 
     def _stale(self, path):
         return self.trained_after is not None and path.stat().st_mtime < self.trained_after
 
-    def fit_or_load(self, method, scenario, training_fp, fit):
-        """Load the stored model into ``method`` or call ``fit()`` and store what it learned;
-        returns "reused" or "trained". A stored model that fails its checksum, or that torch
-        cannot read, is moved aside and trained again."""
+    @contextmanager
+    def kept(self, facts, scenario, training_fp):
+        """Hold the model's lock (two workers that need it at once: the second waits for the
+        first's) and yield a Kept: the stored state, or None where it must be trained, and
+        ``store`` for the state trained. A stored model that fails its checksum, or that
+        torch cannot read, is moved aside and trained again."""
         import torch
 
-        path, key = (
-            self.path(method, scenario, training_fp),
-            self.key(method, scenario, training_fp),
-        )
+        parts = self.key_parts(facts, scenario, training_fp)
+        path, key = self.path(facts, scenario, training_fp), digest(parts, 16)
         with file_lock(path):
             if path.exists() and not intact(path, key):
                 set_aside(path, "stored model fails its checksum")
+            state = None
             if path.exists() and not self._stale(path):
                 try:
                     state = torch.load(path, weights_only=True)["state"]
                 except Exception as exc:  # intact but unreadable: another torch, say
                     set_aside(path, f"stored model unreadable ({type(exc).__name__}: {exc})")
-                else:
-                    method.load_model_state(state)
-                    return "reused"
-            fit()
-            payload = {
-                **self.key_parts(method, scenario, training_fp),
-                "state": method.model_state(),
-            }
-            with atomic_path(path) as tmp:
-                torch.save(payload, tmp)
-            seal(path, key)
-            return "trained"
+            yield Kept(state, partial(_store, path, key, parts))
+
+
+def _store(path, key, parts, state):
+    """Write a trained model's state (as a method process sends it: arrays for its tensors)
+    with its key's parts, then its checksum."""
+    import torch
+
+    with atomic_path(path) as tmp:
+        torch.save({**parts, "state": _tensors(state)}, tmp)
+    seal(path, key)
+
+
+class Kept(NamedTuple):
+    """A kept model under its lock: its stored ``state`` (None: to be trained) and
+    ``store(state)`` for the one trained."""
+
+    state: object
+    store: Callable
+
+
+def _tensors(tree):
+    """A model state with its arrays as torch tensors, as the method made them."""
+    import torch
+
+    if isinstance(tree, dict):
+        return {k: _tensors(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_tensors(v) for v in tree]
+    return torch.from_numpy(tree) if isinstance(tree, np.ndarray) else tree
