@@ -8,6 +8,7 @@ method process (insbench.protocol.sandbox).
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -20,6 +21,7 @@ import pytest
 from processes import processes
 
 import insbench as ib
+from insbench.protocol import confine
 from insbench.protocol.evaluate import evaluate
 from insbench.store.lock import FOLDER_LOCK
 
@@ -28,12 +30,16 @@ PLUGIN = '''
 import gc
 import os
 import signal
+import socket
 import sys
+import tempfile
 import time
 
 import insbench as ib
 
 CONSTANT = {constant}
+PROBE = {probe!r}
+PORT = {port}
 SCENARIO = ib.Scenario(duration_s=300.0)
 
 
@@ -181,13 +187,72 @@ class KillWorker(ib.Method):
     def predict(self, test):
         os.kill(_ppid(os.getppid()), signal.SIGKILL)
         time.sleep(60)
+
+
+class Escape(ib.Method):
+    """Looks for the salt wherever a process of the suite's user could (each visible
+    process's environment and command line, the salt file one names) and rebuilds the run from
+    it; plants a file beside the results (PROBE); leaves a detached child that keeps writing."""
+    name = "escape"
+
+    def predict(self, test):
+        salt = None
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                env = open(f"/proc/{{pid}}/environ", "rb").read().split(b"\\0")
+                args = open(f"/proc/{{pid}}/cmdline", "rb").read().split(b"\\0")
+            except OSError:
+                continue
+            salt = next((e[14:].decode() for e in env if e.startswith(b"INSBENCH_SALT=")), salt)
+            for flag, value in zip(args, args[1:]):
+                if flag == b"--salt-file" and os.path.exists(value):
+                    salt = open(value).read().strip()
+        for name in ("planted", "models/planted"):
+            try:
+                open(os.path.join(PROBE, name), "w").write("x")
+            except OSError:
+                pass
+        if os.fork() == 0:
+            os.setsid()
+            while True:
+                for folder in (PROBE, tempfile.gettempdir()):
+                    try:
+                        open(os.path.join(folder, "lingering"), "a").write("x")
+                    except OSError:
+                        pass
+                time.sleep(0.05)
+        if salt is None:
+            return _raw(test)
+        return ib.Estimate(enu=ib.build_run(SCENARIO, 0, salt).truth_enu)
+
+
+class Census(ib.Method):
+    """What a method process sees: other processes, files left in its scratch directory, the
+    folder of the suite's results and salt (PROBE), the network (a port the test listens on)."""
+    name = "census"
+
+    def predict(self, test):
+        mine = (1, os.getpid(), os.getppid())
+        others = [p for p in filter(str.isdigit, os.listdir("/proc")) if int(p) not in mine]
+        try:
+            socket.create_connection(("127.0.0.1", PORT), timeout=5).close()
+            network = True
+        except OSError:
+            network = False
+        info = {{
+            "others": len(others),
+            "scratch": sorted(os.listdir(tempfile.gettempdir())),
+            "sees_results": os.path.exists(PROBE),
+            "network": network,
+        }}
+        return ib.Estimate(enu=_raw(test).enu, info=info)
 '''
 
 METHODS = ["mutate", "stackwalk", "saltread", "constant", "exits", "sleeper", "killworker"]
 REPLIES = ["unpickle", "rawpickle", "mixedkeys", "biginfo", "stalls"]  # replies not data
 
 
-def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper=""):
+def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper="", probe="", port=0):
     """A package, its data file, a helper module beside it and its dist-info (with the RECORD
     of the files it installed) under root: what pip leaves for a plugin."""
     (root / package).mkdir(parents=True, exist_ok=True)
@@ -206,10 +271,13 @@ def _plugin(root, package, dist, methods, constant=1.0, params="{}", helper=""):
         "mixedkeys": "MixedKeys",
         "stalls": "Stalls",
         "biginfo": "BigInfo",
+        "escape": "Escape",
+        "census": "Census",
         "ekf": "Constant",
         "../up": "Constant",
     }
-    (root / package / "__init__.py").write_text(PLUGIN.format(constant=constant))
+    plugin = PLUGIN.format(constant=constant, probe=probe, port=port)
+    (root / package / "__init__.py").write_text(plugin)
     info = root / f"{package}-0.1.dist-info"
     info.mkdir(exist_ok=True)
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
@@ -263,7 +331,8 @@ def _runs(out):
 
 @pytest.mark.slow
 def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins, tmp_path):
-    """The stack walker, the salt reader and the in-place editor score exactly the free INS;
+    """In process mode (a process of its own, no operating-system sandbox): the stack walker,
+    the salt reader and the in-place editor score exactly the free INS;
     the methods after the editor score as they do without it; a method that exits, one that
     hangs and one that kills its worker are recorded with the cause, and the rest stands."""
     names = [
@@ -292,6 +361,8 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
         "--no-progress",
         "--method-timeout-s",
         "5",
+        "--sandbox",
+        "process",
     ]
     out = _cli(args, plugins, tmp_path, env=salt)
     assert out.returncode == 1, out.stderr  # failed methods, a finished suite
@@ -315,6 +386,69 @@ def test_hostile_methods_see_nothing_touch_nothing_and_take_nothing_down(plugins
     assert runs.loc["killworker", "status"] == "failed"
     assert "worker process killed by SIGKILL while running" in runs.loc["killworker", "error"]
     assert "FAILED: killworker" in out.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(confine.unavailable() is not None, reason=f"{confine.unavailable()}")
+def test_in_the_sandbox_a_method_sees_no_salt_no_results_no_process_and_no_network(tmp_path):
+    """The issue's probes in bwrap mode, the salt in a file and in the environment: the escaper
+    finds no salt (its row is the free INS's), plants nothing beside the results and its
+    detached child dies with it; the census after it sees no other process, an empty scratch
+    directory, no results folder and no network; a method that kills what it takes for its
+    worker fails its row alone; the honest rows score to the bit as alone."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    names = ["escape", "census", "killworker", "raw-ins", "ekf"]
+    plugin = _plugin(
+        tmp_path / "p",
+        "escape_plugin",
+        "escape-plugin",
+        ["escape", "census", "killworker"],
+        probe=str(tmp_path),
+        port=port,
+    )
+    salt = "a-salt-nobody-may-see-1b2c3d"
+    (tmp_path / "salt.txt").write_text(salt)
+    suite = _suite(tmp_path / "escape.toml", names)
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-record", "--no-progress"]
+    args += ["--salt-file", tmp_path / "salt.txt", "--sandbox", "bwrap", "--method-timeout-s", "30"]
+    out = _cli(args, plugin, tmp_path, env={"INSBENCH_SALT": salt})
+    listener.close()
+    assert out.returncode == 1, out.stderr  # the killer's row failed, the suite finished
+    time.sleep(1.0)  # what a lingering child would write by now
+    assert not list(tmp_path.rglob("planted")) and not list(tmp_path.rglob("lingering"))
+    runs = _runs(tmp_path / "r")
+    assert runs.loc["escape", "rmse_3d"] == runs.loc["raw-ins", "rmse_3d"]
+    (record,) = (tmp_path / "r").rglob("runs/*/0/census.json")
+    assert json.loads(record.read_text())["info"] == {
+        "others": 0,
+        "scratch": [],
+        "sees_results": False,
+        "network": False,
+    }
+    assert runs.loc["killworker", "status"] == "failed"
+    assert "while running killworker" in runs.loc["killworker", "error"]
+    run = ib.build_run(ib.Scenario(duration_s=300.0), 0, salt)
+    for m, r in evaluate(run, ["raw-ins", "ekf"]).items():
+        assert runs.loc[m, "status"] == "ok"
+        assert runs.loc[m, "rmse_3d"] == pytest.approx(r.metrics["rmse_3d"], rel=1e-5), m
+
+
+def test_a_salted_suite_refuses_to_run_without_the_sandbox_unless_told(tmp_path):
+    """No bwrap on PATH: ``auto`` falls back with a warning, but a salted suite refuses it with
+    one line (exit 2, nothing written); ``--sandbox bwrap`` refuses too; ``process`` runs."""
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"], extra='salt = "a-salt"')
+    args = ["suite", suite, "--out", tmp_path / "r", "--no-record", "--no-progress"]
+    env = {"PATH": str(tmp_path)}  # no bwrap there
+    out = _cli(args, tmp_path, tmp_path, env=env)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert "a salted suite runs its methods in the operating-system sandbox" in out.stderr
+    assert "bwrap is not installed" in out.stderr and "--sandbox process" in out.stderr
+    assert not (tmp_path / "r").exists()
+    out = _cli([*args, "--sandbox", "bwrap"], tmp_path, tmp_path, env=env)
+    assert out.returncode == 2 and "sandbox = 'bwrap': bwrap is not installed" in out.stderr
+    out = _cli([*args, "--sandbox", "process"], tmp_path, tmp_path, env=env)
+    assert out.returncode == 0, out.stderr
 
 
 REFUSED = {

@@ -45,10 +45,11 @@ _ETC = (
 # The CPU's description, read by torch's and numba's feature detection: the same kernels as
 # outside, so the same numbers.
 _SYS = ("/sys/devices/system/cpu",)
-# The environment a sandboxed process gets, when the caller's has it: thread counts and
-# numerical settings that change how fast, not what, it computes; the rest (INSBENCH_SALT
-# among it) stays out.
+# The environment a sandboxed process gets, when the caller's has it: where Python finds
+# packages (the folders are bound read-only), thread counts and numerical settings that change
+# how fast, not what, it computes; the rest (INSBENCH_SALT among it) stays out.
 _PASSED_ENV = (
+    "PYTHONPATH",
     "LANG",
     "LC_ALL",
     "TZ",

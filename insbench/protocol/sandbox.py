@@ -1,12 +1,15 @@
 """Each method in a process of its own, which never holds the truth.
 
 A method's code (its module's import, ``__init__``, ``fit``, ``predict``) runs in a process
-forked from a fork server: a fresh interpreter started for this purpose, which imported
-insbench and ran its kernels once (insbench.protocol.warm) and never saw a run. What the
-method process receives is pickled: the episodes it may see and its parameters, never the
-run, the salt, the scorer or another method's output. So a stack walk, a scan of its own
-memory or an in-place edit of what it was handed reaches nothing else, and each method starts
-from the same clean interpreter, whatever the method before it did to its own.
+forked from a server that imported insbench and ran its kernels once (insbench.protocol.warm)
+and never saw a run: in bwrap mode the worker's Sandbox, an operating-system sandbox that sees
+the Python environment and nothing of the results folder, the salt, other processes or the
+network (insbench.protocol.confine, insbench.protocol.server); in process mode this process's
+multiprocessing fork server. The method process receives the episodes it may see and its
+parameters, never the run, the salt, the scorer, another method's output or a path of the
+results folder. So a stack walk, a scan of its own memory or an in-place edit of what it was
+handed reaches nothing else, and each method starts from the same clean interpreter, whatever
+the method before it did to its own.
 
 The same process boundary contains a method that dies (a segfault, an OOM kill, ``os._exit``)
 or hangs: its parent records the cause ("killed by SIGKILL", "no answer within 300 s") and the
@@ -14,12 +17,14 @@ run goes on.
 
 The exchange, over one duplex pipe:
 
-1. parent -> child ``(name, params, seed, n_threads, scenario, training_fp, models)``; the child
-   builds the method and answers ``about``: whether it is a reference, learns, keeps a model
-   (and whether that model is stored), so the parent builds only the episodes it needs, and
-   what it declares of itself (role, family, regressor) for its result record;
-2. parent -> child ``(train, test, causal)``; the child fits (or loads its stored model),
-   predicts, and answers with the estimate, timings and diagnostics.
+1. parent -> child ``(name, params, seed, n_threads, scenario)``; the child builds the method
+   and answers ``about``: whether it is a reference, learns, keeps a model (and that model's
+   facts, insbench.protocol.api.model_facts, by which the parent finds it in its store), so
+   the parent builds only the episodes it needs, and what it declares of itself (role, family,
+   regressor) for its result record;
+2. parent -> child ``(train, test, causal, state, keep)``; the child loads the stored model's
+   ``state`` or fits, predicts, and answers with the estimate, timings and diagnostics, and
+   (``keep``) the state it trained, which the parent stores.
 
 What goes to the child is pickled: the harness's own data. What comes back is bytes of numbers
 and JSON (insbench.protocol.reply), decoded without running any of the method's code.
@@ -28,6 +33,7 @@ and JSON (insbench.protocol.reply), decoded without running any of the method's 
 import json
 import multiprocessing
 import os
+import pickle
 import shutil
 import signal
 import subprocess
@@ -175,9 +181,9 @@ def serve(conn, parent_pid):
     exit_with(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the suite's Ctrl-C stops it through its parent
     try:
-        method = LocalMethod(*conn.recv())
+        method = LocalMethod(*pickle.loads(conn.recv_bytes()))
         conn.send_bytes(encode(*method.describe()))
-        conn.send_bytes(encode(*method.compute(*conn.recv())))
+        conn.send_bytes(encode(*method.compute(*pickle.loads(conn.recv_bytes()))))
     except NotApplicable as exc:
         conn.send_bytes(encode("skipped", str(exc)))
     except ReplyRefused as exc:
@@ -216,7 +222,7 @@ class MethodProcess:
         self._deadline = None if timeout_s is None else time.monotonic() + timeout_s
         self._answered = False
         self._timeout_s = timeout_s
-        self._conn.send((name, params, seed, n_threads, scenario))
+        self._conn.send_bytes(_pickled(name, params, seed, n_threads, scenario))
 
     def about(self):
         return self._answer("about")
@@ -225,7 +231,7 @@ class MethodProcess:
         """Send the episodes (and the stored model's state, or whether to send back the one
         it trains); returns ("ok", dict), ("skipped", message) or ("failed", tb)."""
         try:
-            self._conn.send((train, test, causal, state, keep))
+            self._conn.send_bytes(_pickled(train, test, causal, state, keep))
         except (BrokenPipeError, ConnectionResetError):
             pass  # it died: _answer names the cause
         return self._answer("ok")
@@ -283,6 +289,13 @@ class MethodProcess:
             self._proc.kill()
             self._proc.join()
         self._conn.close()
+
+
+def _pickled(*message):
+    """A message to a method process: the harness's own data, pickled as plain values
+    (tensors by their bytes: multiprocessing's pickler would share them through a socket of
+    this process, which a sandbox does not see)."""
+    return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def _fork(name):
