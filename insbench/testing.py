@@ -16,7 +16,8 @@ What is checked, in the order a defect would bite a suite:
 - on a tiny run of each protocol the method has a reading for: a learned method refuses to
   predict before ``fit`` (NotFittedError); ``fit`` returns self; ``predict`` returns an
   Estimate of finite (M, 3) positions at the test epochs, with an (M, 3, 3) covariance if any,
-  that travels as data (insbench.protocol.reply: an info with string keys, under its cap);
+  that travels as data (insbench.protocol.reply: an info with string keys, under its cap),
+  and a model state that does too (dicts with string keys, numbers, strings, tensors);
 - the same random_state gives the same estimate (same seed, same result);
 - a pickled copy of the fitted method predicts the same (each method runs in a process of
   its own and gets pickled copies);
@@ -40,7 +41,7 @@ from .protocol.evaluate import CAUSAL_TOLERANCE_M
 from .protocol.outage import causal_view
 from .protocol.protocols import PROTOCOLS
 from .protocol.registry import make_method, method_class
-from .protocol.reply import ReplyRefused, decode, encode, jsonable
+from .protocol.reply import ReplyRefused, as_tensors, decode, encode, jsonable
 from .protocol.scenario import Scenario, build_run
 
 # Runs just long enough for each protocol's checks: a paper run of 200 s; aided runs of a road
@@ -120,14 +121,14 @@ def _check_on(name, cls, run, seed, params):
     _require(method.fit(train) is method, name, "fit must return self")
     estimate = method.predict(test)
     _check_estimate(name, estimate, len(test.t))
-    _check_reply(name, estimate)
+    _check_reply(name, estimate, None)
     again = make_method(name, random_state=seed, **params).fit(train).predict(test)
     _same(name, estimate, again, "the same random_state must give the same estimate")
     copy = pickle.loads(pickle.dumps(method))
     _same(name, estimate, copy.predict(test), "a pickled copy must predict the same")
     if hasattr(method, "model_state"):
         kept = make_method(name, random_state=seed, **params)
-        kept.load_model_state(method.model_state())
+        kept.load_model_state(as_tensors(_check_reply(name, estimate, method.model_state())))
         _same(name, estimate, kept.predict(test), "a loaded model_state must predict the same")
     if test.outages is not None and not cls.reference:
         _check_causal(name, method, run, test, estimate)
@@ -174,11 +175,13 @@ def _check_estimate(name, estimate, n):
         _require(shape == (n, 3, 3), name, f"Estimate.cov has shape {shape}, not ({n}, 3, 3)")
 
 
-def _check_reply(name, estimate):
-    """The estimate and info travel as the method process sends them: as data."""
+def _check_reply(name, estimate, model):
+    """The estimate, info and trained model state travel as the method process sends them:
+    as data; returns the model state as the harness receives it."""
     answer = {"enu": estimate.enu, "cov": estimate.cov, "again": None, "timing": {}, "n_params": 0}
+    answer |= {"info": jsonable(estimate.info or {}), "model": model}
     try:
-        decode(encode("ok", answer | {"info": jsonable(estimate.info or {})}))
+        return decode(encode("ok", answer))[1]["model"]
     except ReplyRefused as exc:
         raise MethodCheckError(f"{name}: {exc}") from None
 

@@ -227,8 +227,10 @@ class Escape(ib.Method):
 
 
 class Census(ib.Method):
-    """What a method process sees: other processes, files left in its scratch directory, the
-    folder of the suite's results and salt (PROBE), the network (a port the test listens on)."""
+    """What a method process sees: other processes, the file the escaper left in its scratch
+    directory, what
+    the folder of the suite's results and salt holds (PROBE), the network (a port the test
+    listens on)."""
     name = "census"
 
     def predict(self, test):
@@ -241,8 +243,8 @@ class Census(ib.Method):
             network = False
         info = {{
             "others": len(others),
-            "scratch": sorted(os.listdir(tempfile.gettempdir())),
-            "sees_results": os.path.exists(PROBE),
+            "left": os.path.exists(os.path.join(tempfile.gettempdir(), "lingering")),
+            "probe": " ".join(sorted(os.listdir(PROBE))) if os.path.isdir(PROBE) else "",
             "network": network,
         }}
         return ib.Estimate(enu=_raw(test).enu, info=info)
@@ -394,8 +396,8 @@ def test_in_the_sandbox_a_method_sees_no_salt_no_results_no_process_and_no_netwo
     """The issue's probes in bwrap mode, the salt in a file and in the environment: the escaper
     finds no salt (its row is the free INS's), plants nothing beside the results and its
     detached child dies with it; the census after it sees no other process, an empty scratch
-    directory, no results folder and no network; a method that kills what it takes for its
-    worker fails its row alone; the honest rows score to the bit as alone."""
+    directory, nothing of the test's folder but the plugin, no network; a method that kills
+    what it takes for its worker fails its row alone; the honest rows score as alone."""
     listener = socket.create_server(("127.0.0.1", 0))
     port = listener.getsockname()[1]
     names = ["escape", "census", "killworker", "raw-ins", "ekf"]
@@ -411,7 +413,7 @@ def test_in_the_sandbox_a_method_sees_no_salt_no_results_no_process_and_no_netwo
     (tmp_path / "salt.txt").write_text(salt)
     suite = _suite(tmp_path / "escape.toml", names)
     args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "1", "--no-record", "--no-progress"]
-    args += ["--salt-file", tmp_path / "salt.txt", "--sandbox", "bwrap", "--method-timeout-s", "30"]
+    args += ["--salt-file", tmp_path / "salt.txt", "--sandbox", "bwrap", "--method-timeout-s", "10"]
     out = _cli(args, plugin, tmp_path, env={"INSBENCH_SALT": salt})
     listener.close()
     assert out.returncode == 1, out.stderr  # the killer's row failed, the suite finished
@@ -420,14 +422,12 @@ def test_in_the_sandbox_a_method_sees_no_salt_no_results_no_process_and_no_netwo
     runs = _runs(tmp_path / "r")
     assert runs.loc["escape", "rmse_3d"] == runs.loc["raw-ins", "rmse_3d"]
     (record,) = (tmp_path / "r").rglob("runs/*/0/census.json")
-    assert json.loads(record.read_text())["info"] == {
-        "others": 0,
-        "scratch": [],
-        "sees_results": False,
-        "network": False,
-    }
-    assert runs.loc["killworker", "status"] == "failed"
-    assert "while running killworker" in runs.loc["killworker", "error"]
+    # Of the test's folder (results, salt file, plugin) the sandbox binds the plugin alone.
+    info = json.loads(record.read_text())["info"]
+    assert info == {"others": 0, "left": False, "probe": "p", "network": False}, info
+    # Its SIGKILL to the sandbox's init is ignored (the init of a PID namespace takes no
+    # signal from inside it), then it sleeps: its own row stops at its time limit.
+    assert runs.loc["killworker", "status"] == "timeout"
     run = ib.build_run(ib.Scenario(duration_s=300.0), 0, salt)
     for m, r in evaluate(run, ["raw-ins", "ekf"]).items():
         assert runs.loc[m, "status"] == "ok"

@@ -138,8 +138,10 @@ def unavailable():
     return None
 
 
-def command(argv, writable=(), hidden=()):
-    """``argv`` as it runs in the sandbox (bwrap mode), unchanged in process mode.
+def command(argv, writable=(), hidden=(), env=None):
+    """``argv`` as it runs in the sandbox (bwrap mode), unchanged in process mode. Give the
+    process ``env`` (default ``environment()``) in both: bwrap empties the environment it is
+    started with and sets this one.
 
     Parameters
     ----------
@@ -152,10 +154,14 @@ def command(argv, writable=(), hidden=()):
         Paths that must not be seen even where a bound folder holds them (the results folder
         and the salt file inside a package's source tree): a folder becomes an empty tmpfs, a
         file an empty one.
+    env : dict, optional
+        The sandboxed process's environment.
     """
     if mode() != "bwrap":
         return list(argv)
     args = _view(writable)
+    for name, value in (environment() if env is None else env).items():
+        args += ["--setenv", name, value]
     for path in hidden:
         path = Path(path).resolve()
         if any(path.is_relative_to(root) for root in _readable()):
@@ -166,9 +172,13 @@ def command(argv, writable=(), hidden=()):
 
 
 def environment():
-    """The environment of a sandboxed process: only _PASSED_ENV of this one's, a PATH to the
-    environment's programs and a home in its scratch directory."""
+    """The environment of a sandboxed process: only _PASSED_ENV of this one's (PYTHONPATH's
+    folders as the sandbox binds them: links resolved), a PATH to the environment's programs
+    and a home in its scratch directory."""
     env = {k: os.environ[k] for k in _PASSED_ENV if k in os.environ}
+    if "PYTHONPATH" in env:
+        folders = env["PYTHONPATH"].split(os.pathsep)
+        env["PYTHONPATH"] = os.pathsep.join(str(Path(p).resolve()) for p in folders if p)
     return env | {
         "PATH": os.pathsep.join([str(Path(sys.executable).parent), "/usr/bin", "/bin"]),
         "HOME": SCRATCH,

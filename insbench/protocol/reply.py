@@ -187,6 +187,17 @@ def _state_data(tree, arrays):
     return {"__array__": name}
 
 
+def as_tensors(state):
+    """A decoded model state as its method made it: its arrays as torch tensors."""
+    import torch
+
+    if isinstance(state, dict):
+        return {k: as_tensors(v) for k, v in state.items()}
+    if isinstance(state, list):
+        return [as_tensors(v) for v in state]
+    return torch.from_numpy(state) if isinstance(state, np.ndarray) else state
+
+
 def _state(tree, arrays):
     """The model state of its JSON and the reply's arrays (``_state_data``'s inverse);
     every array is used once."""

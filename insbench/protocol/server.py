@@ -83,7 +83,8 @@ def _wait(pid, ctl):
 
 
 def _clear():
-    """Kill every process in the sandbox but its reaper and this server; empty the scratch."""
+    """Kill every process in the sandbox but its reaper and this server; empty the scratch
+    directory."""
     me = os.getpid()
     for _ in range(_CLEAR_ROUNDS):
         left = [p for p in _processes() if p not in (_INIT, me)]
@@ -95,8 +96,27 @@ def _clear():
             except ProcessLookupError:
                 pass
         time.sleep(0.001)
-    for f in Path(SCRATCH).iterdir():
-        if f.is_dir() and not f.is_symlink():
+    _empty(Path(SCRATCH), _mount_points())
+
+
+def _mount_points():
+    """The sandbox's mount points and the folders that lead to them: a bind under the
+    scratch directory (a package on PYTHONPATH in /tmp) stays."""
+    points = set()
+    with open("/proc/self/mounts") as fh:
+        for line in fh:
+            point = Path(line.split()[1].replace("\\040", " "))
+            points |= {point, *point.parents}
+    return points
+
+
+def _empty(folder, kept):
+    """Remove what folder holds but the paths in kept (entered, if they are folders)."""
+    for f in folder.iterdir():
+        if f in kept:
+            if f.is_dir() and not os.path.ismount(f):
+                _empty(f, kept)
+        elif f.is_dir() and not f.is_symlink():
             shutil.rmtree(f, ignore_errors=True)
         else:
             f.unlink(missing_ok=True)

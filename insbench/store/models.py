@@ -23,9 +23,8 @@ from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
-import numpy as np
-
 from .. import __version__
+from ..protocol.reply import as_tensors
 from .atomic import atomic_path
 from .checksum import intact, seal, set_aside
 from .layout import digest, inside, scenario_id
@@ -111,7 +110,7 @@ def _store(path, key, parts, state):
     import torch
 
     with atomic_path(path) as tmp:
-        torch.save({**parts, "state": _tensors(state)}, tmp)
+        torch.save({**parts, "state": as_tensors(state)}, tmp)
     seal(path, key)
 
 
@@ -121,14 +120,3 @@ class Kept(NamedTuple):
 
     state: object
     store: Callable
-
-
-def _tensors(tree):
-    """A model state with its arrays as torch tensors, as the method made them."""
-    import torch
-
-    if isinstance(tree, dict):
-        return {k: _tensors(v) for k, v in tree.items()}
-    if isinstance(tree, list):
-        return [_tensors(v) for v in tree]
-    return torch.from_numpy(tree) if isinstance(tree, np.ndarray) else tree
