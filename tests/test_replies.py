@@ -10,7 +10,15 @@ import pytest
 
 import insbench as ib
 from insbench.protocol.evaluate import evaluate
-from insbench.protocol.reply import MAX_INFO_BYTES, ReplyRefused, decode, encode, jsonable
+from insbench.protocol.reply import (
+    MAX_INFO_BYTES,
+    MAX_MODEL_ARRAYS,
+    ReplyRefused,
+    as_tensors,
+    decode,
+    encode,
+    jsonable,
+)
 
 
 class _Opens:
@@ -23,7 +31,7 @@ class _Opens:
         return (open, (self.path, "w"))
 
 
-def _answer(enu, cov=None, again=None, info=None):
+def _answer(enu, cov=None, again=None, info=None, model=None):
     return "ok", {
         "enu": enu,
         "cov": cov,
@@ -31,6 +39,7 @@ def _answer(enu, cov=None, again=None, info=None):
         "info": jsonable(info or {}),
         "timing": {"fit_s": 0.1, "model": "trained"},
         "n_params": 3,
+        "model": model,
     }
 
 
@@ -48,6 +57,57 @@ def test_an_answer_comes_back_to_the_bit():
     # The record keeps what it kept: NaN and infinities as JSON's NaN and Infinity.
     assert json.dumps(value["info"]) == json.dumps(jsonable(info))
     assert value["timing"] == {"fit_s": 0.1, "model": "trained"} and value["n_params"] == 3
+
+
+def test_a_trained_model_state_comes_back_as_data_to_the_bit():
+    """A state as the shipped methods make it: tensors in nested dicts, numbers, strings,
+    lists; back as torch tensors of the same dtype, shape and bits."""
+    torch = pytest.importorskip("torch")
+    state = {
+        "normaliser": {"mean": torch.tensor([0.1, -0.0, 5e-324], dtype=torch.float64)},
+        "regressor": {"w": torch.arange(24, dtype=torch.float32).reshape(2, 3, 4) / 7},
+        "training": {"epochs": 3, "curve": [0.5, 0.25], "precision": "float32", "x": None},
+    }
+    model = decode(encode(*_answer(np.zeros((2, 3)), model=state)))[1]["model"]
+    back = as_tensors(model)
+    for part, key in (("normaliser", "mean"), ("regressor", "w")):
+        a, b = state[part][key], back[part][key]
+        assert (
+            a.dtype == b.dtype and a.shape == b.shape and a.numpy().tobytes() == b.numpy().tobytes()
+        )
+    assert back["training"] == state["training"]
+
+
+@pytest.mark.parametrize(
+    ("state", "why"),
+    [
+        ({1: np.zeros(2)}, "a model state's key is not a string"),
+        ({"w": np.array(["a"])}, "dtype <U1, not numbers"),
+        ({"w": [object()]}, "dtype object, not numbers"),
+    ],
+)
+def test_a_model_state_that_is_not_data_is_refused(state, why):
+    with pytest.raises(ReplyRefused, match=why):
+        encode(*_answer(np.zeros((2, 3)), model=state))
+
+
+def test_a_reply_whose_model_names_no_array_or_leaves_one_is_refused():
+    reply = encode(*_answer(np.zeros((2, 3)), model={"w": np.zeros(2)}))
+    header = json.loads(reply[8 : 8 + int.from_bytes(reply[:8], "little")])
+    for model, why in (({"w": {"__array__": "model.9"}}, "names no array"), (None, "no part")):
+        forged = {**header, "value": {**header["value"], "model": model}}
+        with pytest.raises(ReplyRefused, match=why):
+            decode(_frames(forged, b"{}", *_arrays(reply)))
+
+
+def _arrays(reply):
+    """The array segments of a reply (after its header and info)."""
+    out, at = [], 0
+    while at < len(reply):
+        n = int.from_bytes(reply[at : at + 8], "little")
+        out.append(reply[at + 8 : at + 8 + n])
+        at += 8 + n
+    return out[2:]
 
 
 def test_a_pickle_is_refused_and_never_runs(tmp_path):
@@ -68,7 +128,7 @@ def _frames(header, info=b"{}", *arrays):
 
 def _one_array(spec):
     """An "ok" reply of one array, ``spec`` its [name, dtype, shape], and 8 bytes."""
-    header = {"kind": "ok", "value": {"timing": {}, "n_params": 1}, "arrays": [spec]}
+    header = {"kind": "ok", "value": {"timing": {}, "n_params": 1, "model": None}, "arrays": [spec]}
     return _frames(header, b"{}", b"\0" * 8)
 
 
@@ -84,7 +144,7 @@ def _one_array(spec):
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b"[" * 50_000), "info is not JSON"),
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b'{"a": 1, "a": 2}'), "repeated"),
         (_frames({"kind": "ok", "value": 1, "arrays": []}, b"0" * (MAX_INFO_BYTES + 1)), "cap"),
-        (_frames({}) * 3, "not a sequence of its segments"),
+        ((0).to_bytes(8, "little") * (6 + MAX_MODEL_ARRAYS), "not a sequence of its segments"),
     ],
 )
 def test_a_reply_not_of_its_form_is_refused(reply, why):
