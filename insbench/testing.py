@@ -179,8 +179,8 @@ def _check_reply(name, estimate, model):
     """The estimate, info and trained model state travel as the method process sends them:
     as data; returns the model state as the harness receives it."""
     answer = {"enu": estimate.enu, "cov": estimate.cov, "again": None, "timing": {}, "n_params": 0}
-    answer |= {"info": jsonable(estimate.info or {}), "model": model}
     try:
+        answer |= {"info": jsonable(estimate.info or {}), "model": model}
         return decode(encode("ok", answer))[1]["model"]
     except ReplyRefused as exc:
         raise MethodCheckError(f"{name}: {exc}") from None

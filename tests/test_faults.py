@@ -461,7 +461,9 @@ HONEST = ["raw-ins", "ekf", "last-fix"]
 EVALUATE = """
 import json, sys
 import insbench as ib
+from insbench.protocol import confine
 from insbench.protocol.evaluate import evaluate
+confine.use("process")  # its methods read the marker's path from the environment
 run = ib.build_run(ib.Scenario(duration_s=300.0), 0, "a-salt")
 results = evaluate(run, sys.argv[1:], timeouts={"stalls": 5})
 print(json.dumps({m: [r.status, r.error, r.metrics.get("rmse_3d")] for m, r in results.items()}))
@@ -476,7 +478,8 @@ def _refused(status, error, name):
 @pytest.mark.slow
 def test_a_reply_that_is_not_data_fails_its_row_alone(plugins, tmp_path):
     """Replies that would run code when unpickled, an info with mixed-type keys and a 50 MB
-    info, each through the real method process (evaluate, then a suite): the row fails with one
+    info, each through the real method process in process mode, the weaker (the sandbox hides
+    the marker's path from them): the row fails with one
     line, nothing of the reply runs, the honest methods after them score to the bit as alone. A
     reply begun and never finished is stopped at its time limit."""
     marker = tmp_path / "unpickled"
@@ -504,7 +507,16 @@ def test_a_reply_that_is_not_data_fails_its_row_alone(plugins, tmp_path):
 
     suite = _suite(tmp_path / "replies.toml", names, extra='salt = "a-salt"')
     out = _cli(
-        ["suite", suite, "--out", tmp_path / "r", "--no-record", "--no-progress"],
+        [
+            "suite",
+            suite,
+            "--out",
+            tmp_path / "r",
+            "--no-record",
+            "--no-progress",
+            "--sandbox",
+            "process",
+        ],
         plugins,
         tmp_path,
         env=env,

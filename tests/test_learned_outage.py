@@ -13,6 +13,7 @@ import insbench.store.models as model_store
 from insbench.learned.gaussian import GaussianRegressor
 from insbench.learned.velocity_ekf import block_features
 from insbench.protocol import registry
+from insbench.protocol.api import model_facts
 from insbench.protocol.evaluate import CAUSAL_TOLERANCE_M, evaluate
 from insbench.protocol.scenario import training_runs
 from insbench.store.models import ModelStore
@@ -178,7 +179,7 @@ def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monke
         ]
         == "trained"
     )
-    method = ib.make_method("ridge-ekf")
+    method = model_facts(ib.make_method("ridge-ekf"))
     before = store.path(method, SMALL, None)
     monkeypatch.setattr(model_store, "code_hash", lambda: "other-code")
     assert store.path(method, SMALL, None) != before  # other code: another model, trained anew

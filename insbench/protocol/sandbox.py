@@ -440,7 +440,10 @@ def _kernel_caches():
     out = []
     for init in sorted(root.rglob("__init__.py")):
         cache = init.parent / "__pycache__"
-        cache.mkdir(exist_ok=True)
+        try:
+            cache.mkdir(exist_ok=True)
+        except OSError:  # an installation this user cannot write: numba compiles each time
+            continue
         out.append(cache)
     return out
 
@@ -456,7 +459,10 @@ def _copy_caches(pairs, merge=False):
         for f in source.iterdir():
             dest = target / f.name
             if f.is_file() and (not dest.exists() or dest.stat().st_mtime < f.stat().st_mtime):
-                shutil.copy2(f, dest)
+                try:
+                    shutil.copy2(f, dest)
+                except PermissionError:  # an installation this user cannot write
+                    break
 
 
 def exit_cause(exitcode):
