@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 # What differs from one computation of the same numbers to the next.
-VOLATILE_KEYS = {"checksum", "code_hash", "method_code_hash", "key", "timing", "model_key"}
+VOLATILE_KEYS = {"checksum", "mac", "code_hash", "method_code_hash", "key", "timing", "model_key"}
 VOLATILE = re.compile(r"(^|_)(s|ms|cpu|wall|time|seconds|ms_per_window|utc)$|_s_|_cpu_|_wall_")
 CSV_FILES = ("runs.csv", "outages.csv", "leaderboard.csv")
 

@@ -158,7 +158,7 @@ class Stalls(ib.Method):
 
 
 class MixedKeys(ib.Method):
-    """An info whose keys JSON cannot keep apart, nor a checksum sort."""
+    """An info whose keys JSON cannot keep apart, nor a MAC sort."""
     name = "mixedkeys"
 
     def predict(self, test):
@@ -452,7 +452,7 @@ def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     assert again.returncode == 0, again.stderr
     assert "Traceback" not in again.stderr
     assert "stored model fails its checksum; moved to" in again.stderr
-    assert "result fails its checksum; moved to ridge-ekf.json.corrupt" in again.stderr
+    assert "result fails its MAC; moved to ridge-ekf.json.corrupt" in again.stderr
     assert "result is a JSON list, not an object; moved to raw-ins.json.corrupt" in again.stderr
     assert "models: 1 trained, 1 reused" in again.stdout, again.stdout
     assert "tracks missing" in again.stdout
@@ -479,8 +479,10 @@ class _Stub:
 
 def test_fresh_retrains_a_stored_model(tmp_path):
     from insbench.protocol.scenario import Scenario
+    from insbench.store.checksum import make_secret
     from insbench.store.models import ModelStore
 
+    make_secret(tmp_path)
     scenario, fits = Scenario(), []
     store = ModelStore(tmp_path)
     assert store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1)) == "trained"
@@ -495,8 +497,10 @@ def test_fresh_retrains_a_stored_model(tmp_path):
 
 def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
     from insbench.protocol.scenario import Scenario
+    from insbench.store.checksum import make_secret
     from insbench.store.models import ModelStore
 
+    make_secret(tmp_path)
     scenario, store, fits = Scenario(), ModelStore(tmp_path), []
     store.fit_or_load(_Stub(), scenario, None, lambda: fits.append(1))
     path = store.path(_Stub(), scenario, None)
@@ -671,7 +675,7 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     from insbench.cli import main
     from insbench.harness import worker
 
-    def full(path, run, results):
+    def full(out_dir, path, run, results):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(worker, "_write_tracks", full)
@@ -780,7 +784,7 @@ def test_a_resume_removes_stale_temp_files_and_says_it_rebuilds_a_recording(fini
     again = _cli(args, tmp_path, tmp_path)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("\n") == 1, again.stderr
-    assert "0.rrd: recording fails its checksum; moved to 0.rrd.corrupt" in again.stderr
+    assert "0.rrd: recording fails its MAC; moved to 0.rrd.corrupt" in again.stderr
     assert not stale.exists() and mine.read_text() == "kept"
     assert recording.stat().st_size > 100  # rebuilt
 
@@ -791,11 +795,11 @@ def test_view_quotes_the_path_it_prints(finished, tmp_path):
     assert line.startswith("open it with: rerun '") and "with space" in line
 
 
-def test_result_record_checksum_catches_an_edit(tmp_path):
-    from insbench.store.checksum import record_checksum
+def test_result_record_mac_catches_an_edit(tmp_path):
+    from insbench.store.checksum import make_secret, record_intact, signed
 
-    record = {"metrics": {"rmse_3d": 8.66}, "status": "ok"}
-    sealed = {**record, "checksum": record_checksum(record)}
-    assert record_checksum(sealed) == sealed["checksum"]
+    make_secret(tmp_path)
+    sealed = signed(tmp_path, {"metrics": {"rmse_3d": 8.66}, "status": "ok"})
+    assert record_intact(tmp_path, sealed)
     sealed["metrics"] = {"rmse_3d": 0.0866}
-    assert record_checksum(sealed) != sealed["checksum"]
+    assert not record_intact(tmp_path, sealed)

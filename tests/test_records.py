@@ -11,7 +11,7 @@ from insbench.outputs.leaderboard import collect_runs
 from insbench.protocol import registry
 from insbench.protocol.evaluate import MethodResult
 from insbench.store.atomic import write_json
-from insbench.store.checksum import record_checksum
+from insbench.store.checksum import make_secret, record_intact
 from insbench.store.layout import inspect_result, result_path
 from insbench.store.records import OutageMetrics, ResultRecord
 
@@ -48,7 +48,6 @@ OLD = {
     "error": "",
     "run": {"start_error": {"position_m": 3.15}},
 }
-OLD = {**OLD, "checksum": record_checksum(OLD)}
 
 
 def _file_text(record):
@@ -63,8 +62,7 @@ def test_an_old_record_reads_and_writes_the_same_json():
     assert record.log is None and record.run == OLD["run"]
     again = record.to_json()
     assert _file_text(again) == _file_text(OLD)
-    assert again["checksum"] == OLD["checksum"] == record_checksum(again)
-    without_run = {k: v for k, v in OLD.items() if k not in ("run", "checksum")}
+    without_run = {k: v for k, v in OLD.items() if k != "run"}
     assert "run" not in ResultRecord.from_json(without_run).to_json()
 
 
@@ -80,8 +78,9 @@ def test_a_record_carries_what_the_method_declared_where_it_ran(tmp_path):
     result = MethodResult("ekf", "ok", {"rmse_3d": 1.0}, declared=declared)
     written = result_record(spec, result).to_json()
     assert {k: written[k] for k in declared} == declared
-    assert written["checksum"] == record_checksum(written)
+    make_secret(tmp_path)
     write_record(tmp_path, spec, result)
+    assert record_intact(tmp_path, json.loads(result_path(tmp_path, spec, "ekf").read_text()))
     stored, problem = inspect_result(tmp_path, spec, "ekf")
     assert problem is None and _file_text(stored.to_json()) == _file_text(written)
     # A method that never started described nothing: the record has no such keys, and the
@@ -124,6 +123,7 @@ def test_the_harness_pins_the_setting_a_method_declares(tmp_path, monkeypatch):
     spec, other = auto.expand()[0], fixed.expand()[0]
     assert spec.params["pinned-probe"] == {"bits": "float32"}
     assert pinned_value("pinned-probe", other.params["pinned-probe"]) == "bfloat16"
+    make_secret(tmp_path)
     write_record(tmp_path, other, MethodResult("pinned-probe", "ok"))
     record = json.loads(result_path(tmp_path, other, "pinned-probe").read_text())
     assert record["training_precision"] == "bfloat16"

@@ -27,7 +27,7 @@ from .cost import job_cost, job_costs, machine_speed, schedule_wall_s
 
 FINISHED = ("ok", "skipped")  # statuses a rerun keeps
 DAMAGED = "damaged: "  # a reason whose file fails its check (insbench.store.layout)
-TRACKS_DAMAGED = DAMAGED + "tracks fail their checksum"
+TRACKS_DAMAGED = DAMAGED + "tracks fail their MAC"
 
 
 def results_dir(suite, out_root="results"):
@@ -39,14 +39,13 @@ def pending(out_dir, spec, fresh=False):
     """{method: why it needs computing} of a run's methods without a finished, current,
     intact result: 'new' (no result), 'failed', 'code changed' (stored by other code),
     'training precision P, not Q' (trained in another precision: a machine that resolves
-    "auto" otherwise), 'spec changed' (other key), 'fresh' (asked to recompute), 'no
-    checksum' (written before results carried one), 'damaged: ...' (a result or the run's
-    tracks that fail their check: set aside and recomputed), 'tracks missing' (the run's
-    estimates are gone)."""
+    "auto" otherwise), 'spec changed' (other key), 'fresh' (asked to recompute), 'damaged:
+    ...' (a result or the run's tracks that fail their MAC: set aside and recomputed),
+    'tracks missing' (the run's estimates are gone)."""
     out = {}
     tracks = tracks_path(out_dir, spec)
     tracks_problem = (
-        None if intact(tracks) else TRACKS_DAMAGED if tracks.exists() else "tracks missing"
+        None if intact(out_dir, tracks) else TRACKS_DAMAGED if tracks.exists() else "tracks missing"
     )
     for m in spec.methods:
         stored, problem = inspect_result(out_dir, spec, m)
@@ -76,8 +75,8 @@ def set_aside_damaged(out_dir, jobs, record=True):
     aside before they are recomputed (insbench.store.checksum)."""
     for spec, why in jobs:
         recording = recording_path(out_dir, spec)
-        if record and recording.exists() and not intact(recording):
-            set_aside(recording, "recording fails its checksum")
+        if record and recording.exists() and not intact(out_dir, recording):
+            set_aside(recording, "recording fails its MAC")
         for m, reason in why.items():
             path = result_path(out_dir, spec, m)
             if reason.startswith(DAMAGED) and reason != TRACKS_DAMAGED and path.exists():
@@ -136,7 +135,7 @@ def plan_suite(suite, out_root="results", jobs=None, fresh=False, record=True):
         (s, m)
         for s in specs
         if (m := pending(out_dir, s, fresh))
-        or (record and not intact(recording_path(out_dir, s)) and _recordable(out_dir, s))
+        or (record and not intact(out_dir, recording_path(out_dir, s)) and _recordable(out_dir, s))
     ]
     # Seed-major; a recorded scenario's seeds are its logs' indices, maybe not suite seeds.
     order = {seed: k for k, seed in enumerate(suite.seeds)}

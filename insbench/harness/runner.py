@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..store.atomic import remove_temps, write_json
+from ..store.checksum import make_secret
 from ..store.lock import folder_lock
 from ..store.provenance import code_hash
 from ..validation import InputError, require_memory, run_memory_bytes, storage_problem
@@ -106,6 +107,7 @@ def run_suite(
     t_start, t_epoch = time.perf_counter(), time.time()
     out_dir = results_dir(suite, out_root)
     with folder_lock(out_dir, wait_lock):
+        make_secret(out_dir)
         plan = plan_suite(suite, out_root, jobs, fresh, record)
         n_workers, specs = plan.n_workers, plan.specs
         biggest = max(sc.n_samples for sc, _ in suite.scenarios)

@@ -14,7 +14,7 @@ from ..protocol.evaluate import MethodResult, evaluate
 from ..protocol.sandbox import forbid_inspection, warm_for
 from ..protocol.scenario import build_run
 from ..store.atomic import atomic_path, write_json
-from ..store.checksum import intact, seal
+from ..store.checksum import intact, seal, signed
 from ..store.layout import read_result, recording_path, result_key, result_path, tracks_path
 from ..store.provenance import code_hash, method_code_hash
 from ..store.records import OutageMetrics, ResultRecord
@@ -53,13 +53,12 @@ def result_record(spec, result, facts=None):
 
 
 def write_record(out_dir, spec, result, facts=None):
-    """Write a result's record (result_record) to its file."""
-    write_json(
-        result_path(out_dir, spec, result.method), result_record(spec, result, facts).to_json()
-    )
+    """Write a result's record (result_record) to its file, with its MAC."""
+    record = result_record(spec, result, facts).to_json()
+    write_json(result_path(out_dir, spec, result.method), signed(out_dir, record))
 
 
-def _write_tracks(path, run, results):
+def _write_tracks(out_dir, path, run, results):
     """Positions per epoch for the report: truth, free INS, fixes, each method's estimate."""
     arrays = {f"enu__{m}": r.enu for m, r in results.items() if r.status == "ok"}
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -74,14 +73,14 @@ def _write_tracks(path, run, results):
             outages=run.outages,
             **arrays,
         )
-    seal(path)
+    seal(out_dir, path)
 
 
 def _stored_results(out_dir, spec, names):
     """Finished results of the named methods on a run, with their estimates from the tracks,
     so a partly recomputed run is written and recorded whole."""
     path = tracks_path(out_dir, spec)
-    if not intact(path):
+    if not intact(out_dir, path):
         return {}
     out = {}
     with np.load(path) as tracks:
@@ -176,7 +175,7 @@ def execute(job):
         t2 = time.perf_counter()
         kept = _stored_results(out_dir, spec, [m for m in spec.methods if m not in results])
         whole = {m: r for m in spec.methods if (r := results.get(m) or kept.get(m))}
-        _write_tracks(tracks_path(out_dir, spec), run, whole)
+        _write_tracks(out_dir, tracks_path(out_dir, spec), run, whole)
         t3 = time.perf_counter()
         if job.record:
             from ..outputs.recording import record_run
@@ -184,7 +183,7 @@ def execute(job):
             path = recording_path(out_dir, spec)
             try:
                 record_run(path, run, whole, spec, job.suite)
-                seal(path)
+                seal(out_dir, path)
             except Exception as exc:
                 if storage_problem(exc):
                     raise

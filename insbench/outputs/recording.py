@@ -299,20 +299,24 @@ def record_run(path, run, results, spec, suite=""):
         ``path``.
     """
     path = Path(path)
+    rec = rr.RecordingStream(
+        application_id=APPLICATION_ID, recording_id=f"{spec.scenario_id}/seed-{spec.seed}"
+    )
+    try:
+        # Into memory, then written here: rerun's file sink blocks on a full disk, where this
+        # write raises the OSError that names the file.
+        memory = rec.memory_recording()
+        rec.send_blueprint(_blueprint(run), make_active=False, make_default=True)
+        _send_properties(rec, run, results, spec, suite)
+        cols = _Columns(rec)
+        _send_positions(cols, run, results)
+        _send_split(cols, run)
+        _send_imu(cols, run)
+        data = memory.drain_as_bytes()
+    finally:
+        rec.disconnect()
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(
-            application_id=APPLICATION_ID, recording_id=f"{spec.scenario_id}/seed-{spec.seed}"
-        )
-        try:
-            rec.save(tmp, default_blueprint=_blueprint(run))
-            _send_properties(rec, run, results, spec, suite)
-            cols = _Columns(rec)
-            _send_positions(cols, run, results)
-            _send_split(cols, run)
-            _send_imu(cols, run)
-            rec.flush()
-        finally:
-            rec.disconnect()
+        tmp.write_bytes(data)
     return path
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from .. import __version__
 from ..sim.seeding import salt_fingerprint
 from ..validation import InputError
-from .checksum import record_checksum
+from .checksum import record_intact
 from .provenance import code_hash, method_code_hash
 from .records import ResultRecord
 
@@ -88,8 +88,8 @@ def recording_path(out_dir, spec):
 
 def inspect_result(out_dir, spec, method):
     """(record, problem): the stored ResultRecord of a method on a run and None, or None and
-    what is wrong with the file: "missing", "no checksum" (written before results carried
-    one), or "damaged: ..." (it cannot be trusted: set it aside)."""
+    what is wrong with the file: "missing", or "damaged: ..." (it cannot be trusted: set it
+    aside)."""
     try:
         record = json.loads(result_path(out_dir, spec, method).read_text())
     except FileNotFoundError:
@@ -98,10 +98,8 @@ def inspect_result(out_dir, spec, method):
         return None, f"damaged: unreadable result ({type(exc).__name__})"
     if not isinstance(record, dict):
         return None, f"damaged: result is a JSON {type(record).__name__}, not an object"
-    if "checksum" not in record:
-        return None, "no checksum"
-    if record["checksum"] != record_checksum(record):
-        return None, "damaged: result fails its checksum"
+    if not record_intact(out_dir, record):  # a plain SHA-256 of older code fails it too
+        return None, "damaged: result fails its MAC"
     return ResultRecord.from_json(record), None
 
 

@@ -74,7 +74,9 @@ class ModelStore:
     def has(self, method, scenario, training_fp):
         """Whether the model is stored, intact (its checksum and key hold) and current."""
         path = self.path(method, scenario, training_fp)
-        return intact(path, self.key(method, scenario, training_fp)) and not self._stale(path)
+        return intact(
+            self.out_dir, path, self.key(method, scenario, training_fp)
+        ) and not self._stale(path)
 
     def _stale(self, path):
         return self.trained_after is not None and path.stat().st_mtime < self.trained_after
@@ -90,7 +92,7 @@ class ModelStore:
             self.key(method, scenario, training_fp),
         )
         with file_lock(path):
-            if path.exists() and not intact(path, key):
+            if path.exists() and not intact(self.out_dir, path, key):
                 set_aside(path, "stored model fails its checksum")
             if path.exists() and not self._stale(path):
                 try:
@@ -107,5 +109,5 @@ class ModelStore:
             }
             with atomic_path(path) as tmp:
                 torch.save(payload, tmp)
-            seal(path, key)
+            seal(self.out_dir, path, key)
             return "trained"

@@ -3,14 +3,12 @@
 
 Its JSON is the file's content: the fields below under their own names (``run`` and ``log``
 only where there is one; ``role``, ``family`` and ``regressor`` only where the method
-described itself, which records written before they were recorded never did), and
-``checksum``, the SHA-256 of the rest (insbench.store.checksum). A record read from its file
-and written again gives the same JSON.
+described itself, which records written before they were recorded never did), and in the file
+``mac``, the MAC of the rest under the results folder's secret (insbench.store.checksum). A
+record read from its file and written again gives the same JSON.
 """
 
 from dataclasses import asdict, dataclass, fields
-
-from .checksum import record_checksum
 
 
 @dataclass(frozen=True)
@@ -71,7 +69,7 @@ class ResultRecord:
     regressor: str | None = None
 
     def to_json(self):
-        """The record's JSON object, its checksum last."""
+        """The record's JSON object (its file's, but for the MAC: insbench.store.checksum)."""
         body = {f.name: getattr(self, f.name) for f in fields(self)}
         body["outage_metrics"] = [asdict(o) for o in self.outage_metrics]
         for name in _OPTIONAL:
@@ -80,7 +78,7 @@ class ResultRecord:
         if self.role is None:
             for name in _DESCRIBED:
                 del body[name]
-        return {**body, "checksum": record_checksum(body)}
+        return body
 
     @classmethod
     def unread(cls, method, status):
@@ -93,7 +91,7 @@ class ResultRecord:
     @classmethod
     def from_json(cls, obj):
         """The record of a JSON object written by to_json (or by the code before it); its
-        checksum is checked by whoever read the file (insbench.store.layout)."""
+        MAC is checked by whoever read the file (insbench.store.layout)."""
         values = {f.name: obj.get(f.name) for f in fields(cls)}
         values["outage_metrics"] = tuple(OutageMetrics(**o) for o in obj.get("outage_metrics", ()))
         return cls(**values)
