@@ -612,32 +612,11 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
         "--no-progress",
     ]
     env = {**os.environ, "PYTHONPATH": str(plugins)}
-    # Files, not pipes: a descendant that outlived the suite would hold a pipe open, and the
-    # assertion below names it instead of the wait hanging on the pipe.
-    with open(tmp_path / "out", "w") as out, open(tmp_path / "err", "w") as err_file:
-        # As a terminal starts it: Ctrl-C's default action, even where this test runs with
-        # SIGINT ignored (a background job of a non-interactive shell: Python then never
-        # raises KeyboardInterrupt).
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "insbench", *map(str, args)],
-            cwd=tmp_path,
-            env=env,
-            stdout=out,
-            stderr=err_file,
-            start_new_session=True,
-            preexec_fn=_default_sigint,
-        )
-    try:
-        deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
-        while time.monotonic() < deadline and len(list(tmp_path.rglob("raw-ins.json"))) < 2:
-            time.sleep(0.2)
-        assert len(list(tmp_path.rglob("raw-ins.json"))) == 2, "the runs never started"
-        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-        proc.wait(timeout=300)  # a bound against a hang, not a timing assertion
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    err = (tmp_path / "err").read_text()
+
+    def started(sid):
+        return len(list(tmp_path.rglob("raw-ins.json"))) == 2
+
+    proc, err = _interrupted_while(args, tmp_path, started, env)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == (
         "insbench: interrupted: 1 of 2 runs finished and kept; rerun the same command to resume"
@@ -652,8 +631,63 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
     assert "to compute: 1 runs" in plan.stdout, plan.stdout
 
 
+def _interrupted_while(args, tmp_path, moment, env=None):
+    """Run a suite command as a terminal starts it and send it a Ctrl-C once
+    ``moment(session)`` holds: the process and its stderr."""
+    # Files, not pipes: a descendant that outlived the suite would hold a pipe open, and the
+    # assertions name it instead of the wait hanging on the pipe.
+    with open(tmp_path / "err", "w") as err:
+        # Its own session, and Ctrl-C's default action even where this test runs with SIGINT
+        # ignored (a background job of a non-interactive shell: Python then never raises
+        # KeyboardInterrupt).
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "insbench", *map(str, args)],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,
+            preexec_fn=_default_sigint,
+        )
+    try:
+        deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
+        while not moment(proc.pid):
+            assert proc.poll() is None and time.monotonic() < deadline, "the moment never came"
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        proc.wait(timeout=300)  # a bound against a hang, not a timing assertion
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc, (tmp_path / "err").read_text()
+
+
+def test_ctrl_c_while_the_workers_start_is_one_line(tmp_path):
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"], seeds=2)
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "2", "--no-record", "--no-progress"]
+
+    def worker_starting(sid):
+        """A pool worker that is importing: Python's Ctrl-C handler is set, its initializer
+        has not run yet."""
+        return any("spawn_main" in _cmdline(pid) and _catches_sigint(pid) for pid in _session(sid))
+
+    proc, err = _interrupted_while(args, tmp_path, worker_starting)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.count("\n") == 1 and "rerun the same command to resume" in err, err
+
+
 def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _catches_sigint(pid):
+    """Whether a process has a handler of SIGINT (its SigCgt mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    (caught,) = (line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:"))
+    return bool(int(caught, 16) & (1 << (signal.SIGINT - 1)))
 
 
 def _cmdline(pid):
@@ -701,8 +735,30 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     assert not list(tmp_path.rglob("*.tmp"))
 
 
-def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
-    """On a real small file system, through the real command line (root only: it mounts one)."""
+def test_ctrl_c_while_the_tables_are_written_says_what_stands(tmp_path, monkeypatch, capsys):
+    from insbench.cli import main
+    from insbench.outputs import leaderboard
+
+    def interrupt(*args):
+        raise KeyboardInterrupt
+
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"])
+    args = ["suite", str(suite), "--out", str(tmp_path / "r"), "--jobs", "1", "--no-progress"]
+    with monkeypatch.context() as patch:
+        patch.setattr(leaderboard, "write_tables", interrupt)
+        assert main(args) == 130
+    assert capsys.readouterr().err == (
+        "insbench: interrupted: 1 of 1 runs finished and kept; the tables and report were not "
+        "written; rerun the same command to resume\n"
+    )
+    assert main(args) == 0
+    assert "0 runs computed, 1 reused" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("record", [[], ["--no-record"]], ids=["recordings", "no recordings"])
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, record):
+    """On a real small file system, through the real command line (root only: it mounts one);
+    with recordings on, rerun's writer would block on it."""
     disk = tmp_path / "disk"
     disk.mkdir()
     mount = ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(disk)]
@@ -710,7 +766,7 @@ def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
         pytest.skip("mounting a small file system needs root")
     try:
         args = ["suite", "smoke", "--seeds", 1, "--jobs", 1, "--methods", "raw-ins,ekf"]
-        out = _cli([*args, "--out", disk, "--no-progress", "--no-record"], tmp_path, tmp_path)
+        out = _cli([*args, "--out", disk, "--no-progress", *record], tmp_path, tmp_path)
     finally:
         subprocess.run(["umount", str(disk)], check=True)
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr

@@ -9,6 +9,7 @@ import time
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import replace
 from multiprocessing import get_context
 
@@ -23,9 +24,24 @@ DEATH_WAIT_S = 5.0  # s a broken pool's process is given to be reaped before its
 def _worker_init(parent_pid):
     """Worker initializer: leave Ctrl-C to the suite process (which stops the workers), and
     exit as soon as it is gone (killed, say) instead of working through a queue as an
-    orphan."""
+    orphan. The worker started with SIGINT blocked (_sigint_blocked); ignored, a Ctrl-C
+    that came while it imported is dropped."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     exit_with(parent_pid)
+
+
+@contextmanager
+def _sigint_blocked():
+    """Block SIGINT in this thread while it starts worker processes, which inherit the block:
+    a Ctrl-C while a worker imports (before its initializer runs) would print its traceback.
+    This process takes a Ctrl-C that came meanwhile when the block ends. (multiprocessing
+    starts its resource tracker the same way.)"""
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def local_pool(jobs, n_workers):
@@ -52,7 +68,8 @@ def local_pool(jobs, n_workers):
                 source, limit = (suspects, 1) if suspects else (queue, n_workers)
                 while source and len(running) < limit and not any(map(tries.get, running.values())):
                     job = source.pop(0)
-                    running[pool.submit(execute, job)] = job
+                    with _sigint_blocked():  # submit starts a worker while there are fewer
+                        running[pool.submit(execute, job)] = job
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     job = running.pop(fut)

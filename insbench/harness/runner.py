@@ -42,9 +42,10 @@ class Outcome:
 class Interrupted(Exception):  # noqa: N818 -- a user's stop, not an error
     """The suite was stopped by Ctrl-C: what finished is kept."""
 
-    def __init__(self, n_done, n_jobs):
+    def __init__(self, n_done, n_jobs, tables=False):
+        unwritten = "; the tables and report were not written" if tables else ""
         super().__init__(
-            f"interrupted: {n_done} of {n_jobs} runs finished and kept; rerun the "
+            f"interrupted: {n_done} of {n_jobs} runs finished and kept{unwritten}; rerun the "
             "same command to resume"
         )
 
@@ -200,6 +201,8 @@ def run_suite(
                 manifest(suite, plan, outcome, summaries, n_threads, scheduler, t_runs - t_start),
             )
             write_report(out_dir)
+        except KeyboardInterrupt:
+            raise Interrupted(len(summaries), len(job_list), tables=True) from None
         except OSError as exc:
             if (problem := storage_problem(exc)) is None:
                 raise
