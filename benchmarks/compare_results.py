@@ -5,10 +5,11 @@
 BEFORE and AFTER are results folders of the same suite (``results/<suite>/<id>`` or a folder
 above one: the one results folder below it is taken). Compared, to the bit: every field of
 every result record (runs/**.json) but what says when, where or by which code it was computed
-(timings, checksums, keys and code hashes); every array of every tracks file; and every column
-of runs.csv, outages.csv and leaderboard.csv but the timing columns (a field or column only
-AFTER has is named, not counted: it moves no number). Prints one line per difference (at most
-``--most``), then a summary; exits 1 when anything differs or is missing.
+(timings, MACs and the checksums before them, keys and code hashes); every array of every
+tracks file; and every column of runs.csv, outages.csv and leaderboard.csv but the timing
+columns (a field or column only AFTER has is named, not counted: it moves no number). Prints
+one line per difference (at most ``--most``), then a summary; exits 1 when anything differs or
+is missing.
 """
 
 import argparse

@@ -15,6 +15,7 @@ from insbench.learned.velocity_ekf import block_features
 from insbench.protocol import registry
 from insbench.protocol.evaluate import CAUSAL_TOLERANCE_M, evaluate
 from insbench.protocol.scenario import training_runs
+from insbench.store.checksum import make_secret
 from insbench.store.models import ModelStore
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -158,6 +159,7 @@ def test_block_features_remove_gravity_and_see_vibration():
 
 @pytest.mark.slow
 def test_cached_model_is_reused_and_a_change_retrains(small_run, tmp_path, monkeypatch):
+    make_secret(tmp_path)  # as a suite gives its results folder
     store = ModelStore(tmp_path)
     names = ["ridge-ekf", "convnet-shallow-coast"]
     first = evaluate(small_run, names, params=FAST, models=store)

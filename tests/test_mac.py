@@ -10,30 +10,16 @@ import shutil
 import stat
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from test_faults import OUTAGE
 
 from insbench.store.atomic import json_value
 from insbench.store.checksum import SECRET, SECRET_BYTES
 
-SUITE = textwrap.dedent("""\
-    [suite]
-    name = "sealed"
-    seeds = 1
-    [[scenario]]
-    protocol = "outage"
-    family = "land"
-    grade = "industrial"
-    duration_s = 300
-    convergence_s = 60
-    outage_s = [30]
-    outage_jitter_s = 0
-    n_train_runs = 1
-    methods = ["raw-ins", "ridge-ekf"]
-    """)
+SUITE = OUTAGE.replace("seeds = 2", "seeds = 1")  # the free INS and a learned method
 
 
 def _cli(args, cwd):
@@ -70,6 +56,7 @@ def _copy(stored, tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reseal", ["sha256", "wrong key"])
 def test_a_forged_result_is_set_aside_and_recomputed(stored, tmp_path, reseal):
     """The issue's probe 3: a result rewritten to a better number and resealed without the
@@ -94,6 +81,7 @@ def test_a_forged_result_is_set_aside_and_recomputed(stored, tmp_path, reseal):
     pd.testing.assert_series_equal(_rmse(root), honest)
 
 
+@pytest.mark.slow
 def test_a_model_changed_and_resealed_by_hand_is_trained_again(stored, tmp_path):
     root = _copy(stored, tmp_path)
     honest = _rmse(root)
@@ -114,6 +102,7 @@ def test_a_model_changed_and_resealed_by_hand_is_trained_again(stored, tmp_path)
     pd.testing.assert_series_equal(_rmse(root), honest)
 
 
+@pytest.mark.slow
 def test_the_secret_is_the_owners_alone_and_a_copied_folder_resumes(stored, tmp_path):
     (secret,) = (stored / "r").rglob(SECRET)
     info = secret.lstat()
