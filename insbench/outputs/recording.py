@@ -303,8 +303,8 @@ def record_run(path, run, results, spec, suite=""):
         application_id=APPLICATION_ID, recording_id=f"{spec.scenario_id}/seed-{spec.seed}"
     )
     try:
-        # Into memory, then written here: rerun's file sink blocks on a full disk, where this
-        # write raises the OSError that names the file.
+        # Into memory, then written here: rerun's file sink does not raise on a full disk (it
+        # logs the error, or blocks), where this write raises the OSError that names the file.
         memory = rec.memory_recording()
         rec.send_blueprint(_blueprint(run), make_active=False, make_default=True)
         _send_properties(rec, run, results, spec, suite)
