@@ -5,10 +5,11 @@
 BEFORE and AFTER are results folders of the same suite (``results/<suite>/<id>`` or a folder
 above one: the one results folder below it is taken). Compared, to the bit: every field of
 every result record (runs/**.json) but what says when, where or by which code it was computed
-(timings, checksums, keys and code hashes); every array of every tracks file; and every column
-of runs.csv, outages.csv and leaderboard.csv but the timing columns (a field or column only
-AFTER has is named, not counted: it moves no number). Prints one line per difference (at most
-``--most``), then a summary; exits 1 when anything differs or is missing.
+(timings, MACs and the checksums before them, keys and code hashes); every array of every
+tracks file; and every column of runs.csv, outages.csv and leaderboard.csv but the timing
+columns (a field or column only AFTER has is named, not counted: it moves no number). Prints
+one line per difference (at most ``--most``), then a summary; exits 1 when anything differs or
+is missing.
 """
 
 import argparse
@@ -22,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 # What differs from one computation of the same numbers to the next.
-VOLATILE_KEYS = {"checksum", "code_hash", "method_code_hash", "key", "timing", "model_key"}
+VOLATILE_KEYS = {"checksum", "mac", "code_hash", "method_code_hash", "key", "timing", "model_key"}
 VOLATILE = re.compile(r"(^|_)(s|ms|cpu|wall|time|seconds|ms_per_window|utc)$|_s_|_cpu_|_wall_")
 CSV_FILES = ("runs.csv", "outages.csv", "leaderboard.csv")
 

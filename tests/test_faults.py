@@ -165,7 +165,7 @@ class Stalls(ib.Method):
 
 
 class MixedKeys(ib.Method):
-    """An info whose keys JSON cannot keep apart, nor a checksum sort."""
+    """An info whose keys JSON cannot keep apart, nor a MAC sort."""
     name = "mixedkeys"
 
     def predict(self, test):
@@ -598,8 +598,8 @@ def test_damaged_stored_state_is_set_aside_and_recomputed(tmp_path):
     again = _cli(args, tmp_path, tmp_path)
     assert again.returncode == 0, again.stderr
     assert "Traceback" not in again.stderr
-    assert "stored model fails its checksum; moved to" in again.stderr
-    assert "result fails its checksum; moved to ridge-ekf.json.corrupt" in again.stderr
+    assert "stored model fails its MAC; moved to" in again.stderr
+    assert "result fails its MAC; moved to ridge-ekf.json.corrupt" in again.stderr
     assert "result is a JSON list, not an object; moved to raw-ins.json.corrupt" in again.stderr
     assert "models: 1 trained, 1 reused" in again.stdout, again.stdout
     assert "tracks missing" in again.stdout
@@ -626,8 +626,10 @@ def _train_or_load(store, scenario, fits, mark):
 
 def test_fresh_retrains_a_stored_model(tmp_path):
     from insbench.protocol.scenario import Scenario
+    from insbench.store.checksum import make_secret
     from insbench.store.models import ModelStore
 
+    make_secret(tmp_path)
     scenario, fits = Scenario(), []
     store = ModelStore(tmp_path)
     assert _train_or_load(store, scenario, fits, 1)[0] == "trained"
@@ -641,8 +643,10 @@ def test_fresh_retrains_a_stored_model(tmp_path):
 
 def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
     from insbench.protocol.scenario import Scenario
+    from insbench.store.checksum import make_secret
     from insbench.store.models import ModelStore
 
+    make_secret(tmp_path)
     scenario, store, fits = Scenario(), ModelStore(tmp_path), []
     _train_or_load(store, scenario, fits, 1)
     path = store.path(_STUB, scenario, None)
@@ -651,7 +655,7 @@ def test_a_truncated_model_is_set_aside_and_trained_again(tmp_path, capsys):
     assert _train_or_load(store, scenario, fits, 2)[0] == "trained"
     assert fits == [1, 2] and Path(f"{path}.corrupt").exists()
     err = capsys.readouterr().err
-    assert f"{path}: stored model fails its checksum; moved to {path.name}.corrupt" in err
+    assert f"{path}: stored model fails its MAC; moved to {path.name}.corrupt" in err
 
 
 @pytest.mark.slow
@@ -754,32 +758,11 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
         "--no-progress",
     ]
     env = {**os.environ, "PYTHONPATH": str(plugins)}
-    # Files, not pipes: a descendant that outlived the suite would hold a pipe open, and the
-    # assertion below names it instead of the wait hanging on the pipe.
-    with open(tmp_path / "out", "w") as out, open(tmp_path / "err", "w") as err_file:
-        # As a terminal starts it: Ctrl-C's default action, even where this test runs with
-        # SIGINT ignored (a background job of a non-interactive shell: Python then never
-        # raises KeyboardInterrupt).
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "insbench", *map(str, args)],
-            cwd=tmp_path,
-            env=env,
-            stdout=out,
-            stderr=err_file,
-            start_new_session=True,
-            preexec_fn=_default_sigint,
-        )
-    try:
-        deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
-        while time.monotonic() < deadline and len(list(tmp_path.rglob("raw-ins.json"))) < 2:
-            time.sleep(0.2)
-        assert len(list(tmp_path.rglob("raw-ins.json"))) == 2, "the runs never started"
-        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-        proc.wait(timeout=300)  # a bound against a hang, not a timing assertion
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    err = (tmp_path / "err").read_text()
+
+    def started(sid):
+        return len(list(tmp_path.rglob("raw-ins.json"))) == 2
+
+    proc, err = _interrupted_while(args, tmp_path, started, env)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == (
         "insbench: interrupted: 1 of 2 runs finished and kept; rerun the same command to resume"
@@ -794,8 +777,63 @@ def test_ctrl_c_stops_at_once_and_keeps_what_finished(plugins, tmp_path):
     assert "to compute: 1 runs" in plan.stdout, plan.stdout
 
 
+def _interrupted_while(args, tmp_path, moment, env=None):
+    """Run a suite command as a terminal starts it and send it a Ctrl-C once
+    ``moment(session)`` holds: the process and its stderr."""
+    # Files, not pipes: a descendant that outlived the suite would hold a pipe open, and the
+    # assertions name it instead of the wait hanging on the pipe.
+    with open(tmp_path / "err", "w") as err:
+        # Its own session, and Ctrl-C's default action even where this test runs with SIGINT
+        # ignored (a background job of a non-interactive shell: Python then never raises
+        # KeyboardInterrupt).
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "insbench", *map(str, args)],
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,
+            preexec_fn=_default_sigint,
+        )
+    try:
+        deadline = time.monotonic() + 300  # a bound against a hang, not a timing assertion
+        while not moment(proc.pid):
+            assert proc.poll() is None and time.monotonic() < deadline, "the moment never came"
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        proc.wait(timeout=300)  # a bound against a hang, not a timing assertion
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc, (tmp_path / "err").read_text()
+
+
+def test_ctrl_c_while_the_workers_start_is_one_line(tmp_path):
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"], seeds=2)
+    args = ["suite", suite, "--out", tmp_path / "r", "--jobs", "2", "--no-record", "--no-progress"]
+
+    def worker_starting(sid):
+        """A pool worker that is importing: Python's Ctrl-C handler is set, its initializer
+        has not run yet."""
+        return any("spawn_main" in _cmdline(pid) and _catches_sigint(pid) for pid in _session(sid))
+
+    proc, err = _interrupted_while(args, tmp_path, worker_starting)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.count("\n") == 1 and "rerun the same command to resume" in err, err
+
+
 def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _catches_sigint(pid):
+    """Whether a process has a handler of SIGINT (its SigCgt mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    (caught,) = (line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:"))
+    return bool(int(caught, 16) & (1 << (signal.SIGINT - 1)))
 
 
 def _cmdline(pid):
@@ -817,7 +855,7 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     from insbench.cli import main
     from insbench.harness import worker
 
-    def full(path, run, results):
+    def full(out_dir, path, run, results):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(worker, "_write_tracks", full)
@@ -843,8 +881,30 @@ def test_a_full_disk_stops_the_suite_with_one_line(tmp_path, monkeypatch, capsys
     assert not list(tmp_path.rglob("*.tmp"))
 
 
-def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
-    """On a real small file system, through the real command line (root only: it mounts one)."""
+def test_ctrl_c_while_the_tables_are_written_says_what_stands(tmp_path, monkeypatch, capsys):
+    from insbench.cli import main
+    from insbench.outputs import leaderboard
+
+    def interrupt(*args):
+        raise KeyboardInterrupt
+
+    suite = _suite(tmp_path / "s.toml", ["raw-ins"])
+    args = ["suite", str(suite), "--out", str(tmp_path / "r"), "--jobs", "1", "--no-progress"]
+    with monkeypatch.context() as patch:
+        patch.setattr(leaderboard, "write_tables", interrupt)
+        assert main(args) == 130
+    assert capsys.readouterr().err == (
+        "insbench: interrupted: 1 of 1 runs finished and kept; the tables and report were not "
+        "written; rerun the same command to resume\n"
+    )
+    assert main(args) == 0
+    assert "0 runs computed, 1 reused" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("record", [[], ["--no-record"]], ids=["recordings", "no recordings"])
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, record):
+    """On a real small file system, through the real command line (root only: it mounts one);
+    with recordings on, rerun's writer would block on it."""
     disk = tmp_path / "disk"
     disk.mkdir()
     mount = ["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(disk)]
@@ -852,7 +912,7 @@ def test_a_full_disk_names_the_file_it_could_not_write(tmp_path):
         pytest.skip("mounting a small file system needs root")
     try:
         args = ["suite", "smoke", "--seeds", 1, "--jobs", 1, "--methods", "raw-ins,ekf"]
-        out = _cli([*args, "--out", disk, "--no-progress", "--no-record"], tmp_path, tmp_path)
+        out = _cli([*args, "--out", disk, "--no-progress", *record], tmp_path, tmp_path)
     finally:
         subprocess.run(["umount", str(disk)], check=True)
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
@@ -926,7 +986,7 @@ def test_a_resume_removes_stale_temp_files_and_says_it_rebuilds_a_recording(fini
     again = _cli(args, tmp_path, tmp_path)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("\n") == 1, again.stderr
-    assert "0.rrd: recording fails its checksum; moved to 0.rrd.corrupt" in again.stderr
+    assert "0.rrd: recording fails its MAC; moved to 0.rrd.corrupt" in again.stderr
     assert not stale.exists() and mine.read_text() == "kept"
     assert recording.stat().st_size > 100  # rebuilt
 
@@ -937,11 +997,11 @@ def test_view_quotes_the_path_it_prints(finished, tmp_path):
     assert line.startswith("open it with: rerun '") and "with space" in line
 
 
-def test_result_record_checksum_catches_an_edit(tmp_path):
-    from insbench.store.checksum import record_checksum
+def test_result_record_mac_catches_an_edit(tmp_path):
+    from insbench.store.checksum import make_secret, record_intact, signed
 
-    record = {"metrics": {"rmse_3d": 8.66}, "status": "ok"}
-    sealed = {**record, "checksum": record_checksum(record)}
-    assert record_checksum(sealed) == sealed["checksum"]
+    make_secret(tmp_path)
+    sealed = signed(tmp_path, {"metrics": {"rmse_3d": 8.66}, "status": "ok"})
+    assert record_intact(tmp_path, sealed)
     sealed["metrics"] = {"rmse_3d": 0.0866}
-    assert record_checksum(sealed) != sealed["checksum"]
+    assert not record_intact(tmp_path, sealed)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..protocol import confine
 from ..store.atomic import remove_temps, write_json
+from ..store.checksum import make_secret
 from ..store.lock import folder_lock
 from ..store.provenance import code_hash
 from ..validation import InputError, require_memory, run_memory_bytes, storage_problem
@@ -42,9 +43,10 @@ class Outcome:
 class Interrupted(Exception):  # noqa: N818 -- a user's stop, not an error
     """The suite was stopped by Ctrl-C: what finished is kept."""
 
-    def __init__(self, n_done, n_jobs):
+    def __init__(self, n_done, n_jobs, tables=False):
+        unwritten = "; the tables and report were not written" if tables else ""
         super().__init__(
-            f"interrupted: {n_done} of {n_jobs} runs finished and kept; rerun the "
+            f"interrupted: {n_done} of {n_jobs} runs finished and kept{unwritten}; rerun the "
             "same command to resume"
         )
 
@@ -116,6 +118,7 @@ def run_suite(
     hidden = (str(Path(out_root).resolve()), *(str(Path(p).resolve()) for p in hidden))
     mode = confine.settle(sandbox, suite.salt is not None, hidden)
     with folder_lock(out_dir, wait_lock):
+        make_secret(out_dir)
         plan = plan_suite(suite, out_root, jobs, fresh, record)
         n_workers, specs = plan.n_workers, plan.specs
         biggest = max(sc.n_samples for sc, _ in suite.scenarios)
@@ -210,6 +213,8 @@ def run_suite(
                 manifest(suite, plan, outcome, summaries, n_threads, scheduler, t_runs - t_start),
             )
             write_report(out_dir)
+        except KeyboardInterrupt:
+            raise Interrupted(len(summaries), len(job_list), tables=True) from None
         except OSError as exc:
             if (problem := storage_problem(exc)) is None:
                 raise

@@ -3,12 +3,13 @@
 In the outage protocol's cross reading a learned method trains on runs of their own seed
 stream, so its model depends only on the scenario, the method's config, the training set
 (the suite's salt and the training draw pick it: insbench.sim.seeding.training_fingerprint)
-and the code: not on the scored seed. It is trained once, kept
-as ``models/<scenario id>/<method>-<key>.pt`` (torch.save of the state dict, the config and
-the training record, as the method process sent it (insbench.protocol.reply); written
-atomically, its checksum beside it in ``<file>.sha256``) and
-loaded for every other seed and on a resume. A change to any part of the key trains a new one;
-a damaged one is moved aside and trained again (insbench.store.checksum).
+and the code: not on the scored seed. It is trained once in the method's process, sent back
+as data (insbench.protocol.reply) and kept by the worker as
+``models/<scenario id>/<method>-<key>.pt`` (torch.save of the state, the config and the
+training record; written atomically, its MAC under the folder's secret beside it in
+``<file>.mac``), then handed to the method's process for every other seed and on a resume. A
+change to any part of the key trains a new one; a damaged or forged one is moved aside and
+trained again (insbench.store.checksum).
 
 Two workers that need the same model at once: the first locks ``<file>.lock`` and trains, the
 second waits for the model and loads it.
@@ -75,9 +76,10 @@ class ModelStore:
         return inside(self.out_dir, "models", sid, f"{facts['name']}-{key}.pt")
 
     def has(self, facts, scenario, training_fp):
-        """Whether the model is stored, intact (its checksum and key hold) and current."""
+        """Whether the model is stored, intact (its MAC and key hold) and current."""
         path = self.path(facts, scenario, training_fp)
-        return intact(path, self.key(facts, scenario, training_fp)) and not self._stale(path)
+        key = self.key(facts, scenario, training_fp)
+        return intact(self.out_dir, path, key) and not self._stale(path)
 
     def _stale(self, path):
         return self.trained_after is not None and path.stat().st_mtime < self.trained_after
@@ -86,32 +88,32 @@ class ModelStore:
     def kept(self, facts, scenario, training_fp):
         """Hold the model's lock (two workers that need it at once: the second waits for the
         first's) and yield a Kept: the stored state, or None where it must be trained, and
-        ``store`` for the state trained. A stored model that fails its checksum, or that
-        torch cannot read, is moved aside and trained again."""
+        ``store`` for the state trained. A stored model that fails its MAC, or that torch
+        cannot read, is moved aside and trained again."""
         import torch
 
         parts = self.key_parts(facts, scenario, training_fp)
         path, key = self.path(facts, scenario, training_fp), digest(parts, 16)
         with file_lock(path):
-            if path.exists() and not intact(path, key):
-                set_aside(path, "stored model fails its checksum")
+            if path.exists() and not intact(self.out_dir, path, key):
+                set_aside(path, "stored model fails its MAC")
             state = None
             if path.exists() and not self._stale(path):
                 try:
                     state = torch.load(path, weights_only=True)["state"]
                 except Exception as exc:  # intact but unreadable: another torch, say
                     set_aside(path, f"stored model unreadable ({type(exc).__name__}: {exc})")
-            yield Kept(state, partial(_store, path, key, parts))
+            yield Kept(state, partial(_store, self.out_dir, path, key, parts))
 
 
-def _store(path, key, parts, state):
+def _store(out_dir, path, key, parts, state):
     """Write a trained model's state (as a method process sends it: arrays for its tensors)
-    with its key's parts, then its checksum."""
+    with its key's parts, then its MAC."""
     import torch
 
     with atomic_path(path) as tmp:
         torch.save({**parts, "state": as_tensors(state)}, tmp)
-    seal(path, key)
+    seal(out_dir, path, key)
 
 
 class Kept(NamedTuple):
