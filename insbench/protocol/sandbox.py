@@ -30,6 +30,7 @@ What goes to the child is pickled: the harness's own data. What comes back is by
 and JSON (insbench.protocol.reply), decoded without running any of the method's code.
 """
 
+import atexit
 import json
 import multiprocessing
 import os
@@ -345,6 +346,7 @@ class Sandbox:
     def __init__(self, settings):
         self.settings = settings
         self._scratch = Path(tempfile.mkdtemp(prefix="insbench-sandbox-"))
+        atexit.register(shutil.rmtree, self._scratch, True)  # bwrap ends with this process
         self._caches = [(tree, self._scratch / str(i)) for i, tree in enumerate(_kernel_caches())]
         _copy_caches(self._caches)
         self._ctl, theirs = multiprocessing.Pipe(duplex=True)
