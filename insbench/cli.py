@@ -6,7 +6,6 @@ learning libraries or plotting, and answer at once.
 """
 
 import argparse
-import inspect
 import json
 import os
 import sys
@@ -69,7 +68,7 @@ def _scenario_from_args(args):
 
 def _cmd_run(args):
     from .harness.config import pinned_name
-    from .protocol.registry import method_class
+    from .protocol.facts import method_facts
     from .protocol.scenario import build_run
 
     require_count("--seed", args.seed, 0, maximum=MAX_SEED)
@@ -78,11 +77,11 @@ def _cmd_run(args):
     params = {}
     for name in names:
         pin = pinned_name(name)
-        if args.precision and pin in inspect.signature(method_class(name)).parameters:
+        if args.precision and pin in method_facts(name).parameters:
             params[name] = {pin: args.precision}
     scenario = _scenario_from_args(args)
     for name in names:
-        offered = getattr(method_class(name), "protocols", ())
+        offered = method_facts(name).protocols
         if scenario.protocol not in offered:
             raise InputError(
                 f"--method {name}: has no reading in protocol "
@@ -137,7 +136,8 @@ def _run_table(scenario, seed, results):
 
 
 def _cmd_list(args):
-    from .protocol.registry import available_methods, make_method
+    from .protocol.facts import instance_facts, method_facts
+    from .protocol.registry import available_methods
     from .sim.grades import GRADES
     from .sim.trajectory import FAMILIES
 
@@ -147,14 +147,15 @@ def _cmd_list(args):
         print("methods (name, learned parameters at default settings):")
         for name in available_methods():
             try:
-                m = make_method(name)
+                n_params = instance_facts(name, {}, 0).n_params  # a plugin's facts come with it
+                m = method_facts(name)
             except Exception as exc:  # a bad plugin: the rest are listed, it is one line
                 why = f"cannot load it ({type(exc).__name__}: {exc})"
                 refused.append(str(exc) if isinstance(exc, InputError) else f"{name!r}: {why}")
                 continue
             tags = ["reference"] if m.reference else []
             tags += [] if len(m.protocols) > 1 else [f"{m.protocols[0]} protocol only"]
-            print(f"  {name:<27}{m.n_params:>12,}  {', '.join(tags)}".rstrip())
+            print(f"  {name:<27}{n_params:>12,}  {', '.join(tags)}".rstrip())
     if args.grades or show_all:
         print("grades:")
         for g in GRADES.values():

@@ -32,7 +32,6 @@ A suite::
 Every error is one ConfigError naming the key, the value and what is allowed.
 """
 
-import inspect
 import itertools
 import sys
 from dataclasses import dataclass, field, fields
@@ -43,15 +42,10 @@ from typing import get_args
 from .. import __version__
 from ..learned.precision import check_precision
 from ..outputs.declared import REFERENCE_PARTS, Comparisons
-from ..protocol.api import LEARNED_ROLES, Method, keeps_model
-from ..protocol.registry import (
-    available_methods,
-    drawn_name,
-    make_method,
-    method_class,
-    split_draw,
-)
-from ..protocol.scenario import PROTOCOLS, Scenario
+from ..protocol.api import LEARNED_ROLES, Method
+from ..protocol.facts import instance_facts, method_facts
+from ..protocol.registry import available_methods, drawn_name, split_draw
+from ..protocol.scenario import Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
 from ..validation import InputError, require_name
@@ -131,7 +125,7 @@ def pinned_name(method):
     its training precision, resolved once per suite); a factory that is no Method subclass
     (a registered function or partial) pins the API's default."""
     try:
-        return getattr(method_class(method), "pinned", Method.pinned)
+        return method_facts(method).pinned
     except Exception:  # an unloadable plugin fails in its run, not in its plan or its record
         return Method.pinned
 
@@ -184,8 +178,8 @@ class Suite:
             m
             for m in methods
             if drawn(m)
-            and keeps_model(cls := method_class(m), scenario)
-            and cls.role in LEARNED_ROLES
+            and (facts := method_facts(m)).keeps_model(scenario)
+            and facts.role in LEARNED_ROLES
         ]
 
     def run_methods(self, scenario, methods):
@@ -393,7 +387,8 @@ def _scenario_grid(where, table, base=Path(".")):
         except InputError as exc:
             raise ConfigError(f"{where}: {exc}") from None
         for m in methods:
-            offered = getattr(method_class(m), "protocols", PROTOCOLS)
+            facts = method_facts(m)
+            offered = facts.protocols
             if scenario.protocol not in offered:
                 _fail(
                     f"{where}.methods",
@@ -403,7 +398,7 @@ def _scenario_grid(where, table, base=Path(".")):
                 )
             cross = scenario.cross_trained
             on_logs = scenario.data or scenario.family.startswith("log:")
-            if cross and on_logs and not scenario.train_data and method_class(m).learns:
+            if cross and on_logs and not scenario.train_data and facts.learns:
                 _fail(
                     f"{where}.methods",
                     m,
@@ -495,7 +490,7 @@ def parse_suite(data, source="<dict>", precision=None):
     for m, p in params.items():
         if not isinstance(p, dict):
             _fail(f"methods.{m}", p, "must be a table of constructor parameters")
-        accepted = set(inspect.signature(method_class(m)).parameters) - RUNNER_PARAMS
+        accepted = set(method_facts(m).parameters) - RUNNER_PARAMS
         for key in p:
             if key not in accepted:
                 _fail(
@@ -509,10 +504,10 @@ def parse_suite(data, source="<dict>", precision=None):
     for m in dict.fromkeys(m for _, ms in scenarios for m in ms):
         overrides = params.get(m, {})
         pin = pinned_name(m)
-        if precision is not None and pin in inspect.signature(method_class(m)).parameters:
+        if precision is not None and pin in method_facts(m).parameters:
             overrides = {**overrides, pin: precision}
         instance = _instance(m, overrides)
-        configs[m] = {k: v for k, v in instance.get_config().items() if k not in RUNNER_PARAMS}
+        configs[m] = {k: v for k, v in instance.config.items() if k not in RUNNER_PARAMS}
         if instance.training_precision is not None:
             precisions[m] = instance.training_precision
     comparisons = _comparisons(data.get("comparisons", {}), scenarios)
@@ -565,11 +560,11 @@ def _comparisons(table, scenarios):
                     m,
                     f"not among the suite's methods; it runs {', '.join(sorted(listed))}",
                 )
-            if method_class(m).role not in roles:
+            if (role := method_facts(m).role) not in roles:
                 _fail(
                     f"comparisons.{key}",
                     m,
-                    f"is a {method_class(m).role} row; {key} must be {' or '.join(roles)} rows",
+                    f"is a {role} row; {key} must be {' or '.join(roles)} rows",
                 )
         out[key] = tuple(names)
     for key in REFERENCE_PARTS:
@@ -599,20 +594,21 @@ def _reference_row(key, name, listed):
             name,
             f"must be a {role} method the suite runs; it runs {', '.join(sorted(listed))}",
         )
-    if method_class(name).role != role:
+    if (declared := method_facts(name).role) != role:
         _fail(
             f"comparisons.{key}",
             name,
-            f"is a {method_class(name).role} row; {key} must be a {role} row",
+            f"is a {declared} row; {key} must be a {role} row",
         )
     return name
 
 
 def _instance(method, overrides):
-    """The method with the overrides applied: instantiating it validates the values before any
-    run starts, and its full config keys its results."""
+    """The facts of the method with the overrides applied (insbench.protocol.facts):
+    instantiating it validates the values before any run starts, and its full config keys its
+    results."""
     try:
-        return make_method(method, **overrides)
+        return instance_facts(method, overrides, 0)
     except InputError as exc:
         raise ConfigError(f"methods.{method}: {exc}") from None
 

@@ -32,8 +32,8 @@ import numpy as np
 
 from ..learned.precision import TRAINED
 from ..learned.probe import training_step_s
-from ..protocol.api import keeps_model
-from ..protocol.registry import method_class, split_draw
+from ..protocol.facts import method_facts
+from ..protocol.registry import split_draw
 from ..store.atomic import write_json
 from ..store.layout import digest
 from ..store.provenance import code_hash, cpu_model
@@ -149,10 +149,10 @@ def machine_speed(precisions):
 
 def _keeps_model(name, scenario):
     try:
-        cls = method_class(name)
+        facts = method_facts(name)
     except Exception:  # an unloadable plugin fails in its run, not in the estimate
         return False
-    return keeps_model(cls, scenario)
+    return facts.keeps_model(scenario)
 
 
 def _scales(rate, precision, protocol, speed):

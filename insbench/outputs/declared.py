@@ -77,13 +77,13 @@ DECLARED = {"role": "role", "method_family": "family", "regressor": "regressor"}
 def method_declarations(name):
     """{column of DECLARED: value} of a method; role "unknown" (and no family or regressor) for
     a method that is no longer installed."""
-    from ..protocol.registry import method_class
+    from ..protocol.facts import method_facts
 
     try:
-        factory = method_class(name)
-        return {column: getattr(factory, attr) for column, attr in DECLARED.items()}
-    except Exception:
+        facts = method_facts(name)
+    except Exception:  # a plugin no longer installed, or one that no longer loads
         return {"role": "unknown", "method_family": None, "regressor": None}
+    return {column: getattr(facts, attr) for column, attr in DECLARED.items()}
 
 
 def method_role(name):

@@ -180,8 +180,9 @@ def editable_project(dist):
     return urllib.request.url2pathname(parsed.path) if parsed.scheme == "file" else None
 
 
-@cache
-def _load(name):
+def _checked(name):
+    """The one entry point registered under name, refused where two packages register it or
+    the name is not a plain one."""
     eps = _installed()[name]
     if len(eps) > 1:
         raise InputError(
@@ -190,12 +191,27 @@ def _load(name):
             "the plugin's method under another name"
         )
     require_name("method", name)
-    return eps[0].load()
+    return eps[0]
+
+
+@cache
+def _load(name):
+    return _checked(name).load()
 
 
 def is_local(name):
     """Whether name is registered for this process only (``register_method``)."""
     return split_draw(name)[0] in _registered
+
+
+def is_plugin(name):
+    """Whether name is a third party's method (an installed distribution's entry point),
+    whose code runs only in processes of its own (insbench.protocol.facts); raises InputError
+    where two packages register it or it is not a plain name, as method_class does."""
+    name = split_draw(name)[0]
+    if name in _registered or name not in _installed():
+        return False
+    return not isinstance(_checked(name), _Shipped)
 
 
 def available_methods():
