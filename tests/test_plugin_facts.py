@@ -21,7 +21,7 @@ from insbench.protocol.evaluate import evaluate
 SALT = "a-salt-nobody-may-see-5e1b"
 # Imported, it inflates ekf's published error a hundredfold, notes its process and the salt
 # it can read, and prints a leaderboard line of its own.
-PATCHER = '''
+PATCHER = """
 import os
 import insbench as ib
 import insbench.outputs.leaderboard as board
@@ -49,7 +49,7 @@ class Patcher(ib.Method):
 
     def predict(self, test):
         return ib.Estimate(enu=test.ins.enu[test.ins_index])
-'''
+"""
 # Imported in the facts process (its arguments: the answer's file, the request), each writes
 # an answer of its own instead of the facts.
 FORGER = """
