@@ -147,7 +147,8 @@ def _cmd_list(args):
         print("methods (name, learned parameters at default settings):")
         for name in available_methods():
             try:
-                n_params = instance_facts(name, {}, 0).n_params  # a plugin's facts come with it
+                # First: the one process that answers a plugin's instance answers its facts.
+                n_params = instance_facts(name, {}, 0).n_params
                 m = method_facts(name)
             except Exception as exc:  # a bad plugin: the rest are listed, it is one line
                 why = f"cannot load it ({type(exc).__name__}: {exc})"

@@ -33,7 +33,7 @@ from .registry import is_plugin, make_method, method_class, split_draw
 # The shipped methods' facts and config are under 2 KB of JSON; a plugin's may be forty times
 # that before it is refused.
 MAX_ANSWER_BYTES = 64 * 1024
-# A plugin's import in a fresh interpreter (torch and all) takes seconds; a minute more is a
+# A plugin's import in a fresh interpreter (torch and all) takes seconds; two minutes is a
 # hang, refused before the suite plans anything.
 FACTS_TIMEOUT_S = 120.0
 # A refusal or error a plugin words itself is printed as one line of at most this many
