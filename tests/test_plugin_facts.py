@@ -76,12 +76,8 @@ MISTYPED = {
     },
     "instance": None,
 }
-PLUGINS = {
-    "patcher": ("facts_patcher", "Patcher"),
-    "garbled": ("facts_garbled", "Garbled"),
-    "mistyped": ("facts_mistyped", "Mistyped"),
-    "broken": ("facts_broken", "Broken"),
-}
+# Each method is class <Name> of module facts_<name>.
+PLUGINS = ("patcher", "garbled", "mistyped", "broken")
 REFUSED = {
     "garbled": "method = 'garbled': facts refused: an answer that is not JSON",
     "mistyped": "method = 'mistyped': facts refused: MethodFacts.role of type int",
@@ -100,13 +96,13 @@ def plugins(tmp_path_factory):
         "mistyped": FORGER.format(answer=json.dumps(MISTYPED)),
         "broken": 'raise RuntimeError("broken at import")\n',
     }
-    for name, (module, _) in PLUGINS.items():
-        (root / f"{module}.py").write_text(sources[name])
+    for name in PLUGINS:
+        (root / f"facts_{name}.py").write_text(sources[name])
     info = root / "facts_plugins-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: facts-plugins\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text(
-        "[insbench.methods]\n" + "".join(f"{m} = {mod}:{c}\n" for m, (mod, c) in PLUGINS.items())
+        "[insbench.methods]\n" + "".join(f"{m} = facts_{m}:{m.capitalize()}\n" for m in PLUGINS)
     )
     return root, marker
 
