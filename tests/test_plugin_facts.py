@@ -61,6 +61,22 @@ if sys.argv[0].endswith("facts.py"):
         fh.write({answer!r})
     os._exit(0)
 """
+# A method that refuses a parameter, as insbench's own do.
+PICKY = """
+import insbench as ib
+
+
+class Picky(ib.Method):
+    name = "picky"
+
+    def __init__(self, gain=1.0):
+        if gain <= 0:
+            raise ib.InputError(f"gain = {gain!r}: must be positive")
+        self.gain = gain
+
+    def predict(self, test):
+        return ib.Estimate(enu=test.ins.enu[test.ins_index])
+"""
 MISTYPED = {
     "facts": {
         "name": "mistyped",
@@ -77,9 +93,10 @@ MISTYPED = {
     "instance": None,
 }
 # Each method is class <Name> of module facts_<name>.
-PLUGINS = ("patcher", "garbled", "mistyped", "broken")
+PLUGINS = ("patcher", "picky", "garbled", "mistyped", "oversized", "broken")
 REFUSED = {
     "garbled": "method = 'garbled': facts refused: an answer that is not JSON",
+    "oversized": "method = 'oversized': facts refused: an answer over its cap of 65536 bytes",
     "mistyped": "method = 'mistyped': facts refused: MethodFacts.role of type int",
     "broken": "method = 'broken': cannot load it (RuntimeError: broken at import)",
 }
@@ -93,7 +110,9 @@ def plugins(tmp_path_factory):
     sources = {
         "patcher": PATCHER.format(marker=str(marker)),
         "garbled": FORGER.format(answer="{not json"),
+        "picky": PICKY,
         "mistyped": FORGER.format(answer=json.dumps(MISTYPED)),
+        "oversized": FORGER.format(answer="[" * 70_000),
         "broken": 'raise RuntimeError("broken at import")\n',
     }
     for name in PLUGINS:
@@ -122,7 +141,7 @@ def _cli(args, root, cwd):
     )
 
 
-def _suite(path, methods):
+def _suite(path, methods, extra=""):
     path.write_text(
         textwrap.dedent(f"""\
         [suite]
@@ -132,6 +151,7 @@ def _suite(path, methods):
         duration_s = 300
         methods = {json.dumps(methods)}
         """)
+        + extra
     )
     return path
 
@@ -234,3 +254,16 @@ def test_a_plugins_facts_come_from_a_process_of_its_own(plugins, mode):
     imported = _imported_in(marker)[len(before) :]
     assert all(int(p) != pid and salt == "None" for p, salt in imported)
     assert len(imported) == (2 if mode == "process" else 0)  # one facts process per query
+
+
+def test_a_plugins_refusal_of_its_parameters_is_the_suites_one_line(plugins, tmp_path):
+    """The plugin's constructor checks a suite's parameters in its facts process: its
+    InputError is the suite's one line, and the values it accepts plan as insbench's do."""
+    root, _ = plugins
+    for gain, code, stderr in (
+        (-1.0, 2, "insbench: error: methods.picky: gain = -1.0: must be positive\n"),
+        (2.0, 0, ""),
+    ):
+        suite = _suite(tmp_path / "s.toml", ["raw-ins", "picky"], f"[methods.picky]\ngain = {gain}")
+        out = _cli(["suite", suite, "--out", tmp_path / "r", "--dry-run"], root, tmp_path)
+        assert (out.returncode, out.stderr) == (code, stderr)

@@ -156,6 +156,8 @@ def instance_facts(name, params, seed):
 
 
 def _class_facts(factory):
+    """The MethodFacts of a class (or a registered factory) in this process."""
+
     def declared(attr):
         return getattr(factory, attr, getattr(Method, attr))
 
@@ -174,6 +176,7 @@ def _class_facts(factory):
 
 
 def _instance_of(name, params, seed):
+    """The InstanceFacts of a method built in this process."""
     method = make_method(name, random_state=seed, **params)
     return InstanceFacts(
         name=method.name,
@@ -203,11 +206,12 @@ def _ask(name, instance=None):
             )
         except subprocess.TimeoutExpired:
             raise _refused(name, f"no answer within {FACTS_TIMEOUT_S:g} s") from None
-        if not answer.is_file():
+        if not answer.is_file():  # nor a pipe or a device it made there, which could block
             raise _refused(name, f"its process exited with code {done.returncode}, no answer")
-        if answer.stat().st_size > MAX_ANSWER_BYTES:
-            raise _refused(name, f"an answer over its cap of {MAX_ANSWER_BYTES} bytes")
-        text = answer.read_text(errors="replace")
+        with open(answer, "rb") as fh:
+            text = fh.read(MAX_ANSWER_BYTES + 1)
+    if len(text) > MAX_ANSWER_BYTES:
+        raise _refused(name, f"an answer over its cap of {MAX_ANSWER_BYTES} bytes")
     value = _checked_answer(name, text, instance is not None)
     _facts[name] = value[0]
     return value[1]
