@@ -182,6 +182,7 @@ def _cmd_list(args):
 
 def _cmd_suite(args):
     from .harness.config import MAX_SEEDS, load_suite, method_timeout
+    from .protocol import confine
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
     if args.seeds is not None:
@@ -196,6 +197,8 @@ def _cmd_suite(args):
         )
     if args.method_timeout_s is not None:
         method_timeout("--method-timeout-s", args.method_timeout_s)
+    # Before the suite is read: a plugin's facts are asked in the sandbox asked for.
+    confine.use(args.sandbox, [Path(args.out).resolve(), *_salt_file(args)])
     suite = load_suite(
         args.name, seeds=args.seeds, methods=methods, salt=_salt(args), precision=args.precision
     )
@@ -220,7 +223,7 @@ def _cmd_suite(args):
             method_timeout_s=args.method_timeout_s,
             wait_lock=args.wait,
             sandbox=args.sandbox,
-            hidden=[args.salt_file] if args.salt_file else (),
+            hidden=_salt_file(args),
         )
     except Interrupted as exc:
         print(f"insbench: {exc}", file=sys.stderr)
@@ -251,6 +254,11 @@ def _cmd_suite(args):
             f"FAILED: {method} on {sid} seed {seed} (traceback in runs/{sid}/{seed}/{method}.json)"
         )
     return 1 if outcome.failed else 0
+
+
+def _salt_file(args):
+    """[the --salt-file's path], or []: a path no sandbox may show."""
+    return [Path(args.salt_file).resolve()] if args.salt_file else []
 
 
 SALT_VARIABLE = "INSBENCH_SALT"

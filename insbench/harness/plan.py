@@ -8,9 +8,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..protocol.api import keeps_model, model_facts
+from ..protocol.api import model_facts_of
 from ..protocol.evaluate import cross_training
-from ..protocol.registry import make_method
+from ..protocol.facts import instance_facts, method_facts
 from ..store import layout
 from ..store.checksum import intact, set_aside
 from ..store.layout import (
@@ -158,16 +158,19 @@ def _recordable(out_dir, spec):
 
 def models_missing(out_dir, spec, trained_after=None):
     """Whether any of a run's kept models (insbench.protocol.api.keeps_model) is missing
-    from the results folder's store, damaged, or older than ``trained_after``."""
+    from the results folder's store, damaged, or older than ``trained_after``: found by the
+    methods' facts (insbench.protocol.facts), no method's code run here."""
     from ..store.models import ModelStore
 
     store = ModelStore(out_dir, trained_after)
     for name in spec.methods:
+        declared = method_facts(name)
+        if not declared.keeps_model(spec.scenario):
+            continue
         seed, training_fp = cross_training(spec.salt, name)
-        method = make_method(name, random_state=seed, **spec.params.get(name, {}))
-        if keeps_model(method, spec.scenario) and not store.has(
-            model_facts(method), spec.scenario, training_fp
-        ):
+        made = instance_facts(name, spec.params.get(name, {}), seed)
+        facts = model_facts_of(made.name, made.config, made.training_precision, declared.pinned)
+        if not store.has(facts, spec.scenario, training_fp):
             return True
     return False
 

@@ -66,17 +66,21 @@ _NOT_IN_MODEL = ("n_threads",)
 
 
 def model_facts(method):
-    """What a kept model depends on of its method (insbench.store.models), as JSON data: its
-    name, its configuration but the execution settings, and the precision it trains in (where
-    it has one, that counts, not the setting that chose it: "auto")."""
-    config = {k: v for k, v in method.get_config().items() if k not in _NOT_IN_MODEL}
-    if method.training_precision is not None:
-        config.pop(method.pinned, None)
-    facts = {
-        "name": method.name,
-        "config": config,
-        "training_precision": method.training_precision,
-    }
+    """What a kept model depends on of its method (insbench.store.models), as JSON data:
+    ``model_facts_of`` an instance."""
+    return model_facts_of(
+        method.name, method.get_config(), method.training_precision, method.pinned
+    )
+
+
+def model_facts_of(name, config, training_precision, pinned):
+    """What a kept model depends on of a method named ``name``, as JSON data: its name, its
+    configuration but the execution settings, and the precision it trains in (where it has
+    one, that counts, not the ``pinned`` setting that chose it: "auto")."""
+    config = {k: v for k, v in config.items() if k not in _NOT_IN_MODEL}
+    if training_precision is not None:
+        config.pop(pinned, None)
+    facts = {"name": name, "config": config, "training_precision": training_precision}
     # As the model's key digests it (insbench.store.layout.digest): what JSON lacks as text.
     return json.loads(json.dumps(facts, sort_keys=True, default=str))
 

@@ -152,8 +152,8 @@ def command(argv, writable=(), hidden=(), env=None):
         reads back (never the results folder).
     hidden : sequence of str
         Paths that must not be seen even where a bound folder holds them (the results folder
-        and the salt file inside a package's source tree): a folder becomes an empty tmpfs, a
-        file an empty one.
+        and the salt file inside a package's source tree), beside those ``use`` set: a folder
+        becomes an empty tmpfs, a file an empty one.
     env : dict, optional
         The sandboxed process's environment.
     """
@@ -162,7 +162,7 @@ def command(argv, writable=(), hidden=(), env=None):
     args = _view(writable)
     for name, value in (environment() if env is None else env).items():
         args += ["--setenv", name, value]
-    for path in hidden:
+    for path in {*_hidden, *hidden}:
         path = Path(path).resolve()
         if any(path.is_relative_to(root) for root in _readable()):
             args += (

@@ -356,7 +356,7 @@ class Sandbox:
         argv = [sys.executable, "-m", "insbench.protocol.server", str(theirs.fileno())]
         writable = [(copy, tree) for tree, copy in self._caches]
         self._proc = subprocess.Popen(
-            confine.command(argv, writable=writable, hidden=settings[0], env=env),
+            confine.command(argv, writable=writable, env=env),
             pass_fds=(theirs.fileno(),),
             env=env,
             stdin=subprocess.DEVNULL,
