@@ -6,7 +6,7 @@ against process mode's fork server.
 On one short outage run, ``raw-ins`` (the cheapest method: what is timed is the process, not
 the method) runs ``--methods`` times in each mode, through ``evaluate`` as a suite runs it.
 Prints, per mode, the first method's wall (the server's start and warm-up included), the median
-of the rest, and the CPU and precision they ran on.
+of the rest, and the CPU they ran on.
 """
 
 import argparse
@@ -14,7 +14,6 @@ import statistics
 import time
 
 import insbench as ib
-from insbench.learned.precision import resolve_precision
 from insbench.protocol import confine
 from insbench.protocol.evaluate import evaluate
 from insbench.store.provenance import cpu_model
@@ -35,7 +34,7 @@ def main():
     parser.add_argument("--methods", type=int, default=20, help="method processes per mode")
     args = parser.parse_args()
     run = ib.build_run(ib.Scenario(protocol="outage", duration_s=900.0, outage_s=(10.0,)), 0)
-    print(f"CPU: {cpu_model()}; training precision auto -> {resolve_precision('auto')}")
+    print(f"CPU: {cpu_model()}; raw-ins trains nothing: float64 mechanization only")
     for mode in ("process", "bwrap"):
         if mode == "bwrap" and (why := confine.unavailable()) is not None:
             print(f"bwrap: skipped ({why})")
