@@ -63,17 +63,34 @@ def _cmd_check(args):
 
 
 def _scenario_from_args(args):
-    return Scenario(**{name: getattr(args, name) for name in _SCENARIO_HELP})
+    """The Scenario of `run`'s options; an option given that it would not read is refused."""
+    # Only the options given are in args (argparse.SUPPRESS): the rest are Scenario's defaults.
+    given = {name: getattr(args, name) for name in _SCENARIO_HELP if hasattr(args, name)}
+    try:
+        scenario = Scenario(**given)
+    except InputError as exc:  # "field = value: why": the field as the option that set it
+        field, sep, rest = str(exc).partition(" = ")
+        raise InputError(f"{_flag(field)} = {rest}" if sep and field in given else exc) from None
+    unread = scenario.unread()
+    for name in sorted(given.keys() & unread.keys()):
+        raise InputError(f"{_flag(name)} = {given[name]!r}: {unread[name]}")
+    return scenario
+
+
+def _flag(name):
+    """The option of `run` that sets the Scenario field ``name``."""
+    return f"--{name.replace('_', '-')}"
 
 
 def _cmd_run(args):
     from .harness.config import pinned_name
     from .protocol.facts import method_facts
+    from .protocol.registry import require_method
     from .protocol.scenario import build_run
 
     require_count("--seed", args.seed, 0, maximum=MAX_SEED)
     require_count("--threads", args.threads, 1, "torch threads", maximum=_MAX_THREADS)
-    names = [m.strip() for m in args.method.split(",") if m.strip()]
+    names = [require_method("--method", m.strip()) for m in args.method.split(",") if m.strip()]
     params = {}
     for name in names:
         pin = pinned_name(name)
@@ -456,9 +473,9 @@ def _add_scenario_args(p):
             else:
                 kind, shown = type(f.default), f.default
             p.add_argument(
-                f"--{f.name.replace('_', '-')}",
+                _flag(f.name),
                 type=kind,
-                default=f.default,
+                default=argparse.SUPPRESS,
                 help=_SCENARIO_HELP[f.name] + (f" (default {shown})" if shown != "" else ""),
             )
 
@@ -614,7 +631,9 @@ def build_parser():
         "viewer when a display exists.",
     )
     p.add_argument("results_dir", metavar="RESULTS_DIR")
-    p.add_argument("--scenario", help="scenario id (folder under recordings/)")
+    p.add_argument(
+        "--scenario", help="scenario id (folder under recordings/), needed if several are recorded"
+    )
     p.add_argument("--seed", type=int, help="seed")
     p.set_defaults(func=_cmd_view)
 

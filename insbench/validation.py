@@ -1,6 +1,7 @@
 """Checks at the library boundary. Each failure is one InputError naming the argument, the value
 received and what is allowed; the CLI turns it into a message and exit code 2."""
 
+import difflib
 import errno
 import math
 import os
@@ -72,10 +73,44 @@ def require_range(name, value, lo, hi, *, closed=True):
     return x
 
 
+# A closed set longer than this is not spelled out in a one-line message: it names the closest
+# values and where the whole set is listed.
+MAX_LISTED = 12
+
+
+def not_one_of(value, allowed, noun="allowed values are", listed_by=None):
+    """What an error says after ``key = value: `` of a value outside the closed set allowed.
+
+    Parameters
+    ----------
+    value : object
+        The value received.
+    allowed : sequence
+        Every value accepted.
+    noun : str
+        The words before the allowed values, "allowed values are" by default.
+    listed_by : str, optional
+        A command that lists the set: named instead of the values when there are more than
+        MAX_LISTED of them.
+
+    Returns
+    -------
+    str
+        "<noun> 'a', 'b'" (or "<noun> the N that <listed_by> lists"), then "; did you mean
+        'x'?" with the closest values (difflib) where some are close.
+    """
+    if listed_by is not None and len(allowed) > MAX_LISTED:
+        what = f"{noun} the {len(allowed)} that `{listed_by}` lists"
+    else:
+        what = f"{noun} {', '.join(map(repr, allowed))}"
+    close = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=3)
+    return what + (f"; did you mean {' or '.join(map(repr, close))}?" if close else "")
+
+
 def require_choice(name, value, allowed):
     """Return value if it is one of allowed."""
     if value not in allowed:
-        raise InputError(f"{name} = {value!r}: allowed values are {', '.join(map(repr, allowed))}")
+        raise InputError(f"{name} = {value!r}: {not_one_of(value, allowed)}")
     return value
 
 

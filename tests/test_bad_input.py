@@ -1,12 +1,15 @@
 """Bad input, as a new user types it: one line on stderr naming the key, the value and what is
 allowed, exit code 2, no traceback, nothing written."""
 
+import os
 import subprocess
 import sys
 
 import pytest
 
-from insbench.cli import main
+from insbench.cli import _SCENARIO_HELP, _flag, _scenario_from_args, build_parser, main
+from insbench.protocol.protocols import PROTOCOLS
+from insbench.protocol.scenario import Scenario
 
 SUITE = """[suite]
 name = {name}
@@ -31,41 +34,77 @@ GOOD = {
 }
 
 RUN_CASES = [
-    (["--duration-s", "1e12"], "duration_s = 1000000000000.0 at imu_rate_hz = 100.0"),
+    (["--duration-s", "1e12"], "--duration-s = 1000000000000.0 at imu_rate_hz = 100.0"),
     (["--duration-s", "1e300"], "GiB of memory, this machine has"),
     (["--imu-rate-hz", "1e15", "--duration-s", "10"], "GiB of memory"),
     (["--seed", "-1"], "--seed = -1: must be a whole number in [0, "),
     (["--seed", "99999999999999999999999"], "--seed = 99999999999999999999999"),
-    (["--duration-s", "nan"], "duration_s = nan: must be a finite number > 0"),
-    (["--duration-s", "-3"], "duration_s = -3.0: must be a finite number > 0"),
+    (["--duration-s", "nan"], "--duration-s = nan: must be a finite number > 0"),
+    (["--duration-s", "-3"], "--duration-s = -3.0: must be a finite number > 0"),
     (["--duration-s", "abc"], "argument --duration-s: invalid float value: 'abc'"),
-    (["--imu-rate-hz", "0"], "imu_rate_hz = 0.0"),
-    (["--position-rate-hz", "0.3"], "position_rate_hz = 0.3: must divide imu_rate_hz"),
-    (["--gnss-sigma-h-m", "inf"], "gnss_sigma_h_m = inf: must lie in"),
-    (["--gnss-sigma-v-m", "-1"], "gnss_sigma_v_m = -1.0: must lie in"),
-    (["--train-fraction", "nan"], "train_fraction = nan: must lie in (0.0, 1.0)"),
+    (["--imu-rate-hz", "0"], "--imu-rate-hz = 0.0"),
+    (["--position-rate-hz", "0.3"], "--position-rate-hz = 0.3: must divide imu_rate_hz"),
+    (["--gnss-sigma-h-m", "inf"], "--gnss-sigma-h-m = inf: must lie in"),
+    (["--gnss-sigma-v-m", "-1"], "--gnss-sigma-v-m = -1.0: must lie in"),
+    (["--train-fraction", "nan"], "--train-fraction = nan: must lie in (0.0, 1.0)"),
     (["--threads", "0"], "--threads = 0: must be a whole number in [1, "),
     (["--threads", "100000"], "--threads = 100000: must be a whole number in [1, "),
-    (["--family", "boat"], "family = 'boat': allowed values are"),
-    (["--grade", "navy"], "grade = 'navy': allowed values are"),
-    (["--method", "ekf,nope"], "method = 'nope': not registered"),
-    (["--protocol", "outage", "--outage-s", "10,0"], "outage_s = 0.0: must be a finite number > 0"),
+    (["--family", "boat"], "--family = 'boat': allowed values are"),
+    (["--grade", "navy"], "--grade = 'navy': allowed values are"),
+    (["--method", "ekf,nope"], "--method = 'nope': not registered"),
+    (
+        ["--protocol", "outage", "--outage-s", "10,0"],
+        "--outage-s = 0.0: must be a finite number > 0",
+    ),
     (
         ["--protocol", "outage", "--outage-s", "-30"],
-        "outage_s = -30.0: must be a finite number > 0",
+        "--outage-s = -30.0: must be a finite number > 0",
     ),
     (["--protocol", "outage", "--outage-s", "10,x"], "argument --outage-s: '10,x': not a comma"),
-    (["--protocol", "outage", "--outage-s", "10.5"], "outage_s = 10.5: must be a whole number of"),
+    (
+        ["--protocol", "outage", "--outage-s", "10.5"],
+        "--outage-s = 10.5: must be a whole number of",
+    ),
     (
         ["--protocol", "outage", "--convergence-s", "4000"],
-        "convergence_s = 4000: must be shorter than duration_s = 3600",
+        "--convergence-s = 4000: must be shorter than duration_s = 3600",
     ),
     (
         ["--protocol", "outage", "--duration-s", "350"],
-        "duration_s = 350: too short to hold one outage; convergence_s + outage_jitter_s",
+        "--duration-s = 350: too short to hold one outage; convergence_s + outage_jitter_s",
     ),
-    (["--protocol", "outage", "--aided-gap-s", "0"], "aided_gap_s = 0.0: must lie in [1.0, inf]"),
-    (["--protocol", "ferry"], "protocol = 'ferry': allowed values are 'paper', 'outage'"),
+    (["--protocol", "outage", "--aided-gap-s", "0"], "--aided-gap-s = 0.0: must lie in [1.0, inf]"),
+    (["--protocol", "ferry"], "--protocol = 'ferry': allowed values are 'paper', 'outage'"),
+]
+
+# Options `run` would otherwise take and ignore: another protocol's settings, an ideal term's,
+# turbulence on the ground.
+IGNORED_CASES = [
+    (["--outage-s", "10,60"], "--outage-s = (10.0, 60.0): only the outage protocol reads it"),
+    (["--convergence-s", "20"], "--convergence-s = 20.0: only the outage protocol reads it"),
+    (["--protocol", "outage", "--split", "interleaved"], "--split = 'interleaved': only the paper"),
+    (["--protocol", "outage", "--train-fraction", "0.3"], "--train-fraction = 0.3: only the paper"),
+    (["--gnss-outlier-rate", "0.1"], "--gnss-outlier-rate = 0.1: gnss is ideal here"),
+    (["--initial-heading-sigma-deg", "5"], "--initial-heading-sigma-deg = 5.0: start is ideal"),
+    (
+        ["--protocol", "outage", "--ideal", "gnss", "--gnss-corr-share", "0.5"],
+        "--gnss-corr-share = 0.5: gnss is ideal here (ideal = gnss)",
+    ),
+    (
+        ["--protocol", "outage", "--family", "land", "--turbulence", "severe"],
+        "--turbulence = 'severe': family 'land' is a ground vehicle",
+    ),
+]
+
+# A misspelled name of a closed set: the closest names, one line.
+CLOSEST_CASES = [
+    (["--method", "ekff"], "that `python -m insbench list` lists; did you mean 'ekf'"),
+    (["--grade", "tactcal"], "--grade = 'tactcal': allowed values are 'paper', "),
+    (["--grade", "tactcal"], "; did you mean 'tactical'?"),
+    (["--family", "lnd"], "--family = 'lnd': allowed values are 'land', 'air', 'paper'; did you"),
+    (["--protocol", "outge"], "; did you mean 'outage'?"),
+    (["--unmodelled", "vibraton"], "; did you mean 'vibration'?"),
+    (["--ideal", "gnns"], "; did you mean 'gnss'?"),
 ]
 
 SUITE_ARGS = [
@@ -82,7 +121,9 @@ SUITE_ARGS = [
         ["--method-timeout-s", "1e9"],
         "--method-timeout-s = 1000000000.0: must be a finite number > 0 and at most 604800 s",
     ),
-    (["--methods", "raw-ins,nope"], "scenario[0].methods = 'nope': not registered"),
+    (["--methods", "raw-ins,nope"], "--methods = 'nope': not registered"),
+    (["--methods", "ekff"], "--methods = 'ekff': not registered; registered methods are the "),
+    (["--methods", "raw-ins,ekff"], "lists; did you mean 'ekf' or 'ekf-sf'?"),
 ]
 
 SUITE_FILES = [
@@ -120,6 +161,12 @@ SUITE_FILES = [
         "scenario[0].outage_s = 'long': must be a list of numbers",
     ),
     (
+        {"extra": "durration_s = 60"},
+        "scenario[0].durration_s = 60: unknown key; allowed keys are 'aided_gap_s', ",
+    ),
+    ({"extra": "durration_s = 60"}, "; did you mean 'duration_s'?"),
+    ({"head": "sed = 3"}, "suite.sed = 3: unknown key; allowed keys are 'description', "),
+    (
         {"extra": "protocol = 'outage'\nn_train_runs = 0", "duration": 3600},
         "scenario[0]: n_train_runs = 0: must be a whole number in [1, 64]",
     ),
@@ -140,6 +187,82 @@ def _refused(capsys, argv, message, out_dir):
 def test_run_refuses_bad_input(capsys, tmp_path, args, message):
     argv = ["run", *(["--method", "raw-ins"] if "--method" not in args else []), *args]
     _refused(capsys, argv, message, tmp_path / "results")
+
+
+@pytest.mark.parametrize("args, message", IGNORED_CASES + CLOSEST_CASES)
+def test_run_refuses_what_it_would_ignore_and_names_the_closest(capsys, tmp_path, args, message):
+    argv = ["run", *(["--method", "raw-ins"] if "--method" not in args else []), *args]
+    _refused(capsys, argv, message, tmp_path / "results")
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS.values(), ids=lambda p: p.name)
+def test_every_option_of_another_protocol_is_refused(capsys, tmp_path, protocol):
+    other = next(p.name for p in PROTOCOLS.values() if p is not protocol)
+    offered = [f for f in protocol.fields if f in _SCENARIO_HELP]
+    assert offered, "the protocol has options of `run`"
+    for name in offered:
+        value = ",".join(map(str, v)) if isinstance(v := getattr(Scenario(), name), tuple) else v
+        argv = ["run", "--method", "raw-ins", "--protocol", other, _flag(name), str(value)]
+        _refused(capsys, argv, f"{_flag(name)} = ", tmp_path / "results")
+
+
+def test_options_left_at_their_defaults_are_not_refused():
+    for protocol in PROTOCOLS:
+        args = build_parser().parse_args(["run", "--method", "ekf", "--protocol", protocol])
+        assert _scenario_from_args(args) == Scenario(protocol=protocol)
+
+
+def test_a_misspelled_suite_gets_the_closest_name(capsys, tmp_path):
+    _refused(capsys, ["suite", "smok"], "; did you mean 'smoke'?", tmp_path / "results")
+
+
+def test_a_misspelled_method_of_a_suite_file_gets_the_closest_name(capsys, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(SUITE.format(**GOOD).replace('"ridge"]', '"ridgee"]'))
+    out = tmp_path / "results"
+    message = "scenario[0].methods = 'ridgee': not registered; registered methods are the "
+    _refused(capsys, ["suite", str(path), "--out", str(out)], message, out)
+    _refused(capsys, ["suite", str(path), "--out", str(out)], "; did you mean 'ridge'", out)
+
+
+def _results(folder, scenarios):
+    """A results folder as `view` reads it: a leaderboard and a recording per scenario."""
+    (folder / "recordings").mkdir(parents=True)
+    (folder / "leaderboard.csv").write_text("method\n")
+    for sid in scenarios:
+        (folder / "recordings" / sid).mkdir()
+        (folder / "recordings" / sid / "0.rrd").write_bytes(b"")
+    return folder
+
+
+def _view(cwd, *args):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    return subprocess.run(
+        [sys.executable, "-m", "insbench", "view", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+    )
+
+
+def test_view_lists_the_scenarios_when_it_is_not_told_which(tmp_path):
+    _results(tmp_path / "r", ["paper-a", "paper-b"])
+    out = _view(tmp_path, "r")
+    assert out.returncode == 2 and out.stdout == "", out.stderr
+    lines = out.stderr.splitlines()
+    assert lines[0].startswith("insbench: error: --scenario = (not given): 2 scenarios are")
+    assert lines[1:] == [
+        f"  python -m insbench view r --scenario {s}" for s in ("paper-a", "paper-b")
+    ]
+    out = _view(tmp_path, "r", "--scenario", "paper-b")
+    assert out.returncode == 0 and out.stdout.startswith("r/recordings/paper-b/0.rrd\n")
+
+
+def test_view_picks_the_one_scenario_there_is(tmp_path):
+    _results(tmp_path / "r", ["paper-a"])
+    out = _view(tmp_path, "r")
+    assert out.returncode == 0 and out.stdout.startswith("r/recordings/paper-a/0.rrd\n")
 
 
 @pytest.mark.parametrize("args, message", SUITE_ARGS)
@@ -173,6 +296,9 @@ def test_the_real_command_line_prints_one_line_and_no_traceback(tmp_path):
     for args in (
         ["run", "--method", "ekf", "--duration-s", "1e12"],
         ["run", "--method", "ekf", "--seed", "-1"],
+        ["run", "--method", "ekf", "--outage-s", "10,60"],
+        ["run", "--method", "ekff"],
+        ["suite", "smoke", "--methods", "ekff", "--out", str(tmp_path / "r")],
         ["suite", "smoke", "--jobs", "0", "--out", str(tmp_path / "r")],
         ["suite", "smoke", "--method-timeout-s", "1e9", "--out", str(tmp_path / "r")],
     ):

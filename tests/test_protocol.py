@@ -171,9 +171,9 @@ def test_cli_run_json():
     [
         (["--method", "nope"], "method = 'nope': not registered; registered methods are"),
         (["--method", "raw-ins", "--split", "random"], "split = 'random': allowed values"),
-        (["--method", "raw-ins", "--train-fraction", "1.5"], "train_fraction = 1.5: must lie in"),
-        (["--method", "raw-ins", "--train-fraction", "0"], "train_fraction = 0.0: must lie in"),
-        (["--method", "raw-ins", "--duration-s", "-3"], "duration_s = -3.0"),
+        (["--method", "raw-ins", "--train-fraction", "1.5"], "--train-fraction = 1.5: must lie in"),
+        (["--method", "raw-ins", "--train-fraction", "0"], "--train-fraction = 0.0: must lie in"),
+        (["--method", "raw-ins", "--duration-s", "-3"], "--duration-s = -3.0"),
         (["--method", "raw-ins", "--grade", "navy"], "grade = 'navy'"),
     ],
 )

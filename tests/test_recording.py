@@ -222,7 +222,10 @@ def test_a_failing_recording_leaves_no_file_and_keeps_the_old_one(tmp_path, monk
 def test_find_recording_defaults_prefixes_and_lists_what_exists(suite_out):
     suite, out = suite_out
     specs = sorted(suite.expand(), key=lambda s: (s.scenario_id, s.seed))
-    assert recording.find_recording(out) == recording_path(out, specs[0])
+    with pytest.raises(ib.InputError, match=r"--scenario = \(not given\): 2 scenarios are"):
+        recording.find_recording(out)
+    first = recording.find_recording(out, specs[0].scenario_id)
+    assert first == recording_path(out, specs[0])
     last = specs[-1]
     assert recording.find_recording(out, last.scenario_id[:-3], last.seed) == recording_path(
         out, last

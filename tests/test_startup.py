@@ -42,7 +42,7 @@ REFUSALS = [
     (["run", "--method", "ekf", "--family", "boat"], "family = 'boat': allowed values are"),
     (["run", "--method", "ekf", "--seed", "-1"], "--seed = -1: must be a whole number"),
     (["run", "--method", "ekf", "--duration-s", "abc"], "invalid float value: 'abc'"),
-    (["run", "--method", "ridge", "--duration-s", "-3"], "duration_s = -3.0: must be a finite"),
+    (["run", "--method", "ridge", "--duration-s", "-3"], "--duration-s = -3.0: must be a finite"),
 ]
 
 

@@ -220,8 +220,8 @@ def test_failing_run_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
     [
         (
             '[suite]\nname="x"\ncolour="red"\n[[scenario]]\nmethods=["raw-ins"]\n',
-            "suite.colour = 'red': unknown key; allowed keys are description, method_timeout_s, "
-            "name, salt, seeds",
+            "suite.colour = 'red': unknown key; allowed keys are 'description', "
+            "'method_timeout_s', 'name', 'salt', 'seeds'",
         ),
         (
             '[suite]\nname="x"\n[[scenario]]\nmethods=["raw-ins", "magic"]\n',
@@ -297,7 +297,9 @@ def test_unknown_suite_name_lists_available(tmp_path):
     out = _cli("suite", "nosuch", cwd=tmp_path)
     assert (
         out.returncode == 2
-        and "available suites are answer, bars, full, outage, paper, realism, smoke" in out.stderr
+        and "a path to a .toml file, or one of 'answer', 'bars', 'full', 'outage', 'paper', "
+        "'realism', 'smoke'"
+        in out.stderr
     )
 
 

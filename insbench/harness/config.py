@@ -44,11 +44,11 @@ from ..learned.precision import check_precision
 from ..outputs.declared import REFERENCE_PARTS, Comparisons
 from ..protocol.api import LEARNED_ROLES, Method
 from ..protocol.facts import instance_facts, method_facts
-from ..protocol.registry import available_methods, drawn_name, split_draw
+from ..protocol.registry import drawn_name, require_method, split_draw
 from ..protocol.scenario import Scenario
 from ..sim.seeding import MAX_SEED, salt_fingerprint
 from ..store.layout import digest, scenario_id
-from ..validation import InputError, require_name
+from ..validation import InputError, not_one_of, require_name
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -275,6 +275,14 @@ def _fail(key, value, allowed):
     raise ConfigError(f"{key} = {value!r}: {allowed}")
 
 
+def _registered(key, name):
+    """Return name if a method is registered under it, else a ConfigError naming ``key``."""
+    try:
+        return require_method(key, name)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def _is_number(value):
     return not isinstance(value, bool) and isinstance(value, (int, float))
 
@@ -314,7 +322,7 @@ def _check_keys(where, table, allowed):
             _fail(
                 f"{where}.{key}" if where else key,
                 table[key],
-                f"unknown key; allowed keys are {', '.join(sorted(allowed))}",
+                f"unknown key; {not_one_of(key, sorted(allowed), 'allowed keys are')}",
             )
 
 
@@ -349,14 +357,8 @@ def _scenario_grid(where, table, base=Path(".")):
     methods = table["methods"]
     if not (isinstance(methods, list) and methods and all(isinstance(m, str) for m in methods)):
         _fail(f"{where}.methods", methods, "must be a non-empty list of method names")
-    registered = available_methods()
     for m in methods:
-        if m not in registered:
-            _fail(
-                f"{where}.methods",
-                m,
-                f"not registered; registered methods are {', '.join(registered)}",
-            )
+        _registered(f"{where}.methods", m)
     if len(set(methods)) != len(methods):
         _fail(f"{where}.methods", methods, "lists a method twice")
     axes = {}
@@ -637,10 +639,8 @@ def resolve_suite(name_or_path):
     packaged = resources.files("insbench.suites").joinpath(f"{name_or_path}.toml")
     if packaged.is_file():
         return Path(str(packaged))
-    raise ConfigError(
-        f"suite = {name_or_path!r}: not found; available suites are "
-        f"{', '.join(available_suites())}, or give a path to a .toml file"
-    )
+    allowed = not_one_of(name_or_path, available_suites(), "a path to a .toml file, or one of")
+    raise ConfigError(f"suite = {name_or_path!r}: not found; allowed are {allowed}")
 
 
 def load_suite(name_or_path, seeds=None, methods=None, salt=None, precision=None):
@@ -656,6 +656,9 @@ def load_suite(name_or_path, seeds=None, methods=None, salt=None, precision=None
     if salt is not None:
         data.setdefault("suite", {})["salt"] = salt
     if methods is not None:
+        # Checked here, not in the scenarios they replace: the user typed the flag, not those.
+        for m in methods:
+            _registered("--methods", m)
         for table in data.get("scenario", []):
             if isinstance(table, dict):
                 table["methods"] = list(methods)

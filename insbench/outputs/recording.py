@@ -26,6 +26,7 @@ eight shipped methods is about 3.6 MB, 3.1 MB of it the IMU.
 """
 
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -332,7 +333,7 @@ def find_recording(out_dir, scenario=None, seed=None):
     out_dir : path
         A suite's results folder (``results/<suite>/<id>``).
     scenario : str, optional
-        A scenario id, or an unambiguous prefix of one; default: the first scenario.
+        A scenario id, or an unambiguous prefix of one; required where several are recorded.
     seed : int or str, optional
         Default: the lowest seed recorded for that scenario.
 
@@ -343,7 +344,8 @@ def find_recording(out_dir, scenario=None, seed=None):
     Raises
     ------
     InputError
-        No recording matches; the message lists the recordings that exist.
+        No recording matches, or no scenario is given and several are recorded; the message
+        lists the recordings that exist (then a line per scenario, the command that views it).
     """
     root = Path(out_dir) / "recordings"
     found = {
@@ -356,6 +358,12 @@ def find_recording(out_dir, scenario=None, seed=None):
         raise InputError(
             f"RESULTS_DIR = {str(out_dir)!r}: no recordings under {root} "
             "(was the suite run with --no-record?)"
+        )
+    if scenario is None and len(found) > 1:
+        view = f"python -m insbench view {shlex.quote(str(out_dir))} --scenario"
+        raise InputError(
+            f"--scenario = (not given): {len(found)} scenarios are recorded, which one? view one "
+            "with\n" + "\n".join(f"  {view} {sid}" for sid in found)
         )
     if scenario is None:
         sid = next(iter(found))

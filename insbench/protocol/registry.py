@@ -20,7 +20,7 @@ from functools import cache
 from importlib.metadata import entry_points
 from typing import NamedTuple
 
-from ..validation import InputError, require_name
+from ..validation import InputError, not_one_of, require_name
 
 ENTRY_POINT_GROUP = "insbench.methods"
 # The methods insbench ships that learn nothing (baselines/, installed as insbench.baselines).
@@ -224,10 +224,17 @@ def method_class(name):
     name = split_draw(name)[0]
     if name in _registered:
         return _registered[name]
-    if name in _installed():
-        return _load(name)
-    registered = ", ".join(available_methods())
-    raise InputError(f"method = {name!r}: not registered; registered methods are {registered}")
+    return _load(require_method("method", name))
+
+
+def require_method(key, name):
+    """Return name if a method is registered under it; else an InputError naming ``key`` (the
+    suite key or command-line flag the name came from) and the closest registered names."""
+    registered = available_methods()
+    if name not in registered:
+        allowed = not_one_of(name, registered, "registered methods are", "python -m insbench list")
+        raise InputError(f"{key} = {name!r}: not registered; {allowed}")
+    return name
 
 
 def make_method(name, random_state=0, n_threads=1, **params):

@@ -313,20 +313,46 @@ class Scenario:
         scenario: the outage protocol's 'cross' reading."""
         return self.rules.cross_trained(self)
 
+    def unread(self):
+        """The fields neither this scenario's protocol nor its simulation reads, each with why.
+
+        Returns
+        -------
+        dict
+            {field: reason}: the other protocols' fields, the settings of a REALISM term kept
+            ideal, and ``turbulence`` but for an aircraft.
+        """
+        why = {
+            name: f"only the {p.name} protocol reads it, this scenario's protocol is "
+            f"{self.protocol}; allowed with protocol = {p.name}"
+            for p in PROTOCOLS.values()
+            if p is not self.rules
+            for name in p.fields
+            if name not in self.rules.fields
+        }
+        for term in self.ideal:
+            for name in REALISM_FIELDS[term]:
+                why[name] = (
+                    f"{term} is ideal here (ideal = {', '.join(self.ideal)}), so nothing reads "
+                    f"it; allowed where ideal leaves {term} out"
+                )
+        if self.vehicle != "air":
+            why["turbulence"] = (
+                f"family {self.family_label!r} is a {self.vehicle} vehicle, which no turbulence "
+                "moves; allowed for air families"
+            )
+        return why
+
     def to_dict(self):
         """The fields its protocol reads, as JSON-ready values (lists for tuples)."""
-        # Fields only another protocol reads: left out of the records and keys, so a change to
-        # one protocol's defaults re-keys none of the other's results.
-        other = {f for p in PROTOCOLS.values() if p is not self.rules for f in p.fields}
-        other -= set(self.rules.fields)
+        # Fields nothing reads here are left out of the records and keys: a change to one
+        # protocol's defaults re-keys none of the other's results, and every term ideal is the
+        # paper protocol's simulation from before `ideal` existed, whose ids stay unchanged.
+        other = set(self.unread())
         # Without unmodelled terms the field is left out, so the ids of results from before it
         # existed stay unchanged.
         other |= set() if self.unmodelled else {"unmodelled"}
         other |= {name for name in ("data", "train_data") if not getattr(self, name)}
-        # An ideal term's settings are read by nothing; every term ideal is the paper
-        # protocol's simulation from before `ideal` existed, whose ids stay unchanged.
-        other |= {name for term in self.ideal for name in REALISM_FIELDS[term]}
-        other |= {"turbulence"} if self.vehicle != "air" else set()
         other |= {"ideal"} if self.ideal == REALISM else set()
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in other}
         # A log is keyed on its content (run.toml's digest) and named by its folder's name, so
