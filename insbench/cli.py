@@ -15,7 +15,7 @@ from pathlib import Path
 from .learned.precision import PRECISIONS
 from .protocol.scenario import Scenario
 from .sim.seeding import MAX_SEED
-from .validation import InputError, require_count, require_writable_dir
+from .validation import InputError, not_one_of, require_count, require_writable_dir
 
 # More threads or workers than this only slow a CPU-bound run down.
 _MAX_THREADS = 4 * (os.cpu_count() or 1)
@@ -455,6 +455,19 @@ def _ideal(text):
     return {"all": True, "none": False}.get(text.strip(), _names(text))
 
 
+def _one_of(allowed, metavar=None):
+    """An option's ``type`` and ``metavar`` (by default {a,b}, as argparse shows ``choices``) for
+    the closed set ``allowed``, in place of ``choices``: a value outside it is refused with the
+    closest values (not_one_of)."""
+
+    def check(text):
+        if text not in allowed:
+            raise argparse.ArgumentTypeError(f"{text!r}: {not_one_of(text, allowed)}")
+        return text
+
+    return {"type": check, "metavar": metavar or "{" + ",".join(allowed) + "}"}
+
+
 def _add_scenario_args(p):
     for f in fields(Scenario):
         if f.name in _SCENARIO_HELP:
@@ -483,7 +496,7 @@ def _add_scenario_args(p):
 def _add_sandbox_arg(p):
     p.add_argument(
         "--sandbox",
-        choices=("auto", "bwrap", "process"),
+        **_one_of(("auto", "bwrap", "process")),
         default="auto",
         help="where each method's code runs: 'bwrap', an operating-system sandbox (bubblewrap) "
         "that sees the Python environment and its own episode only, no results folder, salt, "
@@ -496,7 +509,7 @@ def _add_sandbox_arg(p):
 def _add_precision_arg(p):
     p.add_argument(
         "--precision",
-        choices=PRECISIONS,
+        **_one_of(PRECISIONS),
         help="training precision of every learned method that has one, replacing its setting "
         "(default: each method's, 'auto': bfloat16 only on a CPU that runs it natively, AMX "
         "or AVX512-BF16, and for the methods shown unchanged by it; float32 elsewhere); "
@@ -666,12 +679,12 @@ def build_parser():
         "scenarios name with data = [...]. Nothing is written unless every check passes. "
         "Formats: " + "; ".join(f"{k}: {what}" for k, (_, what) in FORMATS.items()) + ".",
     )
-    p.add_argument("format", choices=tuple(FORMATS), metavar="FORMAT", help=", ".join(FORMATS))
+    p.add_argument("format", **_one_of(tuple(FORMATS), "FORMAT"), help=", ".join(FORMATS))
     p.add_argument("src", metavar="SRC", help="the recording: a folder or file in that format")
     p.add_argument("dst", metavar="DST", help="the log folder to write (must not exist)")
     p.add_argument(
         "--table-format",
-        choices=("parquet", "csv"),
+        **_one_of(("parquet", "csv")),
         default="parquet",
         help="table files (default parquet)",
     )

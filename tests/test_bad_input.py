@@ -105,6 +105,9 @@ CLOSEST_CASES = [
     (["--protocol", "outge"], "; did you mean 'outage'?"),
     (["--unmodelled", "vibraton"], "; did you mean 'vibration'?"),
     (["--ideal", "gnns"], "; did you mean 'gnss'?"),
+    (["--sandbox", "bwarp"], "--sandbox: 'bwarp': allowed values are 'auto', 'bwrap', 'process';"),
+    (["--precision", "flaot32"], "--precision: 'flaot32': allowed values are 'auto', 'float32'"),
+    (["--precision", "flaot32"], "; did you mean 'float32'?"),
 ]
 
 SUITE_ARGS = [
@@ -216,13 +219,35 @@ def test_a_misspelled_suite_gets_the_closest_name(capsys, tmp_path):
     _refused(capsys, ["suite", "smok"], "; did you mean 'smoke'?", tmp_path / "results")
 
 
-def test_a_misspelled_method_of_a_suite_file_gets_the_closest_name(capsys, tmp_path):
+@pytest.mark.parametrize(
+    "written, misspelt, message",
+    [
+        ('"ridge"]', '"ridgee"]', "scenario[0].methods = 'ridgee': not registered; registered "),
+        ('"ridge"]', '"ridgee"]', "that `python -m insbench list` lists; did you mean 'ridge'"),
+        ("window =", "windw =", "methods.ridge.windw = 32: unknown parameter; ridge takes 'alpha'"),
+        ("window =", "windw =", "; did you mean 'window'?"),
+    ],
+)
+def test_a_misspelling_in_a_suite_file_gets_the_closest_name(
+    capsys, tmp_path, written, misspelt, message
+):
     path = tmp_path / "bad.toml"
-    path.write_text(SUITE.format(**GOOD).replace('"ridge"]', '"ridgee"]'))
+    path.write_text(SUITE.format(**GOOD).replace(written, misspelt))
     out = tmp_path / "results"
-    message = "scenario[0].methods = 'ridgee': not registered; registered methods are the "
     _refused(capsys, ["suite", str(path), "--out", str(out)], message, out)
-    _refused(capsys, ["suite", str(path), "--out", str(out)], "; did you mean 'ridge'", out)
+
+
+def test_a_misspelled_import_format_or_option_gets_the_closest_name(capsys, tmp_path):
+    dst = tmp_path / "log"
+    for argv, message in (
+        (["kiti", str(tmp_path), str(dst)], "FORMAT: 'kiti': allowed values are 'comma2k19', "),
+        (["kitti", str(tmp_path), str(dst), "--table-format", "parq"], "did you mean 'parquet'?"),
+        (
+            ["kitti", str(tmp_path), str(dst), "--option", "gnss_rate=1"],
+            "option 'gnss_rate': the kitti importer takes 'gnss_rate_hz', ",
+        ),
+    ):
+        _refused(capsys, ["import", *argv], message, dst)
 
 
 def _results(folder, scenarios):

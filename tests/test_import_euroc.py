@@ -296,5 +296,7 @@ def test_options(sequence):
     assert log.info.origin_lla_deg == (46.5, 6.6, 400.0)
     with pytest.raises(LogError, match="origin_lla_deg"):
         read_source("euroc", sequence, origin_lla_deg=(46.5, 6.6))
-    with pytest.raises(LogError, match="option 'origin': the euroc importer takes origin_lla_deg"):
+    with pytest.raises(
+        LogError, match="option 'origin': the euroc importer takes 'origin_lla_deg'"
+    ):
         read_source("euroc", sequence, origin=(46.5, 6.6, 400.0))

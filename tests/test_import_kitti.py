@@ -221,7 +221,9 @@ def test_bad_options(small_drive):
         read_source("kitti", small_drive, gnss_rate_hz=0.0)
     with pytest.raises(LogError, match="seed"):
         read_source("kitti", small_drive, seed=1.5)
-    with pytest.raises(LogError, match="option 'gnss_rate': the kitti importer takes gnss_rate_hz"):
+    with pytest.raises(
+        LogError, match="option 'gnss_rate': the kitti importer takes 'gnss_rate_hz'"
+    ):
         read_source("kitti", small_drive, gnss_rate=1.0)
 
 

@@ -355,7 +355,7 @@ def test_options_and_sources(short_flight, tmp_path):
         "reference": f"{path}:vehicle_global_position",
     }
     assert log.info.source == "PX4 ULog flight.ulg (INSBENCH_SIM, PX4 unknown version)"
-    with pytest.raises(LogError, match="option 'vehicel': the px4 importer takes vehicle"):
+    with pytest.raises(LogError, match="option 'vehicel': the px4 importer takes 'vehicle'"):
         read_source("px4", path, vehicel="air")
     with pytest.raises(LogError, match="vehicle"):
         px4.read(path, vehicle="boat")

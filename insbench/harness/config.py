@@ -498,7 +498,7 @@ def parse_suite(data, source="<dict>", precision=None):
                 _fail(
                     f"methods.{m}.{key}",
                     p[key],
-                    f"unknown parameter; {m} takes {', '.join(sorted(accepted))}",
+                    f"unknown parameter; {not_one_of(key, sorted(accepted), f'{m} takes')}",
                 )
     if precision is not None:
         check_precision(precision)
@@ -576,7 +576,7 @@ def _comparisons(table, scenarios):
         _fail("comparisons.bars", [], "must name at least one classical filter")
     draws = table.get("draws", "primary" if "primary" in out else "all")
     if draws not in DRAWN:
-        _fail("comparisons.draws", draws, f"allowed values are {', '.join(DRAWN)}")
+        _fail("comparisons.draws", draws, not_one_of(draws, DRAWN))
     if draws == "primary" and not out.get("primary"):
         _fail(
             "comparisons.draws",

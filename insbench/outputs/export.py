@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ..store.atomic import write_text
-from ..validation import InputError, require_writable_dir
+from ..validation import InputError, not_one_of, require_writable_dir
 
 FORMATS = ("tum", "kitti")
 REFERENCE = "reference"  # file stem of the truth
@@ -142,10 +142,8 @@ def parse_formats(formats):
     bad = [x for x in names if x not in FORMATS]
     if bad or not names:
         shown = formats if isinstance(formats, str) else ",".join(map(str, formats))
-        raise InputError(
-            f"--format = {shown!r}: allowed are {', '.join(map(repr, FORMATS))}, "
-            "one or both, comma-separated"
-        )
+        allowed = not_one_of(bad[0] if bad else shown, FORMATS, "allowed are")
+        raise InputError(f"--format = {shown!r}: must be one or both, comma-separated; {allowed}")
     return tuple(f for f in FORMATS if f in names)
 
 

@@ -249,8 +249,9 @@ def make_method(name, random_state=0, n_threads=1, **params):
         extra["n_threads"] = n_threads
     unknown = set(params) - set(accepted)
     if unknown:
+        takes = sorted(p for p in accepted if p not in ("random_state", "n_threads"))
         raise InputError(
             f"method {name!r}: unknown parameter(s) {sorted(unknown)}; "
-            f"it takes {sorted(p for p in accepted if p not in ('random_state', 'n_threads'))}"
+            + not_one_of(min(unknown), takes, "it takes")
         )
     return factory(**params, **extra)

@@ -8,6 +8,7 @@ log folder (insbench.data.native).
 import importlib
 import inspect
 
+from ...validation import not_one_of
 from ..native import LogError, write_log
 
 # {format: (module, what it reads)}
@@ -22,14 +23,16 @@ FORMATS = {
 def read_source(fmt, src, **options):
     """The RecordedLog an importer makes of ``src``."""
     if fmt not in FORMATS:
-        raise LogError(f"format = {fmt!r}: allowed formats are {', '.join(FORMATS)}")
+        raise LogError(
+            f"format = {fmt!r}: {not_one_of(fmt, tuple(FORMATS), 'allowed formats are')}"
+        )
     module = importlib.import_module(f".{FORMATS[fmt][0]}", __name__)
     accepted = [p for p in inspect.signature(module.read).parameters if p != "src"]
     for key in options:
         if key not in accepted:
-            raise LogError(
-                f"option {key!r}: the {fmt} importer takes {', '.join(accepted) or 'no options'}"
-            )
+            takes = f"the {fmt} importer takes"
+            why = not_one_of(key, accepted, takes) if accepted else f"{takes} no options"
+            raise LogError(f"option {key!r}: {why}")
     return module.read(src, **options)
 
 
