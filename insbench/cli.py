@@ -72,7 +72,9 @@ def _scenario_from_args(args):
         field, sep, rest = str(exc).partition(" = ")
         raise InputError(f"{_flag(field)} = {rest}" if sep and field in given else exc) from None
     unread = scenario.unread()
-    for name in sorted(given.keys() & unread.keys()):
+    ignored = sorted(given.keys() & unread.keys())
+    if ignored:
+        name = ignored[0]
         raise InputError(f"{_flag(name)} = {given[name]!r}: {unread[name]}")
     return scenario
 

@@ -362,7 +362,7 @@ def find_recording(out_dir, scenario=None, seed=None):
     if scenario is None and len(found) > 1:
         view = f"python -m insbench view {shlex.quote(str(out_dir))} --scenario"
         raise InputError(
-            f"--scenario = (not given): {len(found)} scenarios are recorded, which one? view one "
+            f"--scenario = (not given): {len(found)} scenarios are recorded; view one of them "
             "with\n" + "\n".join(f"  {view} {sid}" for sid in found)
         )
     if scenario is None:
