@@ -149,8 +149,13 @@ def test_registry_lists_every_builtin_method():
         "convnet-shallow-ronin"
     )
     assert set(builtin.split()) <= set(ib.available_methods())
-    with pytest.raises(ValueError, match=r"method = 'nope': not registered; registered .*raw-ins"):
+    # 29 names are too many for one line: the count and where they are listed, and the
+    # closest names where some are close.
+    n = len(ib.available_methods())
+    with pytest.raises(ValueError, match=rf"method = 'nope': not registered; .* the {n} that"):
         ib.make_method("nope")
+    with pytest.raises(ValueError, match=r"did you mean 'raw-ins'\?"):
+        ib.make_method("raw-inss")
 
 
 def _cli(*args):
