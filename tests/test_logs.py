@@ -30,10 +30,10 @@ ROOT = Path(__file__).resolve().parent.parent
 COMMA = ROOT.parent / "shared" / "data" / "comma2k19-example"
 
 
-def simulated_log(duration_s=120.0, rate_hz=100.0, seed=1, family="land"):
+def simulated_log(duration_s=120.0, rate_hz=100.0, seed=1, family="land", stationary_s=5.0):
     """A RecordedLog of a simulated run: its ideal IMU, its truth as the reference at 20 Hz,
     fixes at 10 Hz (the truth, so interpolation is the only error)."""
-    traj = make_trajectory(family, duration_s, rate_hz, seed, stationary_s=5.0)
+    traj = make_trajectory(family, duration_s, rate_hz, seed, stationary_s=stationary_s)
     imu = ideal_imu(traj)
     step = int(rate_hz / 20)
     ref = traj.select(slice(0, None, step))

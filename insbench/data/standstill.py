@@ -16,7 +16,7 @@ and a specific force within ``REST_FORCE_TOL`` of g.
 
 import numpy as np
 
-from ..sim.allan import fit_allan
+from ..sim.allan import MIN_PAIRS, fit_allan, pooled_allan_deviation
 from ..validation import InputError
 from .frames import rotation
 from .native import STANDARD_GRAVITY, LogError
@@ -31,6 +31,9 @@ MARGIN_S = 1.0
 # 3 mm/s) and 0.5 deg/s of attitude turning over WINDOW_S (its angle noise, 0.03 deg, makes
 # 0.03 deg/s; a hand holding a board still sways degrees per second).
 REST_SPEED_MPS = 0.02
+# The averaging times a real IMU's standstill and its twin's are compared at, s (those the
+# standstill holds MIN_PAIRS disjoint pairs of averages for).
+STANDSTILL_TAUS_S = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
 REST_RATE_RADPS = np.deg2rad(0.5)
 # IMU at rest: each axis's standard deviation over a window at most this times its white
 # noise, std(first differences) / sqrt(2), which motion smooth at the sample rate leaves
@@ -208,3 +211,48 @@ def describe_standstill(t, gyro, accel, segments, found_by):
     if unresolved:
         source += "; bias instability not resolved for the " + ", ".join(unresolved)
     return described | {"source": source}
+
+
+def standstill_allan(t, gyro, accel, reference):
+    """The pooled Allan deviation per axis of an IMU's standstill, where its reference stands
+    still: what a real log's sensor and its simulated twin (the same route, so the same rest)
+    are set side by side by.
+
+    Parameters
+    ----------
+    t : (N,) array
+        IMU sample times, s.
+    gyro, accel : (N, 3) arrays
+        Angular rate rad/s and specific force m/s^2.
+    reference : dict
+        The reference at the IMU's times (``reference_at_rest``'s table).
+
+    Returns
+    -------
+    dict or None
+        {"seconds": the standstill's length, s, "taus_s": (T,), "gyro": (T, 3) rad/s,
+        "accel": (T, 3) m/s^2}, as lists; None where no segment of MIN_STANDSTILL_S is still.
+    """
+    segments = standstill_segments(t, gyro, accel, reference=reference)
+    if not len(segments):
+        return None
+    rate_hz = float(1.0 / np.median(np.diff(t)))
+    lengths = np.array([b - a for a, b in segments])
+    # Fixed averaging times, so that two standstills of other lengths compare tau by tau.
+    taus = np.array(
+        [
+            tau
+            for tau in STANDSTILL_TAUS_S
+            if (m := round(tau * rate_hz)) >= 1 and np.sum(lengths // (2 * m)) >= MIN_PAIRS
+        ]
+    )
+    if not len(taus):
+        return None
+    return {
+        "seconds": float(sum(t[b - 1] - t[a] for a, b in segments)),
+        "taus_s": taus.tolist(),
+        **{
+            triad: pooled_allan_deviation([x[a:b] for a, b in segments], rate_hz, taus)[0].tolist()
+            for triad, x in (("gyro", gyro), ("accel", accel))
+        },
+    }

@@ -39,17 +39,18 @@ from .leaderboard import family_words, nothing_scored, scenario_tag
 from .power import ALPHA, sequence_split
 from .style import Look
 from .tables import (
-    _md_table,
     _seeds,
     consistency_lines,
     convnets,
     leaderboard_table,
     literature_table,
+    md_table,
     outage_table,
     paper_tables,
     primary_table,
     reference_lines,
 )
+from .twin import twin_section
 
 
 def _figures(out_dir, sid, group, runs, leaky, look):
@@ -397,7 +398,7 @@ def _failures(runs):
         for r in bad.itertuples()
     ]
     return "## Failed runs\n\nTracebacks are in `runs/<scenario>/<seed>/<method>.json`.\n\n" + (
-        _md_table(["scenario", "seed", "method", "status", "last line of the error"], rows)
+        md_table(["scenario", "seed", "method", "status", "last line of the error"], rows)
     )
 
 
@@ -436,6 +437,7 @@ def write_report(out_dir):
             parts.append(_outage_section(out_dir, sid, group, runs, look))
         else:
             parts.append(_scenario_section(out_dir, sid, group, runs, look))
+    parts.append(twin_section(out_dir, board))
     if runs is not None:
         parts.append(_failures(runs))
     report = out_dir / "report.md"

@@ -45,7 +45,7 @@ def _fmt(x, spec):
     return "-" if x is None or pd.isna(x) else format(x, spec)
 
 
-def _md_table(header, rows):
+def md_table(header, rows):
     """A markdown table; a '|' inside a cell (an error message, say) is escaped."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
@@ -128,7 +128,7 @@ def leaderboard_table(group, comparisons=STATED):
                 _flags(r, comparisons),
             ]
         )
-    return _md_table(header, rows)
+    return md_table(header, rows)
 
 
 def reference_lines(group, comparisons=STATED):
@@ -185,10 +185,10 @@ def paper_tables(group):
     ]
     return (
         "Table 4 analogue: median RMSE over seeds, paper's value in brackets.\n\n"
-        + _md_table(["method", "east (m)", "north (m)", "up (m)"], t4)
+        + md_table(["method", "east (m)", "north (m)", "up (m)"], t4)
         + "\n\nTable 5 analogue: the paper's CPU utilization, measured (medians over seeds; "
         "fit wall time, trainer CPU time over all threads, epochs until early stopping).\n\n"
-        + _md_table(
+        + md_table(
             [
                 "method",
                 "architecture",
@@ -272,7 +272,7 @@ def outage_table(group, comparisons=STATED):
                 _flags(r, comparisons),
             ]
         )
-    return _md_table(header, rows)
+    return md_table(header, rows)
 
 
 def effect_cell(r):
@@ -315,7 +315,7 @@ def primary_table(group):
         *(f"{x:g} s: effect % [95 % CI]" for x in lengths),
         "training share of the spread",
     ]
-    return _md_table(header, rows)
+    return md_table(header, rows)
 
 
 def literature_table(group, look):
@@ -336,4 +336,4 @@ def literature_table(group, look):
                 else f"{_fmt_m(r.max_h_median)} / {_fmt_m(r.end_h_median)}"
             )
         rows.append(row)
-    return _md_table(["method", *(f"{x:g} s: max / end (m)" for x in lengths)], rows)
+    return md_table(["method", *(f"{x:g} s: max / end (m)" for x in lengths)], rows)

@@ -522,7 +522,19 @@ class Run:
         }
         if self.start.mounting is not None:
             out["mounting_told"] = self.start.mounting.to_dict()
+        if self.scenario.data or self.scenario._route is not None:
+            out["standstill_allan"] = self._standstill_allan()
         return out
+
+    def _standstill_allan(self):
+        """The IMU's Allan deviation where the reference (a log's, or the route it drives)
+        stands still: the same rest on a log and on its twin (insbench.data.standstill)."""
+        from ..data.standstill import standstill_allan
+
+        traj = self.traj
+        reference = {"t": traj.t} | {f"vel_{a}": traj.vel_enu[:, i] for i, a in enumerate("enu")}
+        reference |= {f"q{a}": traj.quat_nb[:, i] for i, a in enumerate("wxyz")}
+        return standstill_allan(self.meas.t, self.meas.gyro, self.meas.accel, reference)
 
     def episodes(self, reference=False, training=True, draw=0):
         """(train, test): the training Episode (paper protocol) or training set, a tuple of
