@@ -9,6 +9,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from dataclasses import fields
 from pathlib import Path
@@ -268,11 +269,26 @@ def _cmd_suite(args):
         method_timeout("--method-timeout-s", args.method_timeout_s)
     # Before the suite is read: a plugin's facts are asked in the sandbox asked for.
     confine.use(args.sandbox, [Path(args.out).resolve(), *_salt_file(args)])
-    suite = load_suite(
-        args.name, seeds=args.seeds, methods=methods, salt=_salt(args), precision=args.precision
-    )
-    if args.dry_run:
-        return _dry_run(suite, args)
+    from .harness.logs import data_folder
+
+    with tempfile.TemporaryDirectory(prefix="insbench-logs-") as scratch:
+        # A dry run's imports go to a scratch folder: it writes nothing that stays.
+        logs = (
+            data_folder(args.data),
+            Path(args.out) / "logs",
+            _Steps("suite", args),
+            scratch if args.dry_run else None,
+        )
+        suite = load_suite(
+            args.name,
+            seeds=args.seeds,
+            methods=methods,
+            salt=_salt(args),
+            precision=args.precision,
+            logs=logs,
+        )
+        if args.dry_run:
+            return _dry_run(suite, args)
     from .harness.plan import results_dir
     from .harness.runner import Interrupted, Stopped, run_suite
     from .outputs.leaderboard import format_board
@@ -655,6 +671,15 @@ def build_parser():
         "(tcp://host:8786); default: local processes",
     )
     p.add_argument("--out", default="results", help="results root (default ./results)")
+    from .harness.logs import DATA_VARIABLE
+
+    p.add_argument(
+        "--data",
+        metavar="DIR",
+        help="folder holding the recordings a suite's [logs] names (suite real: broad/, "
+        "katwijk-rover/, cpet-rover-run3/, ...); they are imported once into OUT/logs/ "
+        f"(default ${DATA_VARIABLE}, else ../shared/data)",
+    )
     p.add_argument("--methods", help="comma-separated methods replacing the suite's")
     p.add_argument(
         "--fresh",

@@ -650,7 +650,8 @@ def available_suites():
 def resolve_suite(name_or_path):
     """A path, else suites/NAME.toml in the working directory, else the packaged copy."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    # A folder of that name (a results root called "real") is no suite file.
+    if path.suffix == ".toml" or path.is_file():
         if not path.is_file():
             raise ConfigError(f"suite = {name_or_path!r}: no such file")
         return path
@@ -663,20 +664,31 @@ def resolve_suite(name_or_path):
     allowed = not_one_of(
         name_or_path,
         available_suites(),
-        "a path to a .toml file, or one of",
+        "allowed are a path to a .toml file, or one of",
         "python -m insbench list --suites",
     )
-    raise ConfigError(f"suite = {name_or_path!r}: not found; allowed are {allowed}")
+    raise ConfigError(f"suite = {name_or_path!r}: not found; {allowed}")
 
 
-def load_suite(name_or_path, seeds=None, methods=None, salt=None, precision=None):
+def load_suite(name_or_path, seeds=None, methods=None, salt=None, precision=None, logs=None):
     """Read, validate and apply the command-line overrides (--seeds N, --methods a,b,
-    --salt S, --precision P)."""
+    --salt S, --precision P). A suite with recordings ([logs], insbench.harness.logs) needs
+    ``logs``: import_logs' (data folder, logs folder[, step, scratch]): where they are read
+    from and imported into."""
     path = resolve_suite(name_or_path)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if "logs" in data:
+        from .logs import check_logs, import_logs, with_logs
+
+        tables = check_logs(data["logs"])
+        if logs is None:
+            raise ConfigError(
+                f"{path}: [logs] names recordings to import; run it with `suite` (--data DIR)"
+            )
+        data = with_logs(data, import_logs(tables, *logs))
     if seeds is not None:
         data.setdefault("suite", {})["seeds"] = seeds
     if salt is not None:

@@ -235,6 +235,12 @@ def power_lines(suite):
     seed, training = spreads["sd_seed_log"], spreads["sd_training_log"]
     lines = []
     for n_seeds, n_rows, n_lengths in sorted(designs):
+        if n_seeds < 2:
+            lines.append(
+                f"power: a design of one seed (one log), rows x lengths {n_rows} x "
+                f"{n_lengths}, has no test: its rows are that run's numbers"
+            )
+            continue
         level = comparison_level(c.order, n_rows, n_rows * n_lengths)
         steps = n_lengths if sequence_split(c.order, n_rows) else 1
         draw = spreads.get("sd_draw_log")

@@ -29,6 +29,7 @@ _DPI = 110
 _LEGEND_ROWS = 16  # a legend beside a figure gets another column past this many entries
 _ZOOM_FRACTION = 0.1  # of the scored span, from its start: where the methods part ways
 _MIN_ZOOM_EPOCHS = 20
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
 
 
 def _line(ax, x, y, name, look, label=None):
@@ -90,6 +91,13 @@ def _save(fig, path):
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     return path
+
+
+def figure_part(out_dir, stem, fig, caption):
+    """Save fig as figures/<stem>.png of the results folder; its markdown with the caption."""
+    rel = f"figures/{stem}.png"
+    _save(fig, out_dir / rel)
+    return f"![{caption}]({rel})\n\n*{caption}.*"
 
 
 def _zoom_window(track):
@@ -450,4 +458,54 @@ def effect_figure(group, look):
     ax.grid(alpha=0.3, which="both")
     fig.legend(loc="outside right center", fontsize="small")
     fig.suptitle("pre-stated comparisons: error ratio and 95 % interval (star: adjusted p < 0.05)")
+    return fig
+
+
+def twin_figure(drift, look):
+    """A recorded log's classical rows against its simulated twin's, one panel per log: the
+    error at the outage end per outage length, the real log's as points, the twin's median
+    as a line with the range of its seeds' medians as a band (twin.drift_comparison)."""
+    logs = list(dict.fromkeys(drift.log))
+    cols = min(len(logs), 3)
+    rows = -(-len(logs) // cols)
+    fig = _new_figure(4.0 * cols + 2.5, 3.6 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    order = look.order(set(drift.method))
+    markers = {m: _MARKERS[k % len(_MARKERS)] for k, m in enumerate(order)}
+    for ax, name in zip(axes, logs, strict=False):
+        mine = drift[drift.log == name]
+        for m in look.order(set(mine.method)):
+            marker = markers[m]
+            row = mine[mine.method == m].sort_values("outage_s")
+            color, style = look.style(m)
+            span = np.array([[float(v) for v in r.split("-")] for r in row.twin_seed_range_m])
+            # The twin hollow on its line, the real log filled: one marker per method.
+            ax.plot(
+                row.outage_s,
+                row.twin_end_h_m,
+                color=color,
+                linestyle=style,
+                marker=marker,
+                markerfacecolor="none",
+                linewidth=1.2,
+                label=m,
+            )
+            ax.fill_between(row.outage_s, span[:, 0], span[:, 1], color=color, alpha=0.12)
+            ax.plot(row.outage_s, row.real_end_h_m, marker, color=color, markersize=7)
+        ax.set_title(name, fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        lengths = sorted(set(mine.outage_s))
+        ax.set_xticks(lengths, [f"{x:g}" for x in lengths])
+        ax.minorticks_off()
+        ax.set_xlabel("outage length (s)")
+        ax.grid(alpha=0.3, which="both")
+    for ax in axes[len(logs) :]:
+        ax.set_visible(False)
+    axes[0].set_ylabel("horizontal error at the outage end (m)")
+    _figure_legend(fig, axes, fontsize="small")
+    fig.suptitle(
+        "real log (filled) against its simulated twin (hollow on the line: median; band: its "
+        "seeds' range)"
+    )
     return fig

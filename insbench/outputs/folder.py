@@ -107,6 +107,7 @@ LATER_COLUMNS = {
 # The columns the report reads: a table without them is not insbench's (or is damaged).
 BOARD_COLUMNS = ("scenario_id", "protocol", "method", "reference")
 RUNS_COLUMNS = ("scenario_id", "seed", "method", "status", "error")
+OUTAGES_COLUMNS = ("scenario_id", "seed", "method", "outage_s", "end_h")
 _REBUILD = "rerun the suite command that wrote the folder to rebuild it from the runs"
 
 

@@ -21,6 +21,7 @@ from .figures import (
     depth_figure,
     effect_figure,
     error_growth_figure,
+    figure_part,
     outage_depth_figure,
     outage_error_figure,
     rmse_distribution_figure,
@@ -29,6 +30,7 @@ from .figures import (
 from .folder import (
     BOARD_COLUMNS,
     LATER_COLUMNS,
+    OUTAGES_COLUMNS,
     RUNS_COLUMNS,
     _load_tracks,
     _read_manifest,
@@ -205,7 +207,7 @@ def _outage_section(out_dir, sid, group, runs, look):
         effects = effect_figure(group, look)
         if effects is not None:
             caption = "The pre-stated comparisons: effect against the bar per outage length"
-            parts.append(_figure_part(out_dir, f"{sid}__effects", effects, caption))
+            parts.append(figure_part(out_dir, f"{sid}__effects", effects, caption))
     for length, by_length in group.groupby("outage_s", sort=True):
         parts += [f"### {length:g} s outages", outage_table(by_length, look.comparisons)]
     parts.append(reference_lines(group, look.comparisons))
@@ -215,7 +217,7 @@ def _outage_section(out_dir, sid, group, runs, look):
         errors = outage_error_figure(tracks, sorted(group.outage_s.unique()), look)
         parts += [
             "### Figures",
-            _figure_part(
+            figure_part(
                 out_dir,
                 f"{sid}__outage_error",
                 errors,
@@ -225,17 +227,15 @@ def _outage_section(out_dir, sid, group, runs, look):
         depth = outage_depth_figure(group, look)
         if depth is not None:
             caption = "End-of-outage error against the regressor's depth, beside the bars"
-            parts.append(_figure_part(out_dir, f"{sid}__outage_depth", depth, caption))
+            parts.append(figure_part(out_dir, f"{sid}__outage_depth", depth, caption))
+        if group.family.iloc[0] == "recorded":
+            # A real drive is worth seeing: where it went and where each row thought it went.
+            caption = f"The first log's path ({group.logs.iloc[0].split(' (')[0]}) and the rows'"
+            path = trajectory_figure(tracks[0], look)
+            parts.append(figure_part(out_dir, f"{sid}__trajectory", path, caption))
     else:
         parts.append(f"No positions under `tracks/{sid}/`: figures skipped.")
     return "\n\n".join(parts)
-
-
-def _figure_part(out_dir, stem, fig, caption):
-    """Save fig as figures/<stem>.png of the results folder; its markdown with the caption."""
-    rel = Path("figures") / f"{stem}.png"
-    _save(fig, out_dir / rel)
-    return f"![{caption}]({rel.as_posix()})\n\n*{caption}.*"
 
 
 def precision_line(precision):
@@ -437,7 +437,10 @@ def write_report(out_dir):
             parts.append(_outage_section(out_dir, sid, group, runs, look))
         else:
             parts.append(_scenario_section(out_dir, sid, group, runs, look))
-    parts.append(twin_section(out_dir, board))
+    outages_path = out_dir / "outages.csv"
+    if outages_path.is_file():
+        outages = _read_table(outages_path, OUTAGES_COLUMNS)
+        parts.append(twin_section(out_dir, board, outages, look))
     if runs is not None:
         parts.append(_failures(runs))
     report = out_dir / "report.md"

@@ -18,23 +18,24 @@ import numpy as np
 import pandas as pd
 
 from ..store.records import ResultRecord
+from .figures import figure_part, twin_figure
 from .tables import md_table
 
 TWIN_FACTOR = 2.0
 AXES = ("x", "y", "z")
 
 
-def _first_records(out_dir, sid):
-    """The first readable ResultRecord of each seed of a scenario group, in seed order."""
-    out = []
-    for seed_dir in sorted((Path(out_dir) / "runs" / sid).glob("*/"), key=lambda p: p.name):
+def _seed_records(out_dir, sid):
+    """{seed: the first readable ResultRecord of that seed} of a scenario group."""
+    out = {}
+    for seed_dir in (Path(out_dir) / "runs" / sid).glob("*/"):
         for path in sorted(seed_dir.glob("*.json")):
             try:
-                out.append(ResultRecord.from_json(json.loads(path.read_text())))
+                out[int(seed_dir.name)] = ResultRecord.from_json(json.loads(path.read_text()))
                 break
             except (OSError, UnicodeDecodeError, ValueError, AttributeError, TypeError):
                 continue  # damaged: the suite sets it aside on its next invocation
-    return out
+    return dict(sorted(out.items()))
 
 
 def _standstill(record):
@@ -49,47 +50,59 @@ def _at(facts, triad, taus):
 
 
 def twin_pairs(out_dir, board):
-    """[(log name, real scenario_id, twin scenario_id)]: each outage-protocol group on one
-    recorded log with each twin group of that log's route (same content digest), in order."""
-    digests = {}
+    """[(log name, real scenario_id, the log's seed there, twin scenario_id)]: each recorded
+    log of an outage-protocol group (run k of a group on logs is log k; the first group that
+    scores it) with each twin group of that log's route (same content digest), in order."""
+    logs, twins = [], []
     for sid in board.scenario_id.unique():
-        records = _first_records(out_dir, sid)
-        scenario = records[0].scenario if records else {}
-        if len(scenario.get("data_sha256", ())) == 1:
-            digests[sid] = ("real", scenario["data_sha256"][0], scenario["data"][0])
-        elif scenario.get("sensor") == "log" and "route_sha256" in scenario:
-            name = scenario["family"].removeprefix("log:")
-            digests[sid] = ("twin", scenario["route_sha256"], name)
+        records = _seed_records(out_dir, sid)
+        scenario = next(iter(records.values())).scenario if records else {}
+        for seed, digest in enumerate(scenario.get("data_sha256", ())):
+            logs.append((sid, seed, digest, Path(scenario["data"][seed]).name))
+        if scenario.get("sensor") == "log" and "route_sha256" in scenario:
+            twins.append((sid, scenario["route_sha256"]))
+    # A log scored in several groups (its learned rows trained two ways) has the same
+    # classical rows in each: its first group stands for it.
+    first = {}
+    for real, seed, digest, name in logs:
+        first.setdefault(digest, (real, seed, name))
     return [
-        (name, real, twin)
-        for real, (kind, digest, name) in digests.items()
-        if kind == "real"
-        for twin, (other, twin_digest, _) in digests.items()
-        if other == "twin" and twin_digest == digest
+        (name, real, seed, twin)
+        for digest, (real, seed, name) in first.items()
+        for twin, route in twins
+        if route == digest
     ]
 
 
-def drift_comparison(board, pairs):
+def drift_comparison(board, outages, pairs):
     """DataFrame, one row per (log, outage length, classical or reference method both groups
-    ran): the real and the twin's median end-of-outage horizontal error, m, twin / real, and
-    whether they are more than TWIN_FACTOR apart."""
+    ran): the real log's median end-of-outage horizontal error over its outages and the
+    twin's over all its seeds' outages, m, the range of the twin's per-seed medians, twin /
+    real, and whether they are more than TWIN_FACTOR apart."""
+    roles = board.drop_duplicates(["scenario_id", "method"]).set_index(["scenario_id", "method"])
     rows = []
-    for name, real, twin in pairs:
-        a = board[board.scenario_id == real].set_index(["outage_s", "method"])
-        b = board[board.scenario_id == twin].set_index(["outage_s", "method"])
-        for key in a.index.intersection(b.index):
-            if a.loc[key, "role"] not in ("classical", "reference"):
+    for name, real, seed, twin in pairs:
+        mine = outages[(outages.scenario_id == real) & (outages.seed == seed)]
+        theirs = outages[outages.scenario_id == twin]
+        for (length, method), group in mine.groupby(["outage_s", "method"]):
+            if roles.loc[(real, method), "role"] not in ("classical", "reference"):
                 continue
-            r, t = a.loc[key, "end_h_median"], b.loc[key, "end_h_median"]
+            other = theirs[(theirs.outage_s == length) & (theirs.method == method)]
+            r = group.end_h.median()
+            if other.empty or not np.isfinite(r):
+                continue
+            t = other.end_h.median()
+            per_seed = other.groupby("seed").end_h.median()
             ratio = t / r if r > 0 else np.nan
             rows.append(
                 {
                     "log": name,
-                    "outage_s": key[0],
-                    "method": key[1],
+                    "outage_s": length,
+                    "method": method,
                     "real_end_h_m": r,
                     "twin_end_h_m": t,
-                    "twin_seeds": int(b.loc[key, "n_runs"]),
+                    "twin_seed_range_m": f"{per_seed.min():.3g}-{per_seed.max():.3g}",
+                    "twin_seeds": len(per_seed),
                     "ratio": ratio,
                     "apart": bool(ratio > TWIN_FACTOR or ratio < 1.0 / TWIN_FACTOR),
                 }
@@ -102,15 +115,16 @@ def allan_comparison(out_dir, pairs):
     real IMU's Allan deviation at rest and the twin's (the median over its seeds), rad/s or
     m/s^2, twin / real, and whether they are more than TWIN_FACTOR apart."""
     rows = []
-    for name, real, twin in pairs:
-        mine = [f for r in _first_records(out_dir, real) if (f := _standstill(r))][:1]
-        theirs = [f for r in _first_records(out_dir, twin) if (f := _standstill(r))]
+    for name, real, seed, twin in pairs:
+        record = _seed_records(out_dir, real).get(seed)
+        mine = _standstill(record) if record else None
+        theirs = [f for r in _seed_records(out_dir, twin).values() if (f := _standstill(r))]
         if not mine or not theirs:
             continue
         # The averaging times both reach (standstill.STANDSTILL_TAUS_S, fixed).
-        taus = sorted(set(mine[0]["taus_s"]).intersection(*(f["taus_s"] for f in theirs)))
+        taus = sorted(set(mine["taus_s"]).intersection(*(f["taus_s"] for f in theirs)))
         for triad in ("gyro", "accel"):
-            real_sigma = _at(mine[0], triad, taus)
+            real_sigma = _at(mine, triad, taus)
             twin_sigma = np.median([_at(f, triad, taus) for f in theirs], axis=0)
             for k, tau in enumerate(taus):
                 for i, axis in enumerate(AXES):
@@ -149,13 +163,13 @@ def _table(table, columns):
     return md_table(columns, table[columns].itertuples(index=False))
 
 
-def twin_section(out_dir, board):
+def twin_section(out_dir, board, outages, look):
     """report.md's section of the simulator against the real logs ('' where the suite has
-    no log beside its twin)."""
+    no log beside its twin); ``outages``: outages.csv's rows; ``look``: the figure's."""
     pairs = twin_pairs(out_dir, board)
     if not pairs:
         return ""
-    drift, allan = drift_comparison(board, pairs), allan_comparison(out_dir, pairs)
+    drift, allan = drift_comparison(board, outages, pairs), allan_comparison(out_dir, pairs)
     parts = [
         "## The simulator against the real logs",
         "Each recorded log beside its simulated twin: the same route, rates and outage "
@@ -181,11 +195,20 @@ def twin_section(out_dir, board):
                     "method",
                     "real_end_h_m",
                     "twin_end_h_m",
+                    "twin_seed_range_m",
                     "twin_seeds",
                     "ratio",
                 ],
             ),
             _apart_words(drift, lambda r: f"`{r.method}` on {r.log}, {r.outage_s:g} s outages"),
+            figure_part(
+                out_dir,
+                "twin_drift",
+                twin_figure(drift, look),
+                "Real against twin: the error at the outage end per outage length, the real "
+                "log's (filled) and its simulated twin's (hollow: median; band: its seeds' "
+                "range)",
+            ),
         ]
     if len(allan):
         table = allan.assign(

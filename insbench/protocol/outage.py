@@ -23,7 +23,10 @@ from ..sim.seeding import rng, root_seed
 from ..validation import InputError, require_count, require_positive, require_range
 from .api import Episode, Privileged, in_outage
 
-TRAIN_READINGS = ("cross", "within")
+# Training readings: "cross", other runs (simulated, or the train_data logs); "within", the
+# scored run's aided spans (leaky); "sim", on recorded logs, simulated twins of the train_data
+# logs (their routes, their own described IMUs): the simulator carried to a real sensor.
+TRAIN_READINGS = ("cross", "within", "sim")
 # The causality audit's coverage: every outage of every run; every outage of a row's first
 # training draw and one of each other draw's ("first-draw": the draws run the same code on other
 # weights, each still audited, at about half the cost of "every" for three draws of 1500 s); or
@@ -133,7 +136,7 @@ class Outage:
     def cross_trained(self, scenario):
         """Whether learned methods train on runs other than the scored one (once per
         scenario: their models serve every scored seed)."""
-        return scenario.train == "cross"
+        return scenario.train in ("cross", "sim")
 
     def place(self, scenario, root, epoch_t, fixes):
         """(outages (n, 2), aided and scored positions in the epoch list, the fixes without
@@ -166,7 +169,7 @@ class Outage:
         )
         if not training:
             return (), test
-        if run.scenario.train == "cross":
+        if run.scenario.cross_trained:
             return run.training_set(draw), test
         aided = ~in_outage(run.traj.t, run.outages)
         within = Episode(

@@ -242,9 +242,14 @@ class Scenario:
     def gnss_errors(self):
         """The receiver's error model: its error of sigma ``gnss_sigma_*_m`` white where GNSS
         is ideal, else ``gnss_corr_share`` of its variance Gauss-Markov, with outliers and a
-        miscalibrated reported sigma."""
+        miscalibrated reported sigma. A log's twin (``sensor = 'log'``) has the log's receiver:
+        the sigmas its run.toml states, white where its fixes were made from the reference
+        with white noise (gnss_synthetic: BROAD's aiding, KITTI's, EuRoC's)."""
         sigma_h, sigma_v = self.gnss_sigma_h_m, self.gnss_sigma_v_m
-        if not self.realistic("gnss"):
+        twin = self._route if self.sensor == "log" else None
+        if twin is not None:
+            sigma_h, sigma_v = twin.gnss_sigma_h_m, twin.gnss_sigma_v_m
+        if not self.realistic("gnss") or (twin is not None and twin.gnss_synthetic):
             return GnssErrors(sigma_h, sigma_v)
         white, corr = np.sqrt(1.0 - self.gnss_corr_share), np.sqrt(self.gnss_corr_share)
         return GnssErrors(
@@ -391,6 +396,12 @@ class Scenario:
             why["sensor"] = (
                 "only a log's route simulates the log's own IMU; allowed with family = 'log:PATH'"
             )
+        elif self.sensor == "log":
+            for name in ("gnss_sigma_h_m", "gnss_sigma_v_m"):
+                why[name] = (
+                    "a log's twin has the log's receiver (the sigmas its run.toml states); "
+                    "allowed with sensor = 'grade'"
+                )
         if self.vehicle != "air":
             why["turbulence"] = (
                 f"family {self.family_label!r} is a {self.vehicle} vehicle, which no turbulence "
@@ -561,7 +572,7 @@ def _resolve_logs(sc):
     """Make a scenario's log folders absolute and read their run.toml (cheap): the recorded
     runs' LogInfos (``_logs``), the route's (``_route``) and the training logs'
     (``_train_logs``); set the family ('recorded' for recorded runs) and the grade (the logs'
-    own where none is given)."""
+    own, or a twin's log's, where none is given)."""
     from ..data.native import LogError, read_info
 
     def infos(key, folders):
@@ -611,6 +622,18 @@ def _resolve_logs(sc):
             f"train_data = {list(sc.train_data)}: the cross-training logs of the "
             "outage protocol (protocol = 'outage', train = 'cross') only"
         )
+    if sc.train == "sim":
+        if not (data and train):
+            raise InputError(
+                "train = 'sim': trains on simulated twins of the train_data logs and scores "
+                "recorded logs; give data = [...] and train_data = [...]"
+            )
+        for folder, info in zip(train, train_logs, strict=True):
+            if not info.imu_errors:
+                raise InputError(
+                    f"train = 'sim': the training log {folder} describes no IMU errors (run.toml "
+                    "[imu_errors], docs/data.md), so it has no simulated twin"
+                )
     if train and not (data or route):
         raise InputError(
             f"train_data = {list(sc.train_data)}: trains on recorded logs or "
@@ -635,7 +658,9 @@ def _resolve_logs(sc):
             f"data: the logs state different grades ({', '.join(sorted(grades))}); "
             "set grade for the scenario"
         )
-    grade = sc.grade or (logs[0].grade if logs else "paper")
+    # A log's twin tells its filters the grade the real log's are told (its run.toml's).
+    twin = route is not None and sc.sensor == "log"
+    grade = sc.grade or (logs[0].grade if logs else route.grade if twin else "paper")
     for key, value in (
         ("data", data),
         ("train_data", train),
@@ -841,18 +866,20 @@ def training_runs(scenario, salt=None, draw=0):
     (insbench.sim.seeding.training_root: each draw an independent set), each
     with its own IMU unit, every fix, and its reference trajectory at the IMU rate, as a
     dataset's reference system gives it; on recorded logs, one run per training log (its
-    recorded sensors and reference); on a route, the runs are simulated on the training logs'
-    routes in turn (the draws of recorded logs share them and differ in their models'
-    initialisation only). Built once per scenario and draw in a process. A scenario on
-    recorded logs or a route without training logs has none: learned methods are not
-    applicable there (its own logs are scored, never trained on)."""
+    recorded sensors and reference), or with ``train = "sim"`` ``n_train_runs`` simulated
+    twins of the training logs in turn (their routes, each IMU its log's own description);
+    on a route, the runs are simulated on the training logs' routes in turn (the draws of
+    recorded logs share them and differ in their models' initialisation only). Built once
+    per scenario and draw in a process. A scenario on recorded logs or a route without
+    training logs has none: learned methods are not applicable there (its own logs are
+    scored, never trained on)."""
     sc = scenario
     if (sc.data or sc._route is not None) and not sc.train_data:
         raise NotApplicable(
             "the scenario runs on recorded logs and names no train_data: a "
             "learned method has nothing it may train on"
         )
-    if sc.data:
+    if sc.data and sc.train != "sim":
         return tuple(
             _training_log(replace(sc, data=(folder,), train_data=(), duration_s=None))
             for folder in sc.train_data
@@ -861,10 +888,18 @@ def training_runs(scenario, salt=None, draw=0):
     for k in range(sc.n_train_runs):
         train_sc = sc
         if sc.train_data:
-            # Trained on whole routes: no outage is placed, so the paper protocol's checks.
+            # Trained on whole routes: no outage is placed, so the paper protocol's checks;
+            # "sim": each the twin of a training log, the IMU its own description's.
             route = sc.train_data[k % len(sc.train_data)]
             train_sc = replace(
-                sc, protocol=PAPER.name, family=f"log:{route}", train_data=(), duration_s=None
+                sc,
+                protocol=PAPER.name,
+                family=f"log:{route}",
+                train_data=(),
+                data=(),
+                duration_s=None,
+                train="cross",
+                sensor="log" if sc.train == "sim" else sc.sensor,
             )
         traj, meas, epochs, fixes, ins, start, _ = _simulate(train_sc, training_root(k, salt, draw))
         known = _known(sc, traj, start, leaky=False)
