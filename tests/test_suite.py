@@ -298,12 +298,13 @@ def test_bad_scheduler_exits_2(tmp_path):
 
 def test_unknown_suite_name_lists_available(tmp_path):
     out = _cli("suite", "nosuch", cwd=tmp_path)
-    assert (
-        out.returncode == 2
-        and "a path to a .toml file, or one of 'answer', 'bars', 'full', 'outage', 'paper', "
-        "'pilot', 'realism', 'smoke'"
-        in out.stderr
+    # More than 8 suites: the message names the command that lists them, and it lists each.
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert "allowed are a path to a .toml file, or one of the 9 that `python -m insbench list" in (
+        out.stderr
     )
+    listed = _cli("list", "--suites", cwd=tmp_path).stdout
+    assert "answer, bars, full, outage, paper, pilot, real, realism, smoke" in listed
 
 
 def test_list_shows_methods_with_parameter_counts():
