@@ -6,6 +6,7 @@ learning libraries or plotting, and answer at once.
 """
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -271,14 +272,14 @@ def _cmd_suite(args):
     confine.use(args.sandbox, [Path(args.out).resolve(), *_salt_file(args)])
     from .harness.logs import data_folder
 
-    with tempfile.TemporaryDirectory(prefix="insbench-logs-") as scratch:
-        # A dry run's imports go to a scratch folder: it writes nothing that stays.
-        logs = (
-            data_folder(args.data),
-            Path(args.out) / "logs",
-            _Steps("suite", args),
-            scratch if args.dry_run else None,
-        )
+    # A dry run's imports go to a scratch folder: it writes nothing that stays.
+    scratch = (
+        tempfile.TemporaryDirectory(prefix="insbench-logs-")
+        if args.dry_run
+        else contextlib.nullcontext()
+    )
+    with scratch as folder:
+        logs = (data_folder(args.data), Path(args.out) / "logs", _Steps("suite", args), folder)
         suite = load_suite(
             args.name,
             seeds=args.seeds,

@@ -478,7 +478,6 @@ def twin_figure(drift, look):
             marker = markers[m]
             row = mine[mine.method == m].sort_values("outage_s")
             color, style = look.style(m)
-            span = np.array([[float(v) for v in r.split("-")] for r in row.twin_seed_range_m])
             # The twin hollow on its line, the real log filled: one marker per method.
             ax.plot(
                 row.outage_s,
@@ -490,7 +489,9 @@ def twin_figure(drift, look):
                 linewidth=1.2,
                 label=m,
             )
-            ax.fill_between(row.outage_s, span[:, 0], span[:, 1], color=color, alpha=0.12)
+            ax.fill_between(
+                row.outage_s, row.twin_seed_min_m, row.twin_seed_max_m, color=color, alpha=0.12
+            )
             ax.plot(row.outage_s, row.real_end_h_m, marker, color=color, markersize=7)
         ax.set_title(name, fontsize="medium")
         ax.set_xscale("log")

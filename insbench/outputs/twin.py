@@ -49,14 +49,14 @@ def _at(facts, triad, taus):
     return np.array([facts[triad][row[tau]] for tau in taus])
 
 
-def twin_pairs(out_dir, board):
+def twin_pairs(records):
     """[(log name, real scenario_id, the log's seed there, twin scenario_id)]: each recorded
     log of an outage-protocol group (run k of a group on logs is log k; the first group that
-    scores it) with each twin group of that log's route (same content digest), in order."""
+    scores it) with each twin group of that log's route (same content digest), in order;
+    ``records``: {scenario_id: _seed_records of that group}."""
     logs, twins = [], []
-    for sid in board.scenario_id.unique():
-        records = _seed_records(out_dir, sid)
-        scenario = next(iter(records.values())).scenario if records else {}
+    for sid, by_seed in records.items():
+        scenario = next(iter(by_seed.values())).scenario if by_seed else {}
         for seed, digest in enumerate(scenario.get("data_sha256", ())):
             logs.append((sid, seed, digest, Path(scenario["data"][seed]).name))
         if scenario.get("sensor") == "log" and "route_sha256" in scenario:
@@ -77,8 +77,8 @@ def twin_pairs(out_dir, board):
 def drift_comparison(board, outages, pairs):
     """DataFrame, one row per (log, outage length, classical or reference method both groups
     ran): the real log's median end-of-outage horizontal error over its outages and the
-    twin's over all its seeds' outages, m, the range of the twin's per-seed medians, twin /
-    real, and whether they are more than TWIN_FACTOR apart."""
+    twin's over all its seeds' outages, m, the least and the largest of the twin's per-seed
+    medians, twin / real, and whether they are more than TWIN_FACTOR apart."""
     roles = board.drop_duplicates(["scenario_id", "method"]).set_index(["scenario_id", "method"])
     rows = []
     for name, real, seed, twin in pairs:
@@ -101,7 +101,8 @@ def drift_comparison(board, outages, pairs):
                     "method": method,
                     "real_end_h_m": r,
                     "twin_end_h_m": t,
-                    "twin_seed_range_m": f"{per_seed.min():.3g}-{per_seed.max():.3g}",
+                    "twin_seed_min_m": per_seed.min(),
+                    "twin_seed_max_m": per_seed.max(),
                     "twin_seeds": len(per_seed),
                     "ratio": ratio,
                     "apart": bool(ratio > TWIN_FACTOR or ratio < 1.0 / TWIN_FACTOR),
@@ -110,15 +111,15 @@ def drift_comparison(board, outages, pairs):
     return pd.DataFrame(rows)
 
 
-def allan_comparison(out_dir, pairs):
+def allan_comparison(records, pairs):
     """DataFrame, one row per (log, triad, axis, averaging time both standstills reach): the
     real IMU's Allan deviation at rest and the twin's (the median over its seeds), rad/s or
     m/s^2, twin / real, and whether they are more than TWIN_FACTOR apart."""
     rows = []
     for name, real, seed, twin in pairs:
-        record = _seed_records(out_dir, real).get(seed)
+        record = records[real].get(seed)
         mine = _standstill(record) if record else None
-        theirs = [f for r in _seed_records(out_dir, twin).values() if (f := _standstill(r))]
+        theirs = [f for r in records[twin].values() if (f := _standstill(r))]
         if not mine or not theirs:
             continue
         # The averaging times both reach (standstill.STANDSTILL_TAUS_S, fixed).
@@ -166,24 +167,29 @@ def _table(table, columns):
 def twin_section(out_dir, board, outages, look):
     """report.md's section of the simulator against the real logs ('' where the suite has
     no log beside its twin); ``outages``: outages.csv's rows; ``look``: the figure's."""
-    pairs = twin_pairs(out_dir, board)
+    records = {sid: _seed_records(out_dir, sid) for sid in board.scenario_id.unique()}
+    pairs = twin_pairs(records)
     if not pairs:
         return ""
-    drift, allan = drift_comparison(board, outages, pairs), allan_comparison(out_dir, pairs)
+    drift, allan = drift_comparison(board, outages, pairs), allan_comparison(records, pairs)
     parts = [
         "## The simulator against the real logs",
         "Each recorded log beside its simulated twin: the same route, rates and outage "
         "placements (seed 0), the IMU's errors drawn from the log's own description of it "
         "(run.toml `[imu_errors]`; its source is in the log), the filters told the same "
-        "grade. The twin's figures are medians over its seeds; the real log's, over its own "
-        "outages: one drive.",
+        "grade. Both figures are medians over outages: the real log's own (one drive), and the "
+        "twin's over all its seeds, with the range of its seeds' medians beside them.",
     ]
     if len(drift):
         table = drift.assign(
             **{
                 c: drift[c].map(lambda x: f"{x:.3g}")
                 for c in ("real_end_h_m", "twin_end_h_m", "ratio")
-            }
+            },
+            twin_seed_range_m=[
+                f"{lo:.3g}-{hi:.3g}"
+                for lo, hi in zip(drift.twin_seed_min_m, drift.twin_seed_max_m, strict=True)
+            ],
         )
         parts += [
             "### Error at the outage end",
